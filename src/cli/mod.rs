@@ -1,0 +1,3 @@
+//! Subcommands of the `unipose9d` binary, one module each.
+
+pub mod info;

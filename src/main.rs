@@ -1,0 +1,29 @@
+//! `unipose9d` — the command-line tool. Each subcommand lives in `src/cli/<name>.rs`.
+
+mod cli;
+
+use clap::{Parser, Subcommand};
+
+#[derive(Parser)]
+#[command(
+    name = "unipose9d",
+    version,
+    about = "Category-agnostic 9D object pose (UniPose9D)"
+)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Print the build's version and enabled CPU features.
+    Info,
+}
+
+fn main() -> anyhow::Result<()> {
+    let cli = Cli::parse();
+    match cli.command {
+        Command::Info => cli::info::run(),
+    }
+}
