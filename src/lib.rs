@@ -20,5 +20,6 @@ pub mod error;
 pub mod geometry;
 pub mod model;
 pub mod rng;
+pub mod synth;
 
 pub use error::{Error, Result};

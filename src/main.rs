@@ -19,11 +19,14 @@ struct Cli {
 enum Command {
     /// Print the build's version and enabled CPU features.
     Info,
+    /// Generate synthetic RGB-D scenes with exact 9D ground truth in BOP layout.
+    Synth(cli::synth::SynthArgs),
 }
 
 fn main() -> anyhow::Result<()> {
     let cli = Cli::parse();
     match cli.command {
         Command::Info => cli::info::run(),
+        Command::Synth(args) => cli::synth::run(args),
     }
 }

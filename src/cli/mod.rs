@@ -1,3 +1,4 @@
 //! Subcommands of the `unipose9d` binary, one module each.
 
 pub mod info;
+pub mod synth;
