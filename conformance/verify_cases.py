@@ -1,0 +1,248 @@
+"""Re-reads every committed case the way the engine does (case.json + tensors.safetensors, weights from
+the generator or model.pth), recomputes it with the reference and checks the tolerance rule; plus a few
+independent re-derivations (ball query by a plain loop, bilinear sampling by hand, the crop by a plain
+loop) so the reference is not only checked against itself.
+
+    cd conformance && PYTHONPATH=. .venv/bin/python verify_cases.py
+"""
+from __future__ import annotations
+
+import json
+import os
+import sys
+
+import numpy as np
+import torch
+from safetensors.torch import load_file
+
+from unipose9d_ref import golden_init
+from unipose9d_ref import model as M
+
+HERE = os.path.dirname(os.path.abspath(__file__))
+CASES = os.path.join(HERE, "cases")
+
+
+def load_model(case_dir, meta):
+    model = M.UniPose9D(meta["model_config"]).eval()
+    w = meta["weights"]
+    if "generator" in w:
+        golden_init.init_golden_(model, w["base_seed"])
+    elif "pth" in w:
+        sd = torch.load(os.path.join(case_dir, w["pth"]), map_location="cpu", weights_only=True)
+        model.load_state_dict(sd, strict=True)
+    else:
+        raise ValueError(w)
+    return model
+
+
+def check(name, stage, got, exp, tol):
+    if "exact" in tol:
+        ok = torch.equal(got, exp)
+        return ok, f"{name:16s} {stage:22s} exact {'ok' if ok else 'MISMATCH'}"
+    err = float((got.detach().double() - exp.double()).abs().max()) if exp.numel() else 0.0
+    mx = float(exp.abs().max()) if exp.numel() else 0.0
+    lim = tol["atol_rel"] * mx
+    return err <= lim, f"{name:16s} {stage:22s} max_abs_err {err:.3e} <= {lim:.3e}"
+
+
+def ball_query_loop(p: np.ndarray, r: float, k: int, rows) -> np.ndarray:
+    r2 = np.float32(r) * np.float32(r)
+    out = []
+    for i in rows:
+        found = []
+        for j in range(len(p)):
+            d = p[j] - p[i]
+            d2 = np.float32(d[0] * d[0]) + np.float32(d[1] * d[1])
+            d2 = np.float32(d2 + np.float32(d[2] * d[2]))
+            if d2 < r2:
+                found.append(j)
+                if len(found) == k:
+                    break
+        found += [found[0]] * (k - len(found))
+        out.append(found)
+    return np.array(out, dtype=np.int64)
+
+
+def bilinear_by_hand(grid: np.ndarray, gxy: np.ndarray) -> np.ndarray:
+    d, gh, gw = grid.shape
+    out = np.zeros((len(gxy), d), dtype=np.float64)
+    for n, (x, y) in enumerate(gxy.astype(np.float64)):
+        x0, y0 = int(np.floor(x)), int(np.floor(y))
+        for yy, wy in ((y0, 1 - (y - y0)), (y0 + 1, y - y0)):
+            for xx, wx in ((x0, 1 - (x - x0)), (x0 + 1, x - x0)):
+                if 0 <= xx < gw and 0 <= yy < gh:
+                    out[n] += wx * wy * grid[:, yy, xx]
+    return out
+
+
+def independent_checks(name, meta, t):
+    msgs = []
+    pts = t["input.points"].numpy()
+    rows = list(range(0, len(pts), max(1, len(pts) // 24)))
+    for k, (r, kn) in enumerate(zip(meta["model_config"]["pointnet"]["radii"],
+                                    meta["model_config"]["pointnet"]["neighbours"])):
+        ref = ball_query_loop(pts, r, kn, rows)
+        ok = np.array_equal(ref, t[f"pointnet.ball{k}"].numpy()[rows])
+        counts = (t[f"pointnet.ball{k}"].numpy() != t[f"pointnet.ball{k}"].numpy()[:, :1]).sum(1) + 1
+        msgs.append((ok, f"{name:16s} ball{k} by loop ({len(rows)} rows) {'ok' if ok else 'MISMATCH'}; "
+                         f"distinct neighbours min {counts.min()} max {counts.max()} of {kn}"))
+    s = bilinear_by_hand(t["dino.refined"].numpy(), t["visual.grid_xy"].numpy())
+    err = float(np.abs(s - t["visual.sampled"].numpy()).max())
+    lim = 1e-5 * float(np.abs(s).max())
+    msgs.append((err <= lim, f"{name:16s} bilinear by hand max_abs_err {err:.3e} (limit {lim:.3e})"))
+    return msgs
+
+
+def crop_by_loop(img, mask, x0, y0, side, size=224):
+    """Plain-loop bilinear resize, align_corners=False (src = (dst + 0.5) * side/size - 0.5, clamped at 0)."""
+    h, w = mask.shape
+    sq = np.zeros((3, side, side))
+    for yy in range(side):
+        for xx in range(side):
+            u, v = x0 + xx, y0 + yy
+            if 0 <= u < w and 0 <= v < h and mask[v, u]:
+                sq[:, yy, xx] = img[v, u]
+    scale = side / size
+    out = np.zeros((3, size, size))
+
+    def src(i):
+        s = max((i + 0.5) * scale - 0.5, 0.0)
+        i0 = min(int(np.floor(s)), side - 1)
+        i1 = min(i0 + 1, side - 1)
+        return i0, i1, s - i0
+
+    for oy in range(size):
+        y0_, y1_, ly = src(oy)
+        for ox in range(size):
+            x0_, x1_, lx = src(ox)
+            out[:, oy, ox] = ((1 - ly) * ((1 - lx) * sq[:, y0_, x0_] + lx * sq[:, y0_, x1_])
+                              + ly * ((1 - lx) * sq[:, y1_, x0_] + lx * sq[:, y1_, x1_]))
+    mean = np.array([0.485, 0.456, 0.406])[:, None, None]
+    std = np.array([0.229, 0.224, 0.225])[:, None, None]
+    return (out / 255 - mean) / std
+
+
+def cubic(x, a):
+    x = abs(x)
+    if x < 1:
+        return ((a + 2) * x - (a + 3)) * x * x + 1
+    if x < 2:
+        return (((x - 5) * x + 8) * x - 4) * a
+    return 0.0
+
+
+def bicubic_matrix(n_in, n_out, scale_factor):
+    """Non-antialiased bicubic, align_corners=False: src = (dst + 0.5)/sf - 0.5, taps clamped, A = -0.75."""
+    r = 1.0 / scale_factor
+    w = np.zeros((n_out, n_in))
+    for i in range(n_out):
+        src = r * (i + 0.5) - 0.5
+        i0 = int(np.floor(src))
+        t = src - i0
+        for k in range(-1, 3):
+            w[i, min(max(i0 + k, 0), n_in - 1)] += cubic(k - t, -0.75)
+    return w
+
+
+def bicubic_aa_matrix(n_in, n_out):
+    """torch's antialiased bicubic (PIL's): A = -0.5, support 2*scale, weights normalized."""
+    scale = n_in / n_out
+    support = 2.0 * scale if scale >= 1 else 2.0
+    inv = 1.0 / scale if scale >= 1 else 1.0
+    w = np.zeros((n_out, n_in))
+    for i in range(n_out):
+        center = scale * (i + 0.5)
+        lo = max(int(center - support + 0.5), 0)
+        hi = min(int(center + support + 0.5), n_in)
+        ws = [cubic((j + lo - center + 0.5) * inv, -0.5) for j in range(hi - lo)]
+        w[i, lo:hi] = np.array(ws) / sum(ws)
+    return w
+
+
+def interpolation_checks():
+    """The formulas of README "Numerical details" against torch, in f64."""
+    import torch.nn.functional as F
+    x = torch.randn(1, 4, 37, 37, dtype=torch.float64, generator=torch.Generator().manual_seed(0))
+    msgs = []
+    for gh, gw in [(16, 16), (12, 16), (8, 8), (40, 40)]:
+        sf = ((gh + 0.1) / 37, (gw + 0.1) / 37)
+        y = F.interpolate(x, scale_factor=sf, mode="bicubic", align_corners=False, antialias=False).numpy()
+        y2 = np.einsum("ij,ncjk,lk->ncil", bicubic_matrix(37, gh, sf[0]), x.numpy(), bicubic_matrix(37, gw, sf[1]))
+        e1 = float(np.abs(y - y2).max())
+        y = F.interpolate(x, size=(gh, gw), mode="bicubic", align_corners=False, antialias=True).numpy()
+        y2 = np.einsum("ij,ncjk,lk->ncil", bicubic_aa_matrix(37, gh), x.numpy(), bicubic_aa_matrix(37, gw))
+        e2 = float(np.abs(y - y2).max())
+        msgs.append((e1 < 1e-12 and e2 < 1e-12,
+                     f"{'interp':16s} 37->{gh}x{gw} scale_factor formula err {e1:.1e}, antialias formula err {e2:.1e}"))
+    return msgs
+
+
+def checkpoint_checks():
+    """checkpoints/: the Lightning state_dict equals its expected safetensors; hub + LoRA merge equals the
+    expected merged backbone; the broken file differs exactly as documented."""
+    d = os.path.join(HERE, "checkpoints")
+    info = json.load(open(os.path.join(d, "checkpoints.json")))
+    msgs = []
+    lit = torch.load(os.path.join(d, "tiny_model.ckpt"), map_location="cpu", weights_only=False)
+    exp = load_file(os.path.join(d, "tiny_model_expected.safetensors"))
+    sd = {k[len("model."):]: v for k, v in lit["state_dict"].items()}
+    model = M.UniPose9D(info["model_config"])
+    model.load_state_dict(sd, strict=True)
+    ok = sd.keys() == exp.keys() and all(torch.equal(sd[k], exp[k]) for k in exp)
+    msgs.append((ok, f"{'checkpoints':16s} tiny_model.ckpt == expected, loads strictly: {ok}"))
+    hub = torch.load(os.path.join(d, "dinov2_tiny_hub.pth"), map_location="cpu", weights_only=True)
+    lora = torch.load(os.path.join(d, "corrEnhance_tiny.ckpt"), map_location="cpu", weights_only=True)["state_dict"]
+    exp = load_file(os.path.join(d, "corrEnhance_tiny_expected.safetensors"))
+    dim = info["model_config"]["vit"]["embed_dim"]
+    depth = info["model_config"]["vit"]["depth"]
+    merged = {"visual.backbone." + k: v.clone() for k, v in hub.items() if k != "mask_token"}
+    for j, blk in enumerate(range(depth - 4, depth)):
+        w = merged[f"visual.backbone.blocks.{blk}.attn.qkv.weight"]
+        w[0:dim] += lora[f"w_b_{2 * j:03d}"] @ lora[f"w_a_{2 * j:03d}"]
+        w[2 * dim:3 * dim] += lora[f"w_b_{2 * j + 1:03d}"] @ lora[f"w_a_{2 * j + 1:03d}"]
+    merged["visual.refine_conv.weight"] = lora["refine_conv.weight"]
+    merged["visual.refine_conv.bias"] = lora["refine_conv.bias"]
+    err = max(float((merged[k] - exp[k]).abs().max()) for k in exp)
+    ok = merged.keys() == exp.keys() and err <= 1e-6
+    msgs.append((ok, f"{'checkpoints':16s} hub + LoRA merge vs expected max_abs_err {err:.1e}"))
+    broken = torch.load(os.path.join(d, "tiny_broken.pth"), map_location="cpu", weights_only=True)
+    b = info["files"]["tiny_broken.pth"]
+    ok = (set(sd) - set(broken) == set(b["missing"]) and set(broken) - set(sd) == set(b["unexpected"])
+          and [k for k in sd if k in broken and broken[k].shape != sd[k].shape] == list(b["misshaped"]))
+    msgs.append((ok, f"{'checkpoints':16s} tiny_broken.pth defects as documented: {ok}"))
+    return msgs
+
+
+def main():
+    ok_all = True
+    torch.set_num_threads(2)
+    for ok, msg in interpolation_checks() + checkpoint_checks():
+        ok_all &= ok
+        print(("  " if ok else "!!") + " " + msg)
+    for name in sorted(os.listdir(CASES)):
+        d = os.path.join(CASES, name)
+        meta = json.load(open(os.path.join(d, "case.json")))
+        t = load_file(os.path.join(d, "tensors.safetensors"))
+        results = []
+        if meta["kind"] == "network":
+            model = load_model(d, meta)
+            out = M.run_network(model, t, meta["params"])
+            for stage, tol in meta["tolerances"].items():
+                results.append(check(name, stage, out[stage], t[stage], tol))
+            results += independent_checks(name, meta, t)
+        elif meta["kind"] == "preprocess":
+            p = meta["params"]
+            ref = crop_by_loop(t["input.image"].numpy(), t["input.mask"].numpy(), p["x0"], p["y0"], p["side"])
+            err = float(np.abs(ref - t["preprocess.crop"].numpy()[0]).max())
+            results.append((err <= 1e-5, f"{name:16s} crop by loop max_abs_err {err:.3e}"))
+        else:
+            continue
+        for ok, msg in results:
+            ok_all &= ok
+            print(("  " if ok else "!!") + " " + msg)
+    print("ALL OK" if ok_all else "FAILURES")
+    sys.exit(0 if ok_all else 1)
+
+
+if __name__ == "__main__":
+    main()
