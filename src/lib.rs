@@ -17,6 +17,7 @@
 //! `camera_from_object`.
 
 pub mod error;
+pub mod eval;
 pub mod geometry;
 pub mod model;
 pub mod rng;
