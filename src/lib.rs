@@ -19,7 +19,9 @@
 pub mod error;
 pub mod eval;
 pub mod geometry;
+pub mod io;
 pub mod model;
+pub mod preprocess;
 pub mod rng;
 pub mod synth;
 

@@ -1,0 +1,258 @@
+//! Image decoding: RGB, 16-bit depth PNG and masks (SPEC §1), from files or buffers.
+
+use super::{BUFFER, DepthMap, Mask, RgbImage};
+use crate::{Error, Result};
+use image::DynamicImage;
+use std::path::Path;
+
+/// Reads a whole file, mapping failures to [`Error::Io`] with the path.
+pub fn read_file(path: impl AsRef<Path>) -> Result<Vec<u8>> {
+    let path = path.as_ref();
+    std::fs::read(path).map_err(|e| Error::io(path, e))
+}
+
+fn source_of(path: &Path) -> String {
+    path.display().to_string()
+}
+
+/// Decodes PNG or JPEG bytes; `source` names the file in errors.
+pub(crate) fn decode_image(bytes: &[u8], source: &str) -> Result<DynamicImage> {
+    let reader = image::ImageReader::new(std::io::Cursor::new(bytes))
+        .with_guessed_format()
+        .map_err(|e| Error::bad_file(source, format!("cannot read image: {e}")))?;
+    match reader.format() {
+        Some(image::ImageFormat::Png | image::ImageFormat::Jpeg) => {}
+        Some(f) => {
+            return Err(Error::bad_file(
+                source,
+                format!("unsupported image format {f:?} (expected PNG or JPEG)"),
+            ));
+        }
+        None => {
+            return Err(Error::bad_file(
+                source,
+                "not a PNG or JPEG image (unrecognised header)",
+            ));
+        }
+    }
+    let img = reader
+        .decode()
+        .map_err(|e| Error::bad_file(source, format!("corrupt image: {e}")))?;
+    if img.width() == 0 || img.height() == 0 {
+        return Err(Error::bad_file(source, "image has zero size"));
+    }
+    Ok(img)
+}
+
+// ------------------------------------------------------------------------------------------- RGB
+
+pub(crate) fn decode_rgb_named(bytes: &[u8], source: &str) -> Result<RgbImage> {
+    let img = decode_image(bytes, source)?;
+    let rgb = img.into_rgb8();
+    Ok(RgbImage {
+        width: rgb.width() as usize,
+        height: rgb.height() as usize,
+        data: rgb.into_raw(),
+        source: source.to_string(),
+    })
+}
+
+/// Decodes an 8-bit RGB image (PNG or JPEG) from memory. Grey and RGBA are converted to RGB
+/// (alpha dropped); 16-bit PNG is reduced to 8 bits.
+pub fn decode_rgb(bytes: &[u8]) -> Result<RgbImage> {
+    decode_rgb_named(bytes, BUFFER)
+}
+
+/// Loads an RGB image (PNG or JPEG) from a file; see [`decode_rgb`].
+pub fn load_rgb(path: impl AsRef<Path>) -> Result<RgbImage> {
+    let path = path.as_ref();
+    decode_rgb_named(&read_file(path)?, &source_of(path))
+}
+
+// ----------------------------------------------------------------------------------------- depth
+
+/// Checks a BOP depth scale (millimetres per unit): finite and positive.
+pub(crate) fn check_depth_scale(depth_scale: f64, source: &str) -> Result<()> {
+    if !depth_scale.is_finite() || depth_scale <= 0.0 {
+        return Err(Error::invalid(
+            format!("depth scale for {source}"),
+            format!("{depth_scale} must be finite and positive (millimetres per unit)"),
+        ));
+    }
+    Ok(())
+}
+
+/// Converts raw depth units to metres: 0 and 65535 → 0 (no reading), else `v · scale / 1000`.
+pub(crate) fn units_to_metres(raw: impl Iterator<Item = u16>, depth_scale: f64) -> Vec<f32> {
+    let k = (depth_scale / 1000.0) as f32;
+    raw.map(|v| {
+        if v == 0 || v == u16::MAX {
+            0.0
+        } else {
+            v as f32 * k
+        }
+    })
+    .collect()
+}
+
+/// Decodes a depth PNG. `allow_rgb` accepts the NOCS CAMERA 3-channel 8-bit encoding
+/// (`value = G·256 + B`).
+pub(crate) fn decode_depth_png_named(
+    bytes: &[u8],
+    depth_scale: f64,
+    source: &str,
+    allow_rgb: bool,
+) -> Result<DepthMap> {
+    check_depth_scale(depth_scale, source)?;
+    let img = decode_image(bytes, source)?;
+    let (w, h) = (img.width() as usize, img.height() as usize);
+    let data = match img {
+        DynamicImage::ImageLuma16(g) => units_to_metres(g.into_raw().into_iter(), depth_scale),
+        DynamicImage::ImageRgb8(c) if allow_rgb => units_to_metres(
+            c.into_raw()
+                .chunks_exact(3)
+                .map(|p| (p[1] as u16) << 8 | p[2] as u16),
+            depth_scale,
+        ),
+        other => {
+            return Err(Error::bad_file(
+                source,
+                format!(
+                    "depth PNG must be 16-bit single-channel, found {:?}",
+                    other.color()
+                ),
+            ));
+        }
+    };
+    Ok(DepthMap {
+        width: w,
+        height: h,
+        data,
+        source: source.to_string(),
+    })
+}
+
+/// Decodes a 16-bit depth PNG from memory; `depth_scale` is millimetres per unit (BOP
+/// `depth_scale`, 1.0 for plain millimetres). 0 and 65535 become 0 ("no reading").
+pub fn decode_depth_png(bytes: &[u8], depth_scale: f64) -> Result<DepthMap> {
+    decode_depth_png_named(bytes, depth_scale, BUFFER, false)
+}
+
+/// Loads a 16-bit depth PNG; see [`decode_depth_png`].
+pub fn load_depth_png(path: impl AsRef<Path>, depth_scale: f64) -> Result<DepthMap> {
+    let path = path.as_ref();
+    decode_depth_png_named(&read_file(path)?, depth_scale, &source_of(path), false)
+}
+
+/// Loads a depth map by extension: `.npy` (see [`super::npy::decode_depth_npy`]; `depth_scale`
+/// applies to `<u2` arrays only) or a 16-bit PNG.
+pub fn load_depth(path: impl AsRef<Path>, depth_scale: f64) -> Result<DepthMap> {
+    let path = path.as_ref();
+    let is_npy = path
+        .extension()
+        .is_some_and(|e| e.eq_ignore_ascii_case("npy"));
+    let bytes = read_file(path)?;
+    if is_npy {
+        super::npy::decode_depth_npy_named(&bytes, depth_scale, &source_of(path))
+    } else {
+        decode_depth_png_named(&bytes, depth_scale, &source_of(path), false)
+    }
+}
+
+// ----------------------------------------------------------------------------------------- masks
+
+/// Per-pixel integer values of a mask image: single channel 8/16-bit as is; multi-channel as the
+/// maximum over colour channels (alpha ignored).
+fn mask_values(img: DynamicImage, source: &str) -> Result<(usize, usize, Vec<u16>, bool)> {
+    let (w, h) = (img.width() as usize, img.height() as usize);
+    let (vals, single) = match img {
+        DynamicImage::ImageLuma8(g) => (g.into_raw().into_iter().map(u16::from).collect(), true),
+        DynamicImage::ImageLuma16(g) => (g.into_raw(), true),
+        DynamicImage::ImageLumaA8(g) => (
+            g.into_raw().chunks_exact(2).map(|p| p[0] as u16).collect(),
+            true,
+        ),
+        DynamicImage::ImageLumaA16(g) => {
+            (g.into_raw().chunks_exact(2).map(|p| p[0]).collect(), true)
+        }
+        DynamicImage::ImageRgb8(c) => (
+            c.into_raw()
+                .chunks_exact(3)
+                .map(|p| p[0].max(p[1]).max(p[2]) as u16)
+                .collect(),
+            false,
+        ),
+        DynamicImage::ImageRgba8(c) => (
+            c.into_raw()
+                .chunks_exact(4)
+                .map(|p| p[0].max(p[1]).max(p[2]) as u16)
+                .collect(),
+            false,
+        ),
+        other => {
+            let c = other.into_rgb16();
+            (
+                c.into_raw()
+                    .chunks_exact(3)
+                    .map(|p| p[0].max(p[1]).max(p[2]))
+                    .collect(),
+                false,
+            )
+        }
+    };
+    if vals.len() != w * h {
+        return Err(Error::bad_file(
+            source,
+            "mask image has an inconsistent size",
+        ));
+    }
+    Ok((w, h, vals, single))
+}
+
+pub(crate) fn decode_mask_named(bytes: &[u8], source: &str) -> Result<Mask> {
+    let (w, h, vals, _) = mask_values(decode_image(bytes, source)?, source)?;
+    Ok(Mask {
+        width: w,
+        height: h,
+        data: vals.into_iter().map(|v| v != 0).collect(),
+        source: source.to_string(),
+    })
+}
+
+pub(crate) fn decode_mask_id_named(bytes: &[u8], id: u16, source: &str) -> Result<Mask> {
+    let (w, h, vals, single) = mask_values(decode_image(bytes, source)?, source)?;
+    if !single {
+        return Err(Error::bad_file(
+            source,
+            "an instance-id mask must be a single-channel (grey) image",
+        ));
+    }
+    Ok(Mask {
+        width: w,
+        height: h,
+        data: vals.into_iter().map(|v| v == id).collect(),
+        source: format!("{source}#{id}"),
+    })
+}
+
+/// Decodes a binary mask (PNG; any nonzero pixel is in the mask, so 0/255 and 0/1 both work).
+pub fn decode_mask(bytes: &[u8]) -> Result<Mask> {
+    decode_mask_named(bytes, BUFFER)
+}
+
+/// Loads a binary mask; see [`decode_mask`].
+pub fn load_mask(path: impl AsRef<Path>) -> Result<Mask> {
+    let path = path.as_ref();
+    decode_mask_named(&read_file(path)?, &source_of(path))
+}
+
+/// Decodes an instance-id mask (8- or 16-bit grey PNG): the pixels equal to `id`.
+pub fn decode_mask_id(bytes: &[u8], id: u16) -> Result<Mask> {
+    decode_mask_id_named(bytes, id, BUFFER)
+}
+
+/// Loads an instance-id mask; see [`decode_mask_id`].
+pub fn load_mask_id(path: impl AsRef<Path>, id: u16) -> Result<Mask> {
+    let path = path.as_ref();
+    decode_mask_id_named(&read_file(path)?, id, &source_of(path))
+}
