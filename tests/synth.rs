@@ -459,6 +459,38 @@ fn synth_cli_writes_two_scenes() {
     ] {
         assert!(out.join(f).is_file(), "missing {f}");
     }
+    // JPEG colour and previews.
+    let out2 = dir.path().join("ds2");
+    let res = std::process::Command::new(env!("CARGO_BIN_EXE_unipose9d"))
+        .args([
+            "synth",
+            "--scenes",
+            "1",
+            "--preset",
+            "small",
+            "--rgb-jpg",
+            "--preview",
+            "--nocs-npy",
+            "--out",
+        ])
+        .arg(&out2)
+        .output()
+        .unwrap();
+    assert!(
+        res.status.success(),
+        "{}",
+        String::from_utf8_lossy(&res.stderr)
+    );
+    let jpg = image::open(out2.join("000000/rgb/000000.jpg")).unwrap();
+    assert_eq!((jpg.width(), jpg.height()), (320, 240));
+    let prev = image::open(out2.join("000000/preview/000000.png")).unwrap();
+    assert_eq!((prev.width(), prev.height()), (640, 480));
+    let npy = std::fs::read(out2.join("000000/nocs/000000.npy")).unwrap();
+    assert_eq!(&npy[..6], b"\x93NUMPY");
+    let header_len = u16::from_le_bytes([npy[8], npy[9]]) as usize;
+    assert_eq!((10 + header_len) % 64, 0);
+    assert!(String::from_utf8_lossy(&npy[10..10 + header_len]).contains("'shape': (240, 320, 3)"));
+    assert_eq!(npy.len(), 10 + header_len + 240 * 320 * 3 * 4);
     // Bad input is a clear error, not a panic.
     let bad = std::process::Command::new(env!("CARGO_BIN_EXE_unipose9d"))
         .args(["synth", "--scenes", "1", "--preset", "nope", "--out"])

@@ -5,7 +5,7 @@ use std::path::PathBuf;
 use std::time::Instant;
 
 use anyhow::Context;
-use unipose9d::synth::{NocsFormat, SynthConfig, generate};
+use unipose9d::synth::{NocsFormat, RgbFormat, SynthConfig, generate};
 
 #[derive(clap::Args, Debug)]
 pub struct SynthArgs {
@@ -39,6 +39,12 @@ pub struct SynthArgs {
     /// Store NOCS maps as float32 .npy instead of 16-bit PNG.
     #[arg(long)]
     pub nocs_npy: bool,
+    /// Store colour images as JPEG (quality 95) instead of PNG.
+    #[arg(long)]
+    pub rgb_jpg: bool,
+    /// Also write preview/ mosaics (colour, depth, NOCS, instances).
+    #[arg(long)]
+    pub preview: bool,
     /// Worker threads (default: rayon's choice, RAYON_NUM_THREADS or the core count).
     #[arg(long)]
     pub threads: Option<usize>,
@@ -68,6 +74,12 @@ pub fn run(args: SynthArgs) -> anyhow::Result<()> {
     }
     if args.nocs_npy {
         cfg.nocs_format = NocsFormat::Npy;
+    }
+    if args.rgb_jpg {
+        cfg.rgb_format = RgbFormat::Jpg;
+    }
+    if args.preview {
+        cfg.write_preview = true;
     }
     cfg.validate()?;
     let pool = rayon::ThreadPoolBuilder::new()

@@ -20,9 +20,10 @@ use image::codecs::png::{CompressionType, FilterType, PngEncoder};
 use image::{ExtendedColorType, ImageEncoder};
 use serde_json::{Value, json};
 
+use super::render::RenderBuffers;
 use super::scene::SceneData;
 use super::shapes::{Category, Shape, Symmetry};
-use super::{DatasetSummary, NocsFormat, SynthConfig};
+use super::{DatasetSummary, NocsFormat, RgbFormat, SynthConfig};
 use crate::{Error, Result};
 
 /// One object of the dataset, for `models_info.json`.
@@ -94,6 +95,72 @@ fn write_png(path: &Path, w: u32, h: u32, color: ExtendedColorType, bytes: &[u8]
         .write_image(bytes, w, h, color)
         .map_err(|e| Error::bad_file(path, format!("cannot encode PNG: {e}")))?;
     buf.flush().map_err(|e| Error::io(path, e))
+}
+
+fn write_jpg(path: &Path, w: u32, h: u32, rgb: &[u8]) -> Result<()> {
+    let file = std::fs::File::create(path).map_err(|e| Error::io(path, e))?;
+    let mut buf = BufWriter::new(file);
+    image::codecs::jpeg::JpegEncoder::new_with_quality(&mut buf, 95)
+        .write_image(rgb, w, h, ExtendedColorType::Rgb8)
+        .map_err(|e| Error::bad_file(path, format!("cannot encode JPEG: {e}")))?;
+    buf.flush().map_err(|e| Error::io(path, e))
+}
+
+/// A 2×2 mosaic: sensor colour | sensor depth (colour-mapped, black = no reading) over
+/// NOCS as colour | instance ids.
+pub fn preview(r: &RenderBuffers, rgb: &[[u8; 3]], depth: &[f32]) -> (u32, u32, Vec<u8>) {
+    let (w, h) = (r.width as usize, r.height as usize);
+    let (pw, ph) = (2 * w, 2 * h);
+    let mut out = vec![0u8; pw * ph * 3];
+    let valid: Vec<f32> = depth.iter().copied().filter(|&z| z > 0.0).collect();
+    let zmin = valid.iter().copied().fold(f32::INFINITY, f32::min);
+    let zmax = valid.iter().copied().fold(0.0, f32::max);
+    let span = (zmax - zmin).max(1e-6);
+    let palette = |i: u16| -> [u8; 3] {
+        let x = (i as u32).wrapping_mul(2_654_435_761);
+        [
+            (x >> 24) as u8 | 0x40,
+            (x >> 16) as u8 | 0x40,
+            (x >> 8) as u8 | 0x40,
+        ]
+    };
+    for v in 0..h {
+        for u in 0..w {
+            let i = v * w + u;
+            let put = |out: &mut Vec<u8>, ox: usize, oy: usize, c: [u8; 3]| {
+                let j = ((oy + v) * pw + ox + u) * 3;
+                out[j..j + 3].copy_from_slice(&c);
+            };
+            put(&mut out, 0, 0, rgb[i]);
+            let z = depth[i];
+            let dc = if z > 0.0 {
+                let s = ((z - zmin) / span).clamp(0.0, 1.0);
+                [
+                    (255.0 * (1.0 - s)) as u8,
+                    (255.0 * (1.0 - (2.0 * s - 1.0).abs())) as u8,
+                    (255.0 * s) as u8,
+                ]
+            } else {
+                [0, 0, 0]
+            };
+            put(&mut out, w, 0, dc);
+            let id = r.instance[i];
+            let nc = if id > 0 {
+                let n = r.nocs[i];
+                [0, 1, 2].map(|c| ((n[c] + 0.5).clamp(0.0, 1.0) * 255.0).round() as u8)
+            } else {
+                [0, 0, 0]
+            };
+            put(&mut out, 0, h, nc);
+            put(
+                &mut out,
+                w,
+                h,
+                if id > 0 { palette(id) } else { [40, 40, 40] },
+            );
+        }
+    }
+    (pw as u32, ph as u32, out)
 }
 
 fn u16_bytes(v: &[u16]) -> Vec<u8> {
@@ -265,13 +332,27 @@ pub fn write_scene(out: &Path, cfg: &SynthConfig, scene: &SceneData) -> Result<V
         gt9.insert(im.to_string(), Value::Array(gt9_list));
 
         let rgb: Vec<u8> = view.rgb.iter().flatten().copied().collect();
-        write_png(
-            &dir.join(format!("rgb/{im:06}.png")),
-            w,
-            h,
-            ExtendedColorType::Rgb8,
-            &rgb,
-        )?;
+        match cfg.rgb_format {
+            RgbFormat::Png => write_png(
+                &dir.join(format!("rgb/{im:06}.png")),
+                w,
+                h,
+                ExtendedColorType::Rgb8,
+                &rgb,
+            )?,
+            RgbFormat::Jpg => write_jpg(&dir.join(format!("rgb/{im:06}.jpg")), w, h, &rgb)?,
+        }
+        if cfg.write_preview {
+            mkdir(&dir.join("preview"))?;
+            let (pw, ph, bytes) = preview(r, &view.rgb, &view.depth);
+            write_png(
+                &dir.join(format!("preview/{im:06}.png")),
+                pw,
+                ph,
+                ExtendedColorType::Rgb8,
+                &bytes,
+            )?;
+        }
         let depth: Vec<u16> = view
             .depth
             .iter()

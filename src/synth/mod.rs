@@ -35,6 +35,16 @@ pub enum NocsFormat {
     Npy,
 }
 
+/// How colour images are stored in `rgb/`.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum RgbFormat {
+    /// `rgb/{im_id:06}.png`, 8-bit RGB (lossless).
+    Png,
+    /// `rgb/{im_id:06}.jpg`, JPEG quality 95 (as BOP's PBR training sets; ~5× smaller).
+    Jpg,
+}
+
 /// Sensor-noise model (applied to depth and colour; ground-truth masks and NOCS stay exact).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
@@ -117,6 +127,8 @@ pub struct SynthConfig {
     pub objects_max: usize,
     /// Categories to draw from, uniformly (empty = all).
     pub categories: Vec<Category>,
+    /// Probability that a box, brick, can, bottle or bracket lies on a side instead of standing.
+    pub tipped_fraction: f64,
     /// Focal length as a fraction of the image width, drawn uniformly in this range.
     pub focal_over_width: [f64; 2],
     /// Relative difference between fy and fx, drawn in ±this.
@@ -131,9 +143,12 @@ pub struct SynthConfig {
     pub roll_deg: f64,
     /// BOP depth scale: millimetres per depth-PNG unit.
     pub depth_scale: f64,
+    pub rgb_format: RgbFormat,
     pub nocs_format: NocsFormat,
     /// Also write `mask/` (unoccluded silhouettes).
     pub write_full_masks: bool,
+    /// Also write `preview/{im_id:06}.png`: colour, depth, NOCS and instances side by side.
+    pub write_preview: bool,
     pub noise: NoiseConfig,
 }
 
@@ -146,6 +161,7 @@ impl Default for SynthConfig {
             objects_min: 3,
             objects_max: 6,
             categories: Vec::new(),
+            tipped_fraction: 0.2,
             focal_over_width: [0.85, 1.15],
             aspect_jitter: 0.005,
             principal_jitter_px: 8.0,
@@ -153,8 +169,10 @@ impl Default for SynthConfig {
             distance_m: [0.35, 2.5],
             roll_deg: 8.0,
             depth_scale: 1.0,
+            rgb_format: RgbFormat::Png,
             nocs_format: NocsFormat::Png16,
             write_full_masks: true,
+            write_preview: false,
             noise: NoiseConfig::default(),
         }
     }
@@ -229,6 +247,12 @@ impl SynthConfig {
             ));
         }
         let n = &self.noise;
+        if !(0.0..=1.0).contains(&self.tipped_fraction) {
+            return bad(format!(
+                "synth tipped_fraction = {} must be within [0, 1]",
+                self.tipped_fraction
+            ));
+        }
         for (name, p) in [
             ("edge_dropout", n.edge_dropout),
             ("flying_pixel", n.flying_pixel),

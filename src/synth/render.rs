@@ -350,12 +350,26 @@ struct Prepared<'a> {
     inv: DMat3,
     /// Pixel rectangle `[x0, x1) × [y0, y1)` that contains the silhouette (may leave the image).
     rect: (i64, i64, i64, i64),
+    /// Squared bounding-sphere radius in canonical units (slightly enlarged).
+    radius2: f64,
 }
 
 impl Prepared<'_> {
     fn hit(&self, o: DVec3, d: DVec3, tmin: f64, tmax: f64) -> Option<(f64, usize, DVec3)> {
         let oo = self.inv * (o - self.obj.translation);
         let dd = self.inv * d;
+        // Bounding-sphere rejection (the tight box fits in a sphere of radius |extent| / 2).
+        let a = dd.length_squared();
+        let b = oo.dot(dd);
+        let c = oo.length_squared() - self.radius2;
+        let disc = b * b - a * c;
+        if disc < 0.0 {
+            return None;
+        }
+        let sq = disc.sqrt();
+        if (-b + sq) / a <= tmin || (-b - sq) / a >= tmax {
+            return None;
+        }
         intersect_shape(&self.obj.shape, oo, dd, tmin, tmax)
             .map(|(t, part, n)| (t, part, self.obj.rotation * n))
     }
@@ -576,7 +590,12 @@ pub fn render(
                     (y1.ceil() as i64 + 2).min(2 * h),
                 );
             }
-            Prepared { obj, inv, rect }
+            Prepared {
+                obj,
+                inv,
+                rect,
+                radius2: (obj.shape.extent.length() * 0.5 * 1.001).powi(2),
+            }
         })
         .collect();
     let tracer = Tracer {
@@ -772,5 +791,63 @@ mod tests {
         assert!((t - 1.75).abs() < 1e-12);
         let (t, _) = intersect(&cap, DVec3::new(-3.0, 0.0, 0.0), DVec3::X, 0.0, 10.0).unwrap();
         assert!((t - 1.75).abs() < 1e-12);
+    }
+
+    fn dist_to_surface(prim: &Primitive, p: DVec3) -> f64 {
+        match *prim {
+            Primitive::Cuboid { center, rot, half } => {
+                let l = rot.transpose() * (p - center);
+                let q = l.abs() - half;
+                // On the surface: max component of q is 0 and no component is positive.
+                q.max_element().abs()
+            }
+            Primitive::Frustum {
+                base,
+                y0,
+                y1,
+                r0,
+                r1,
+            } => {
+                let l = p - base;
+                let r = r0 + (r1 - r0) * (l.y - y0) / (y1 - y0);
+                let outside_y = (y0 - l.y).max(l.y - y1).max(0.0);
+                (l.x.hypot(l.z) - r).abs() + outside_y
+            }
+            Primitive::Disk { .. } => 0.0,
+            Primitive::Capsule { a, b, r } => {
+                let ba = b - a;
+                let h = ((p - a).dot(ba) / ba.dot(ba)).clamp(0.0, 1.0);
+                ((p - a - ba * h).length() - r).abs()
+            }
+        }
+    }
+
+    proptest::proptest! {
+        #[test]
+        fn hits_lie_on_the_surface_and_face_the_ray(
+            kind in 0usize..3,
+            a in proptest::array::uniform3(-1.0f64..1.0),
+            b in proptest::array::uniform3(0.1f64..1.0),
+            ang in -3.0f64..3.0,
+            o in proptest::array::uniform3(-3.0f64..3.0),
+            aim in proptest::array::uniform3(-0.5f64..0.5),
+        ) {
+            let prim = match kind {
+                0 => Primitive::Cuboid { center: DVec3::from(a) * 0.2, rot: DMat3::from_rotation_y(ang) * DMat3::from_rotation_x(ang * 0.7), half: DVec3::from(b) },
+                1 => Primitive::Frustum { base: DVec3::from(a) * 0.2, y0: -b[0], y1: b[1], r0: b[2], r1: b[0] * 0.5 },
+                _ => Primitive::Capsule { a: DVec3::from(a) * 0.3, b: -DVec3::from(a) * 0.3, r: b[1] * 0.5 },
+            };
+            let o = DVec3::from(o) + DVec3::new(0.0, 0.0, -4.0);
+            let d = DVec3::from(aim) - o;
+            if let Some((t, n)) = intersect(&prim, o, d, 1e-9, f64::INFINITY) {
+                let p = o + d * t;
+                proptest::prop_assert!(dist_to_surface(&prim, p) < 1e-9, "hit off the surface");
+                proptest::prop_assert!(n.dot(d) <= 0.0);
+                proptest::prop_assert!((n.length() - 1.0).abs() < 1e-12);
+                // Nothing nearer: re-casting from just before the hit finds the same point.
+                let again = intersect(&prim, o, d, 1e-9, t * (1.0 - 1e-9));
+                proptest::prop_assert!(again.is_none(), "a nearer hit exists");
+            }
+        }
     }
 }

@@ -3,15 +3,17 @@
 //! so the objects fill the view), random intrinsics and lighting; one rendering and one sensor
 //! simulation per view.
 //!
-//! World frame: table top at `y = 0`, `+y` up. An object stands with its canonical `+y` up:
-//! `world_from_object = (R_y(yaw), (x, s_y / 2, z))`. A view stores `camera_from_world` and, per
+//! World frame: table top at `y = 0`, `+y` up. An object stands with its canonical `+y` up —
+//! `world_from_object = (R_y(yaw), (x, s_y / 2, z))` — or, for boxes, bricks, cans, bottles and
+//! brackets with probability `tipped_fraction`, lies on a side (`R_y(yaw) · R_tip`, a quarter or
+//! half turn about x or z, resting on a face of its tight box). A view stores `camera_from_world` and, per
 //! object, `camera_from_object = camera_from_world ∘ world_from_object` (SPEC §1, metres).
 
 use glam::{DMat3, DVec3};
 
 use super::noise::{sensor_depth, sensor_rgb};
 use super::render::{Environment, Intrinsics, PlacedObject, RenderBuffers, render};
-use super::shapes::Shape;
+use super::shapes::{Category, Shape};
 use super::{RngExt, SynthConfig, scene_rng};
 
 /// One rendered camera view of a scene.
@@ -54,11 +56,35 @@ pub fn generate_scene(cfg: &SynthConfig, seed: u64, index: usize) -> SceneData {
             Shape::random(c, &mut rng)
         })
         .collect();
-    // Place objects: non-overlapping footprint circles in a disc that grows when crowded.
-    let foot: Vec<f64> = shapes
+    // Some objects lie on a side: a quarter or half turn about x or z before the yaw.
+    let tips: Vec<DMat3> = shapes
         .iter()
-        .map(|s| 0.5 * s.size_m().x.hypot(s.size_m().z))
+        .map(|s| {
+            use std::f64::consts::{FRAC_PI_2, PI};
+            if can_tip(s.category) && rng.chance(cfg.tipped_fraction) {
+                match rng.below(5) {
+                    0 => DMat3::from_rotation_x(FRAC_PI_2),
+                    1 => DMat3::from_rotation_x(-FRAC_PI_2),
+                    2 => DMat3::from_rotation_z(FRAC_PI_2),
+                    3 => DMat3::from_rotation_z(-FRAC_PI_2),
+                    _ => DMat3::from_rotation_x(PI),
+                }
+            } else {
+                DMat3::IDENTITY
+            }
+        })
         .collect();
+    // World-axis extents of each (tipped) object: the tip maps axes to axes, so the box stays tight.
+    let ext: Vec<DVec3> = shapes
+        .iter()
+        .zip(&tips)
+        .map(|(s, r)| {
+            let m = DMat3::from_cols(r.x_axis.abs(), r.y_axis.abs(), r.z_axis.abs());
+            m * s.size_m()
+        })
+        .collect();
+    // Place objects: non-overlapping footprint circles in a disc that grows when crowded.
+    let foot: Vec<f64> = ext.iter().map(|e| 0.5 * e.x.hypot(e.z)).collect();
     let mut region = 0.05 + 0.9 * foot.iter().map(|r| r * r).sum::<f64>().sqrt();
     let mut placed: Vec<(f64, f64, f64)> = Vec::new(); // x, z, footprint radius
     let mut keep = Vec::new();
@@ -85,14 +111,16 @@ pub fn generate_scene(cfg: &SynthConfig, seed: u64, index: usize) -> SceneData {
         }
     }
     shapes = keep.iter().map(|&k| shapes[k].clone()).collect();
-    let world_from_object: Vec<(DMat3, DVec3)> = shapes
+    let ext: Vec<DVec3> = keep.iter().map(|&k| ext[k]).collect();
+    let world_from_object: Vec<(DMat3, DVec3)> = keep
         .iter()
         .zip(&placed)
-        .map(|(s, &(x, z, _))| {
+        .zip(&ext)
+        .map(|((&k, &(x, z, _)), e)| {
             let yaw = rng.uniform(0.0, std::f64::consts::TAU);
             (
-                DMat3::from_rotation_y(yaw),
-                DVec3::new(x, s.size_m().y * 0.5, z),
+                DMat3::from_rotation_y(yaw) * tips[k],
+                DVec3::new(x, e.y * 0.5, z),
             )
         })
         .collect();
@@ -143,11 +171,11 @@ pub fn generate_scene(cfg: &SynthConfig, seed: u64, index: usize) -> SceneData {
     let floor_color = DVec3::splat(rng.uniform(0.2, 0.5));
     let background = DVec3::splat(rng.uniform(0.5, 0.9));
     let env_seed = (rng.unit() * u32::MAX as f64) as u32;
-    let height = shapes.iter().map(|s| s.size_m().y).fold(0.0, f64::max);
+    let height = ext.iter().map(|e| e.y).fold(0.0, f64::max);
     let radius = placed
         .iter()
-        .zip(&shapes)
-        .map(|(&(x, z, _), s)| (x - cx).hypot(z - cz) + 0.5 * s.size_m().length())
+        .zip(&ext)
+        .map(|(&(x, z, _), e)| (x - cx).hypot(z - cz) + 0.5 * e.length())
         .fold(0.05, f64::max);
 
     let mut views = Vec::with_capacity(cfg.views_per_scene);
@@ -169,7 +197,7 @@ pub fn generate_scene(cfg: &SynthConfig, seed: u64, index: usize) -> SceneData {
             height * rng.uniform(0.1, 0.4),
             cz + 0.15 * radius * rng.normal(),
         );
-        let dist = (radius / half_fov.sin() * rng.uniform(0.85, 1.4))
+        let dist = (radius / half_fov.sin() * rng.uniform(0.75, 1.25))
             .clamp(cfg.distance_m[0], cfg.distance_m[1]);
         let elev = rng
             .uniform(cfg.elevation_deg[0], cfg.elevation_deg[1])
@@ -246,4 +274,12 @@ pub fn generate_scene(cfg: &SynthConfig, seed: u64, index: usize) -> SceneData {
         world_from_object,
         views,
     }
+}
+
+/// Categories that may lie on a side (they rest stably on a face of their tight box).
+fn can_tip(c: Category) -> bool {
+    matches!(
+        c,
+        Category::Box | Category::Brick | Category::Can | Category::Bottle | Category::LBracket
+    )
 }
