@@ -144,6 +144,22 @@ pub fn load_depth_png(path: impl AsRef<Path>, depth_scale: f64) -> Result<DepthM
     decode_depth_png_named(&read_file(path)?, depth_scale, &source_of(path), false)
 }
 
+/// Loads a depth PNG; with `allow_nocs_rgb` also the NOCS CAMERA 3-channel 8-bit encoding
+/// (`value = G·256 + B`).
+pub fn load_depth_png_with(
+    path: impl AsRef<Path>,
+    depth_scale: f64,
+    allow_nocs_rgb: bool,
+) -> Result<DepthMap> {
+    let path = path.as_ref();
+    decode_depth_png_named(
+        &read_file(path)?,
+        depth_scale,
+        &source_of(path),
+        allow_nocs_rgb,
+    )
+}
+
 /// Loads a depth map by extension: `.npy` (see [`super::npy::decode_depth_npy`]; `depth_scale`
 /// applies to `<u2` arrays only) or a 16-bit PNG.
 pub fn load_depth(path: impl AsRef<Path>, depth_scale: f64) -> Result<DepthMap> {

@@ -1,0 +1,302 @@
+//! The BOP layout (BOP toolkit conventions): a split folder of scenes `{scene_id:06}/` (or one
+//! scene folder) with `scene_camera.json` (`cam_K` row-major, `depth_scale` mm per unit),
+//! `scene_gt.json` (`cam_R_m2c` row-major, `cam_t_m2c` in **millimetres** → metres here,
+//! `obj_id`), optional `scene_gt_info.json` (`bbox_visib`, `visib_fract`, `px_count_visib`),
+//! `rgb/{im_id:06}.png|jpg` (or `gray/`), `depth/{im_id:06}.png`,
+//! `mask_visib/{im_id:06}_{gt_index:06}.png`; and `models_info.json` (mm → m; symmetries) at the
+//! split folder, its `models/` subfolder, or a sibling `models/` folder.
+
+use super::{
+    ContinuousSymmetry, Dataset, DatasetOptions, Format, FrameRecord, MaskSource, ModelInfo,
+    ObjectRecord, RigidPose, digits_of, message_of, numbers, read_json, rows, subdirs,
+};
+use crate::io::parse_camera_entry;
+use crate::{Error, Result};
+use serde_json::Value;
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+
+/// Opens a BOP split (a folder of scene folders) or a single scene folder.
+pub fn open(root: &Path, options: &DatasetOptions) -> Result<Dataset> {
+    if !root.is_dir() {
+        return Err(Error::io(
+            root,
+            std::io::Error::new(std::io::ErrorKind::NotFound, "dataset folder not found"),
+        ));
+    }
+    let scenes: Vec<PathBuf> = if root.join("scene_camera.json").is_file() {
+        vec![root.to_path_buf()]
+    } else {
+        subdirs(root)?
+            .into_iter()
+            .filter(|d| d.join("scene_camera.json").is_file())
+            .collect()
+    };
+    if scenes.is_empty() {
+        return Err(Error::bad_file(
+            root,
+            "no BOP scene found (no scene_camera.json here or in a subfolder)",
+        ));
+    }
+    let mut frames = Vec::new();
+    let mut problems = Vec::new();
+    for dir in &scenes {
+        match read_scene(dir, options) {
+            Ok(f) => frames.extend(f),
+            Err(e) => problems.push(e),
+        }
+    }
+    frames.sort_by(|a: &FrameRecord, b| {
+        (a.scene_id, &a.scene, a.im_id).cmp(&(b.scene_id, &b.scene, b.im_id))
+    });
+    let mut models = BTreeMap::new();
+    let candidates = [
+        root.join("models_info.json"),
+        root.join("models").join("models_info.json"),
+        root.join("../models/models_info.json"),
+        root.join("../../models/models_info.json"),
+    ];
+    if let Some(p) = candidates.iter().find(|p| p.is_file()) {
+        match load_models_info(p) {
+            Ok(m) => models = m,
+            Err(e) => problems.push(e),
+        }
+    }
+    for f in &mut frames {
+        for o in &mut f.objects {
+            if let Some(m) = models.get(&o.obj_id) {
+                o.size = m.size;
+                o.category.clone_from(&m.category);
+            }
+        }
+    }
+    Ok(Dataset {
+        format: Format::Bop,
+        root: root.to_path_buf(),
+        frames,
+        models,
+        problems,
+    })
+}
+
+fn image_path(dir: &Path, im: u64) -> PathBuf {
+    for sub in ["rgb", "gray"] {
+        for ext in ["png", "jpg", "jpeg", "tif"] {
+            let p = dir.join(sub).join(format!("{im:06}.{ext}"));
+            if p.is_file() {
+                return p;
+            }
+        }
+    }
+    dir.join("rgb").join(format!("{im:06}.png"))
+}
+
+/// Reads one scene folder's metadata into frame records.
+pub fn read_scene(dir: &Path, options: &DatasetOptions) -> Result<Vec<FrameRecord>> {
+    let scene = dir
+        .file_name()
+        .map(|n| n.to_string_lossy().into_owned())
+        .unwrap_or_default();
+    let scene_id = digits_of(&scene);
+    let cam_path = dir.join("scene_camera.json");
+    let cams = read_json(&cam_path)?;
+    let cams = cams
+        .as_object()
+        .ok_or_else(|| Error::bad_file(&cam_path, "must be an object keyed by image id"))?;
+    let gt_path = dir.join("scene_gt.json");
+    let gts = if gt_path.is_file() {
+        Some(read_json(&gt_path)?)
+    } else {
+        None
+    };
+    let info_path = dir.join("scene_gt_info.json");
+    let infos = if info_path.is_file() {
+        Some(read_json(&info_path)?)
+    } else {
+        None
+    };
+    let cam_src = cam_path.display().to_string();
+    let mut frames = Vec::with_capacity(cams.len());
+    for (key, entry) in cams {
+        let Ok(im_id) = key.parse::<u64>() else {
+            return Err(Error::bad_file(
+                &cam_path,
+                format!("key {key:?} is not an image id"),
+            ));
+        };
+        let mut problem = None;
+        let camera = match serde_json::to_vec(entry)
+            .map_err(|e| Error::bad_file(&cam_path, e.to_string()))
+            .and_then(|b| parse_camera_entry(&b, None, &format!("{cam_src} entry {key:?}")))
+        {
+            Ok(mut c) => {
+                if let Some(s) = options.depth_scale {
+                    c.depth_scale = s;
+                }
+                Some(c)
+            }
+            Err(e) => {
+                problem = Some((cam_path.clone(), message_of(&e, &cam_path)));
+                None
+            }
+        };
+        let mut objects = Vec::new();
+        if let Some(gts) = &gts {
+            match gt_objects(dir, im_id, key, gts, infos.as_ref()) {
+                Ok(o) => objects = o,
+                Err((path, m)) => {
+                    problem.get_or_insert((path, m));
+                }
+            }
+        }
+        frames.push(FrameRecord {
+            format: Format::Bop,
+            scene_id,
+            scene: scene.clone(),
+            im_id,
+            rgb_path: image_path(dir, im_id),
+            depth_path: dir.join("depth").join(format!("{im_id:06}.png")),
+            camera,
+            objects,
+            problem,
+        });
+    }
+    Ok(frames)
+}
+
+fn gt_objects(
+    dir: &Path,
+    im_id: u64,
+    key: &str,
+    gts: &Value,
+    infos: Option<&Value>,
+) -> std::result::Result<Vec<ObjectRecord>, (PathBuf, String)> {
+    let gt_path = dir.join("scene_gt.json");
+    let info_path = dir.join("scene_gt_info.json");
+    let Some(list) = gts.get(key) else {
+        return Ok(Vec::new());
+    };
+    let list = list
+        .as_array()
+        .ok_or_else(|| (gt_path.clone(), format!("entry {key:?} is not a list")))?;
+    let info_list = infos.and_then(|i| i.get(key)).and_then(Value::as_array);
+    let mut out = Vec::with_capacity(list.len());
+    for (gi, g) in list.iter().enumerate() {
+        let err = |m: String| (gt_path.clone(), format!("image {key}, object {gi}: {m}"));
+        let r = numbers::<9>(g.get("cam_R_m2c"), "cam_R_m2c").map_err(err)?;
+        let t = numbers::<3>(g.get("cam_t_m2c"), "cam_t_m2c").map_err(err)?;
+        let obj_id = g
+            .get("obj_id")
+            .and_then(Value::as_u64)
+            .ok_or_else(|| err("obj_id is missing or not a non-negative integer".into()))?;
+        let info = info_list.and_then(|l| l.get(gi));
+        let bbox_visib = match info.and_then(|i| i.get("bbox_visib")) {
+            None => None,
+            Some(b) => Some(
+                numbers::<4>(Some(b), "bbox_visib")
+                    .map_err(|m| (info_path.clone(), format!("image {key}, object {gi}: {m}")))?
+                    .map(|x| x as i64),
+            ),
+        };
+        out.push(ObjectRecord {
+            index: gi,
+            obj_id,
+            inst_id: None,
+            category: None,
+            model_name: None,
+            camera_from_object: Some(RigidPose {
+                rotation: rows(r),
+                translation: t.map(|x| x / 1000.0),
+            }),
+            size: None,
+            handle_visible: None,
+            bbox_visib,
+            visib_fract: info
+                .and_then(|i| i.get("visib_fract"))
+                .and_then(Value::as_f64),
+            px_count_visib: info
+                .and_then(|i| i.get("px_count_visib"))
+                .and_then(Value::as_u64),
+            mask: MaskSource::File(
+                dir.join("mask_visib")
+                    .join(format!("{im_id:06}_{gi:06}.png")),
+            ),
+        });
+    }
+    Ok(out)
+}
+
+/// Reads `models_info.json`: `obj_id` → [`ModelInfo`] (lengths in metres).
+pub fn load_models_info(path: &Path) -> Result<BTreeMap<u64, ModelInfo>> {
+    let v = read_json(path)?;
+    let obj = v
+        .as_object()
+        .ok_or_else(|| Error::bad_file(path, "must be an object keyed by obj_id"))?;
+    let mut out = BTreeMap::new();
+    for (key, m) in obj {
+        let bad = |msg: String| Error::bad_file(path, format!("model {key:?}: {msg}"));
+        let id = key
+            .parse::<u64>()
+            .map_err(|_| bad("key is not an obj_id".into()))?;
+        let get3 = |a: &str, b: &str, c: &str| -> Option<[f64; 3]> {
+            Some([
+                m.get(a)?.as_f64()? / 1000.0,
+                m.get(b)?.as_f64()? / 1000.0,
+                m.get(c)?.as_f64()? / 1000.0,
+            ])
+        };
+        let mut discrete = Vec::new();
+        if let Some(list) = m.get("symmetries_discrete") {
+            for (k, s) in list
+                .as_array()
+                .ok_or_else(|| bad("symmetries_discrete is not a list".into()))?
+                .iter()
+                .enumerate()
+            {
+                let a =
+                    numbers::<16>(Some(s), &format!("symmetries_discrete[{k}]")).map_err(bad)?;
+                discrete.push(RigidPose {
+                    rotation: [[a[0], a[1], a[2]], [a[4], a[5], a[6]], [a[8], a[9], a[10]]],
+                    translation: [a[3] / 1000.0, a[7] / 1000.0, a[11] / 1000.0],
+                });
+            }
+        }
+        let mut continuous = Vec::new();
+        if let Some(list) = m.get("symmetries_continuous") {
+            for (k, s) in list
+                .as_array()
+                .ok_or_else(|| bad("symmetries_continuous is not a list".into()))?
+                .iter()
+                .enumerate()
+            {
+                let axis = numbers::<3>(s.get("axis"), &format!("symmetries_continuous[{k}].axis"))
+                    .map_err(bad)?;
+                let offset = match s.get("offset") {
+                    None => [0.0; 3],
+                    o => numbers::<3>(o, &format!("symmetries_continuous[{k}].offset"))
+                        .map_err(bad)?
+                        .map(|x| x / 1000.0),
+                };
+                continuous.push(ContinuousSymmetry { axis, offset });
+            }
+        }
+        out.insert(
+            id,
+            ModelInfo {
+                diameter: m
+                    .get("diameter")
+                    .and_then(Value::as_f64)
+                    .map(|d| d / 1000.0),
+                min: get3("min_x", "min_y", "min_z"),
+                size: get3("size_x", "size_y", "size_z"),
+                symmetries_discrete: discrete,
+                symmetries_continuous: continuous,
+                category: m
+                    .get("category")
+                    .and_then(Value::as_str)
+                    .map(str::to_string),
+            },
+        );
+    }
+    Ok(out)
+}
