@@ -18,6 +18,7 @@ from safetensors.torch import save_file
 
 from unipose9d_ref import config, golden_init
 from unipose9d_ref import model as M
+from unipose9d_ref import pipeline as PL
 from unipose9d_ref import preprocess as P
 from unipose9d_ref.scene import make_frame
 
@@ -268,6 +269,137 @@ def case_preprocess():
         "preprocess", None, None, params, tensors, stages)
 
 
+# ----------------------------------------------------------------------------- pipeline cases (issue 4)
+HOPS, HYPS = 3, 512
+
+
+def pose_stage_tensors(res: dict) -> dict:
+    f32 = lambda a: torch.from_numpy(np.ascontiguousarray(a, dtype=np.float32))  # noqa: E731
+    i64 = lambda a: torch.from_numpy(np.ascontiguousarray(a, dtype=np.int64))  # noqa: E731
+    return {
+        "calib.keep": i64(res["calib.keep"]), "calib.gamma": f32(res["calib.gamma"]),
+        "calib.obj": f32(res["calib.obj"]), "calib.cam": f32(res["calib.cam"]),
+        "ransac.tau": f32(res["ransac.tau"]), "ransac.best": i64(res["ransac.best"]),
+        "ransac.score": i64(res["ransac.score"]), "ransac.R": f32(res["ransac.R"]), "ransac.t": f32(res["ransac.t"]),
+        "ransac.inliers": i64(res["ransac.inliers"]), "pose.R": f32(res["pose.R"]), "pose.t": f32(res["pose.t"]),
+        "pose.size": f32(res["pose.size"]), "pose.inlier_ratio": f32(res["pose.inlier_ratio"]),
+    }
+
+
+POSE_TOL = {
+    "calib.keep": {"exact": True}, "calib.gamma": {"atol_rel": 1e-3}, "calib.obj": {"atol": 1e-4},
+    "calib.cam": {"atol": 1e-6}, "ransac.tau": {"atol_rel": 1e-4}, "ransac.best": {"exact": True},
+    "ransac.score": {"exact": True}, "ransac.R": {"rot_deg": 0.05}, "ransac.t": {"atol": 1e-4},
+    "ransac.inliers": {"exact": True}, "pose.R": {"rot_deg": 0.05}, "pose.t": {"atol": 1e-4},
+    "pose.size": {"atol": 1e-4}, "pose.inlier_ratio": {"atol": 1e-6},
+}
+
+
+def hop_diagnostics(res: dict) -> list:
+    return [{"tau": h["tau"], "best": h["best"], "score": h["score"], "second_best_score": h["second_score"],
+             "best_residuals_within_1e-3_tau_of_tau": h["near_threshold"]} for h in res["_hops"]]
+
+
+def save_pipeline_case(name, description, cfg, weights, params, tensors, tol, extra):
+    d = os.path.join(CASES, name)
+    os.makedirs(d, exist_ok=True)
+    meta = {"schema_version": 1, "name": name, "description": description, "kind": "pipeline"}
+    if cfg is not None:
+        meta["model_config"] = cfg
+    if weights is not None:
+        meta["weights"] = weights
+    meta["params"] = params
+    meta["tolerances"] = tol
+    meta.update(extra)
+    with open(os.path.join(d, "case.json"), "w") as f:
+        json.dump(meta, f, indent=2)
+        f.write("\n")
+    save_file({k: v.contiguous() for k, v in tensors.items()}, os.path.join(d, "tensors.safetensors"),
+              metadata={"case": name})
+    return d
+
+
+def case_pipeline_vits14():
+    cfg = config.vits14()
+    model = M.UniPose9D(cfg).eval()
+    golden_init.init_golden_(model, 1)
+    frame = make_frame(101)
+    n, t = 1024, 2048
+    inputs, params = network_inputs(frame, n, t, 102, (224, 224))
+    rng = np.random.default_rng(103)
+    noise = torch.from_numpy(rng.standard_normal(size=(t, 6)).astype(np.float32))
+    vis = M.run_visual(model, inputs["input.crop"], inputs["input.uv"], params)
+    pn = M.run_pointnet(model, inputs["input.points"])
+    pf = torch.cat([vis["visual.proj"], pn["pointnet.proj"]], dim=1)
+    r = M.roi_scale(inputs["input.points"])
+    with torch.no_grad():
+        pair_feat = M.run_pairs(model, inputs["input.points"], pf, r, inputs["input.pairs"])
+        box = M.run_stack(model.box_head, pair_feat)
+    nocs, traj = PL.gm_ode_sample(model, pair_feat, noise)
+    keep, _, _, _ = PL.calibrate(inputs["input.points"].numpy(), inputs["input.pairs"].numpy(), nocs.numpy())
+    hyp = PL.draw_hypotheses(int(keep.sum()), HOPS, HYPS, rng)
+    res = PL.recover_pose(inputs["input.points"].numpy(), inputs["input.pairs"].numpy(), nocs.numpy(),
+                          box.numpy(), hyp)
+    tensors = {k: v for k, v in inputs.items() if k not in ("input.x_t", "input.t")}
+    tensors.update({"draw.noise": noise, "draw.hypotheses": torch.from_numpy(hyp), "box.size": box,
+                    "sampler.x": traj, "sampler.nocs": nocs})
+    tensors.update(pose_stage_tensors(res))
+    tol = {"box.size": {"atol_rel": 1e-4}, "sampler.x": {"atol": 1e-3}, "sampler.nocs": {"atol": 1e-3}}
+    tol.update(POSE_TOL)
+    params.update({"robustness_nocs_noise": 1e-5, "sampler": {"steps": 16, "substeps": 2, "order": 1},
+                   "ransac": {"hops": HOPS, "hypotheses": HYPS, "tau0_factor": 0.1, "tau_factor": 0.05,
+                              "min_inlier_ratio": 0.1, "tau_grow": 1.5, "min_nocs_dist": 1e-3}})
+    return save_pipeline_case(
+        "pipeline_vits14",
+        "Full pipeline, ViT-S/14 paper config with golden weights (so the NOCS are not meaningful, the "
+        "arithmetic is): network on the vits14_224 inputs but T = 2048 pairs (input.pairs), GM-ODE 16x2 "
+        "from draw.noise, calibration, 3-hop RANSAC with draw.hypotheses (indices into the kept pairs), "
+        "final pose.",
+        cfg, {"generator": "splitmix64", "base_seed": 1}, params, tensors, tol,
+        {"hop_diagnostics": hop_diagnostics(res)})
+
+
+def case_pose_synthetic():
+    frame = make_frame(707)
+    n, t = 1024, 2048
+    rng = np.random.default_rng(708)
+    _, uv, pts, _ = frame_points(frame, n, rng)
+    pairs = draw_pairs(n, t, rng)
+    rot, c, axes = frame["rotation"], frame["centre"], frame["semi_axes"]
+    size = 2 * axes
+    gamma = size.max()
+    local = (pts.astype(np.float64) - c) @ rot  # object frame (m)
+    x = local / gamma
+    nocs = np.concatenate([x[pairs[:, 0]], x[pairs[:, 1]]], axis=1)
+    nocs += rng.normal(scale=0.01, size=nocs.shape)
+    outl = rng.random(t) < 0.3
+    nocs[outl] = rng.uniform(-0.5, 0.5, size=(int(outl.sum()), 6))
+    nocs = nocs.astype(np.float32)
+    sizes = (size[None, :] * (1 + rng.normal(scale=0.02, size=(t, 3)))).astype(np.float32)
+    keep, _, _, _ = PL.calibrate(pts, pairs, nocs)
+    hyp = PL.draw_hypotheses(int(keep.sum()), HOPS, HYPS, rng)
+    res = PL.recover_pose(pts, pairs, nocs, sizes, hyp)
+    tensors = {"input.points": torch.from_numpy(pts), "input.pairs": torch.from_numpy(pairs),
+               "input.nocs": torch.from_numpy(nocs), "input.sizes": torch.from_numpy(sizes),
+               "draw.hypotheses": torch.from_numpy(hyp)}
+    tensors.update(pose_stage_tensors(res))
+    err_rot = PL.rotation_angle_deg(res["pose.R"], rot)
+    params = {"n_points": n, "n_pairs": t, "robustness_nocs_noise": 1e-6,
+              "ransac": {"hops": HOPS, "hypotheses": HYPS, "tau0_factor": 0.1, "tau_factor": 0.05,
+                         "min_inlier_ratio": 0.1, "tau_grow": 1.5, "min_nocs_dist": 1e-3},
+              "ground_truth": {"camera_from_object_R": rot.tolist(), "camera_from_object_t": c.tolist(),
+                               "size": size.tolist()},
+              "reference_error_vs_ground_truth": {
+                  "rotation_deg": err_rot, "translation_m": float(np.linalg.norm(res["pose.t"] - c)),
+                  "size_m": float(np.abs(res["pose.size"] - size).max())}}
+    return save_pipeline_case(
+        "pose_synthetic",
+        "Pose recovery only (SPEC §8), fed given NOCS: ground-truth NOCS of a synthetic ellipsoid "
+        "(0.01 noise, 30% of the pairs replaced by uniform outliers) and sizes (2% noise); calibration, "
+        "3-hop RANSAC with draw.hypotheses, final pose; params.ground_truth and the reference's error.",
+        None, None, params, tensors, dict(POSE_TOL), {"hop_diagnostics": hop_diagnostics(res)})
+
+
 # ----------------------------------------------------------------------------- converter fixtures
 def hub_state_dict(model: M.UniPose9D) -> dict:
     sd = collections.OrderedDict()
@@ -391,6 +523,8 @@ CASE_FNS = {
     "small_pth": case_small_pth,
     "preprocess": case_preprocess,
     "checkpoints": checkpoints,
+    "pipeline_vits14": case_pipeline_vits14,
+    "pose_synthetic": case_pose_synthetic,
 }
 
 

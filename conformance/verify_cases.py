@@ -17,6 +17,7 @@ from safetensors.torch import load_file
 
 from unipose9d_ref import golden_init
 from unipose9d_ref import model as M
+from unipose9d_ref import pipeline as PL
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 CASES = os.path.join(HERE, "cases")
@@ -36,6 +37,13 @@ def load_model(case_dir, meta):
 
 
 def check(name, stage, got, exp, tol):
+    if "rot_deg" in tol:
+        g, e = got.double().reshape(-1, 3, 3).numpy(), exp.double().reshape(-1, 3, 3).numpy()
+        err = max(PL.rotation_angle_deg(a, b) for a, b in zip(g, e))
+        return err <= tol["rot_deg"], f"{name:16s} {stage:22s} rot_err {err:.3e} deg <= {tol['rot_deg']}"
+    if "atol" in tol:
+        err = float((got.detach().double() - exp.double()).abs().max()) if exp.numel() else 0.0
+        return err <= tol["atol"], f"{name:16s} {stage:22s} max_abs_err {err:.3e} <= {tol['atol']:.1e}"
     if "exact" in tol:
         ok = torch.equal(got, exp)
         return ok, f"{name:16s} {stage:22s} exact {'ok' if ok else 'MISMATCH'}"
@@ -213,10 +221,85 @@ def checkpoint_checks():
     return msgs
 
 
+def pose_tensors(res):
+    out = {}
+    for k, v in res.items():
+        if k.startswith("_"):
+            continue
+        out[k] = torch.from_numpy(np.asarray(v, dtype=np.int64 if v.dtype == bool else v.dtype))
+    return out
+
+
+def pipeline_checks(name, d, meta, t):
+    """Recompute the pipeline from the case, then once more with the NOCS perturbed by
+    N(0, params.robustness_nocs_noise): the RANSAC and pose stages must stay within tolerance (the case
+    is not balanced on a RANSAC threshold)."""
+    msgs = []
+    pts, pairs, hyp = t["input.points"].numpy(), t["input.pairs"].numpy(), t["draw.hypotheses"].numpy()
+    if "input.crop" in t:
+        model = load_model(d, meta)
+        vis = M.run_visual(model, t["input.crop"], t["input.uv"], meta["params"])
+        pn = M.run_pointnet(model, t["input.points"])
+        pf = torch.cat([vis["visual.proj"], pn["pointnet.proj"]], dim=1)
+        with torch.no_grad():
+            pair_feat = M.run_pairs(model, t["input.points"], pf, M.roi_scale(t["input.points"]), t["input.pairs"])
+            box = M.run_stack(model.box_head, pair_feat)
+        nocs, traj = PL.gm_ode_sample(model, pair_feat, t["draw.noise"])
+        got = {"box.size": box, "sampler.x": traj, "sampler.nocs": nocs}
+        nocs, sizes = nocs.numpy(), box.numpy()
+    else:
+        got = {}
+        nocs, sizes = t["input.nocs"].numpy(), t["input.sizes"].numpy()
+    got.update(pose_tensors(PL.recover_pose(pts, pairs, nocs, sizes, hyp)))
+    for stage, tol in meta["tolerances"].items():
+        msgs.append(check(name, stage, got[stage], t[stage], tol))
+    rng = np.random.default_rng(0)
+    sd = meta["params"]["robustness_nocs_noise"]
+    noisy = nocs + rng.normal(scale=sd, size=nocs.shape).astype(np.float32)
+    pert = pose_tensors(PL.recover_pose(pts, pairs, noisy, sizes, hyp))
+    for stage in ("ransac.best", "ransac.score", "ransac.inliers", "pose.R", "pose.t", "pose.size"):
+        ok, msg = check(name, stage, pert[stage], t[stage], meta["tolerances"][stage])
+        msgs.append((ok, msg + f"   (NOCS + N(0, {sd:g}))"))
+    return msgs
+
+
+def sampler_vs_notes():
+    """The torch sampler (pipeline.gm_ode_sample) against shared/notes/gmflow_math.py's plain-Python
+    gm_ode_sample (order 1, 16 x 2) on the small golden model, 4 pairs."""
+    import importlib.util
+    path = os.path.join(HERE, "..", "..", "shared", "notes", "gmflow_math.py")
+    for cand in (path, "/work/shared/notes/gmflow_math.py"):
+        if os.path.exists(cand):
+            break
+    else:
+        return [(True, f"{'sampler':16s} shared/notes/gmflow_math.py not found: skipped")]
+    spec = importlib.util.spec_from_file_location("gmflow_math", cand)
+    gm = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(gm)
+    from unipose9d_ref import config
+    cfg = config.small()
+    model = M.UniPose9D(cfg).eval()
+    golden_init.init_golden_(model, 4)
+    g = torch.Generator().manual_seed(1)
+    pf = torch.randn(4, cfg["pair_dim"], generator=g)
+    x0 = torch.randn(4, 6, generator=g)
+    ours, _ = PL.gm_ode_sample(model, pf, x0)
+    k, c = cfg["gm_components"], 6
+    err = 0.0
+    for p in range(4):
+        def net_u(x, t, p=p):
+            o = M.run_nocs_head(model, pf[p:p + 1], torch.tensor([x], dtype=torch.float32),
+                                torch.tensor([t], dtype=torch.float32))
+            return gm.parse_gm_output(o["nocs.raw"][0].double().tolist(), k, c, float(o["nocs.logstd"][0, 0]))
+        ref = gm.gm_ode_sample(net_u, x0[p].double().tolist(), 16, 2, order=1)
+        err = max(err, float(np.abs(np.array(ref) - ours[p].double().numpy()).max()))
+    return [(err <= 1e-4, f"{'sampler':16s} torch GM-ODE vs notes/gmflow_math.py max_abs_err {err:.2e}")]
+
+
 def main():
     ok_all = True
     torch.set_num_threads(2)
-    for ok, msg in interpolation_checks() + checkpoint_checks():
+    for ok, msg in interpolation_checks() + checkpoint_checks() + sampler_vs_notes():
         ok_all &= ok
         print(("  " if ok else "!!") + " " + msg)
     for name in sorted(os.listdir(CASES)):
@@ -230,6 +313,8 @@ def main():
             for stage, tol in meta["tolerances"].items():
                 results.append(check(name, stage, out[stage], t[stage], tol))
             results += independent_checks(name, meta, t)
+        elif meta["kind"] == "pipeline":
+            results += pipeline_checks(name, d, meta, t)
         elif meta["kind"] == "preprocess":
             p = meta["params"]
             ref = crop_by_loop(t["input.image"].numpy(), t["input.mask"].numpy(), p["x0"], p["y0"], p["side"])

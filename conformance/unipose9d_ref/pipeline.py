@@ -1,0 +1,186 @@
+"""Full-pipeline reference (issue 4): GM-ODE sampler (SPEC §7) driven by given initial noise, pairwise
+scale calibration and N-hop RANSAC Kabsch (SPEC §8, paper Algorithm 1) fed given hypothesis draws.
+
+Sampler arithmetic is f32 (as the network); calibration and RANSAC are f64.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import torch
+
+from . import model as M
+
+EPS = 1e-6
+
+
+# ----------------------------------------------------------------------------- sampler (SPEC §7)
+def parse_gm(raw: torch.Tensor, logstd: torch.Tensor, k: int, c: int):
+    """raw [T, K*C + K] -> means [T, K, C] (index k*C + c), logw [T, K] (log-softmax), logstd [T, 1]."""
+    t = raw.shape[0]
+    means = raw[:, : k * c].reshape(t, k, c)
+    logw = torch.log_softmax(raw[:, k * c: k * c + k], dim=-1)
+    return means, logw, logstd
+
+
+def u_to_x0(means_u, logw, logstd_u, x_t, sigma: float):
+    """mu_x0 = x_t - sigma mu_u; logstd_x0 = logstd_u + ln max(sigma, 1e-6)."""
+    return x_t[:, None, :] - sigma * means_u, logw, logstd_u + math.log(max(sigma, EPS))
+
+
+def gm_mean(means, logw):
+    return (torch.softmax(logw, dim=-1)[..., None] * means).sum(dim=1)
+
+
+def posterior_mean(means, logw, logstd, x, x_b, sigma: float, sigma_b: float):
+    """SPEC §7 post_mean: E[x0 | x] from the x0-GM predicted at (x_b, sigma_b)."""
+    s = max(sigma, EPS)
+    sb = max(sigma_b, EPS)
+    a, ab = 1 - s, 1 - sb
+    zeta = (a / s) ** 2 - (ab / sb) ** 2
+    nu = (a / s) * x / s - (ab / sb) * x_b / sb  # [T, C]
+    v = torch.exp(2 * logstd)  # [T, 1]
+    d = torch.clamp(v * zeta + 1, min=EPS)  # [T, 1]
+    mu2 = (v[:, :, None] * nu[:, None, :] + means) / d[:, :, None]
+    l = logw + (means * (nu[:, None, :] - 0.5 * zeta * means)).sum(dim=-1) / d
+    return (torch.softmax(l, dim=-1)[..., None] * mu2).sum(dim=1)
+
+
+@torch.no_grad()
+def gm_ode_sample(model: M.UniPose9D, pair_feat: torch.Tensor, x_init: torch.Tensor, steps: int = 16,
+                  substeps: int = 2):
+    """-> (x at sigma = 0 [T, C], trajectory [steps + 1, T, C]: x before each network step and the final x)."""
+    cfg = model.cfg
+    k, c = cfg["gm_components"], cfg["nocs_channels"]
+    n = steps * substeps
+    sig = [1.0 - j / n for j in range(n)] + [0.0]
+    x = x_init.clone().float()
+    traj = [x.clone()]
+    tcount = x.shape[0]
+    for i in range(steps):
+        sb = sig[i * substeps]
+        xb = x.clone()
+        t = torch.full((tcount,), 1000.0 * sb, dtype=torch.float32)
+        o = M.run_nocs_head(model, pair_feat, xb, t)
+        mu_u, logw, ls_u = parse_gm(o["nocs.raw"], o["nocs.logstd"], k, c)
+        mu, logw, ls = u_to_x0(mu_u, logw, ls_u, xb, sb)
+        for s in range(substeps):
+            j = i * substeps + s
+            if s == 0:
+                x0 = gm_mean(mu, logw)
+            else:
+                x0 = posterior_mean(mu, logw, ls, x, xb, sig[j], sb)
+            x = x + (x - x0) / sig[j] * (sig[j + 1] - sig[j])
+        traj.append(x.clone())
+    return x, torch.stack(traj)
+
+
+# ----------------------------------------------------------------------------- pose (SPEC §8)
+def kabsch(src: np.ndarray, dst: np.ndarray):
+    """R, t minimizing sum |R src + t - dst|^2 (no scale), SVD with det fix; f64."""
+    cs, cd = src.mean(axis=0), dst.mean(axis=0)
+    h = (src - cs).T @ (dst - cd)
+    u, _, vt = np.linalg.svd(h)
+    d = np.sign(np.linalg.det(vt.T @ u.T))
+    if d == 0:
+        d = 1.0
+    r = vt.T @ np.diag([1.0, 1.0, d]) @ u.T
+    return r, cd - r @ cs
+
+
+def calibrate(points: np.ndarray, pairs: np.ndarray, nocs: np.ndarray):
+    """Per pair gamma_T = |p_i2 - p_i1| / |x_i2 - x_i1|; pairs with |dx| < 1e-3 or non-finite dropped.
+    -> keep [T] bool, gamma [T] (0 where dropped), obj [M, 2, 3] (gamma x), cam [M, 2, 3]."""
+    x1, x2 = nocs[:, :3].astype(np.float64), nocs[:, 3:].astype(np.float64)
+    p1, p2 = points[pairs[:, 0]].astype(np.float64), points[pairs[:, 1]].astype(np.float64)
+    dx = np.linalg.norm(x2 - x1, axis=1)
+    dp = np.linalg.norm(p2 - p1, axis=1)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        gamma = dp / dx
+    keep = np.isfinite(nocs).all(axis=1) & (dx >= 1e-3) & np.isfinite(gamma)
+    gamma = np.where(keep, gamma, 0.0)
+    g = gamma[keep][:, None]
+    obj = np.stack([g * x1[keep], g * x2[keep]], axis=1)
+    cam = np.stack([p1[keep], p2[keep]], axis=1)
+    return keep, gamma, obj, cam
+
+
+def pair_residuals(r, t, obj, cam):
+    """[M, 2] residuals |R x + t - p| of both correspondences of each kept pair."""
+    return np.linalg.norm(obj @ r.T + t - cam, axis=2)
+
+
+def ransac_nhop(obj, cam, sizes_inf, hyp, hops: int = 3, tau_factor0: float = 0.1, tau_factor: float = 0.05,
+                min_inlier_ratio: float = 0.1, grow: float = 1.5):
+    """N-hop RANSAC-Umeyama (SPEC §8). obj/cam [M, 2, 3] f64, sizes_inf [M] = |s_T|_inf of the kept pairs,
+    hyp [hops, H, 2] indices into the kept pairs (distinct per row).
+    Hop h: score every hypothesis with tau_h (pair inlier iff both residuals < tau), best = max score,
+    ties to the lower index; then tau <- 0.05 mean_{inliers} |s|_inf if the best has >= 10% inlier pairs,
+    else 1.5 tau. The largest inlier set over the hops is kept (a later hop replaces it only when
+    strictly larger). tau_0 = 0.1 median |s|_inf (numpy median: mean of the two middle values)."""
+    m = obj.shape[0]
+    tau = tau_factor0 * float(np.median(sizes_inf))
+    best_set, hop_log = None, []
+    for h in range(hops):
+        scores = np.zeros(hyp.shape[1], dtype=np.int64)
+        masks = []
+        for j, (a, b) in enumerate(hyp[h]):
+            src = np.concatenate([obj[a], obj[b]])
+            dst = np.concatenate([cam[a], cam[b]])
+            r, t = kabsch(src, dst)
+            res = pair_residuals(r, t, obj, cam)
+            inl = (res < tau).all(axis=1)
+            scores[j] = int(inl.sum())
+            masks.append((inl, r, t, res))
+        jb = int(np.argmax(scores))  # first maximum
+        inl, r, t, res = masks[jb]
+        hop_log.append({"tau": tau, "best": jb, "score": int(scores[jb]), "R": r, "t": t,
+                        "inliers": inl.copy(),
+                        "near_threshold": int((np.abs(res - tau) < 1e-3 * tau).sum()),
+                        "second_score": int(np.sort(scores)[-2]) if len(scores) > 1 else -1})
+        if best_set is None or inl.sum() > best_set.sum():
+            best_set = inl.copy()
+        if inl.sum() >= min_inlier_ratio * m and inl.sum() > 0:
+            tau = tau_factor * float(sizes_inf[inl].mean())
+        else:
+            tau = grow * tau
+    return best_set, hop_log
+
+
+def recover_pose(points, pairs, nocs, sizes, hyp, **kw):
+    """SPEC §8 end to end -> dict of stage arrays."""
+    keep, gamma, obj, cam = calibrate(points, pairs, nocs)
+    s_kept = sizes[keep].astype(np.float64)
+    s_inf = np.abs(s_kept).max(axis=1)
+    best_set, hops = ransac_nhop(obj, cam, s_inf, hyp, **kw)
+    if best_set.sum() >= 2:
+        r, t = kabsch(obj[best_set].reshape(-1, 3), cam[best_set].reshape(-1, 3))
+        size = s_kept[best_set].mean(axis=0)
+    else:  # reference choice: fewer than 2 inlier pairs -> hop 0's best hypothesis
+        a, b = hyp[0, hops[0]["best"]]
+        r, t = hops[0]["R"], hops[0]["t"]
+        size = s_kept[[a, b]].mean(axis=0)
+    return {
+        "calib.keep": keep, "calib.gamma": gamma, "calib.obj": obj, "calib.cam": cam,
+        "ransac.tau": np.array([h["tau"] for h in hops]),
+        "ransac.best": np.array([h["best"] for h in hops], dtype=np.int64),
+        "ransac.score": np.array([h["score"] for h in hops], dtype=np.int64),
+        "ransac.R": np.stack([h["R"] for h in hops]), "ransac.t": np.stack([h["t"] for h in hops]),
+        "ransac.inliers": best_set, "pose.R": r, "pose.t": t, "pose.size": size,
+        "pose.inlier_ratio": np.array([best_set.sum() / max(len(best_set), 1)]),
+        "_hops": hops,
+    }
+
+
+def draw_hypotheses(m: int, hops: int, h: int, rng: np.random.Generator) -> np.ndarray:
+    """[hops, H, 2] distinct index pairs into the M kept pairs."""
+    a = rng.integers(0, m, size=(hops, h))
+    b = (a + rng.integers(1, m, size=(hops, h))) % m
+    return np.stack([a, b], axis=-1).astype(np.int64)
+
+
+def rotation_angle_deg(r1, r2) -> float:
+    """Angle of r1^T r2, as 2 asin(|r1 - r2|_F / sqrt(8)) (accurate for small angles, unlike acos)."""
+    f = float(np.linalg.norm(np.asarray(r1, dtype=np.float64) - np.asarray(r2, dtype=np.float64)))
+    return math.degrees(2 * math.asin(min(1.0, f / math.sqrt(8.0))))
