@@ -1,0 +1,377 @@
+//! Loading the network from a safetensors file (`docs/WEIGHTS.md`).
+//!
+//! The file's header is read first and every tensor name and shape is checked against the list the
+//! config implies ([`expected_tensors`]); all missing, unexpected and mis-shaped tensors are
+//! reported at once as [`Error::IncompatibleWeights`]. The tensors are then read through a
+//! memory map (`VarBuilder::from_mmaped_safetensors`): each is copied once out of the mapping into
+//! the network, and the mapping is released as soon as the network is built, so the process holds
+//! one copy of the weights.
+
+use std::collections::{BTreeMap, HashMap};
+use std::io::Read;
+use std::path::Path;
+
+use candle_core::{DType, Device};
+use candle_nn::VarBuilder;
+
+use super::config::ModelConfig;
+use super::network::UniPose9DNet;
+use crate::{Error, Result};
+
+/// Metadata key of the model config (JSON).
+pub const META_CONFIG: &str = "unipose9d.config";
+/// Metadata key of the format version.
+pub const META_FORMAT: &str = "unipose9d.format";
+/// Metadata key of the source checkpoint's file name.
+pub const META_SOURCE: &str = "unipose9d.source";
+/// Metadata key of the source checkpoint's sha256 (hex).
+pub const META_SOURCE_SHA256: &str = "unipose9d.source_sha256";
+
+fn push_lin(v: &mut Vec<(String, Vec<usize>)>, p: &str, d_in: usize, d_out: usize) {
+    v.push((format!("{p}.weight"), vec![d_out, d_in]));
+    v.push((format!("{p}.bias"), vec![d_out]));
+}
+
+fn push_res(v: &mut Vec<(String, Vec<usize>)>, p: &str, d_in: usize, d_out: usize) {
+    if d_in != d_out {
+        push_lin(v, &format!("{p}.fc0"), d_in, d_out);
+    }
+    push_lin(v, &format!("{p}.fc1"), d_in, d_out);
+    push_lin(v, &format!("{p}.fc2"), d_out, d_out);
+}
+
+fn push_chain(v: &mut Vec<(String, Vec<usize>)>, p: &str, d_in: usize, dims: &[usize]) -> usize {
+    let mut a = d_in;
+    for (i, &b) in dims.iter().enumerate() {
+        push_res(v, &format!("{p}.{i}"), a, b);
+        a = b;
+    }
+    a
+}
+
+/// Every tensor the network for `cfg` needs, with its shape, in a fixed order.
+pub fn expected_tensors(cfg: &ModelConfig) -> Vec<(String, Vec<usize>)> {
+    let mut v = Vec::new();
+    let vit = &cfg.vit;
+    let d = vit.embed_dim;
+    let p = vit.patch_size;
+    let g0 = vit.pos_embed_grid;
+    let b = "visual.backbone";
+    v.push((format!("{b}.cls_token"), vec![1, 1, d]));
+    v.push((format!("{b}.pos_embed"), vec![1, 1 + g0 * g0, d]));
+    if vit.num_register_tokens > 0 {
+        v.push((
+            format!("{b}.register_tokens"),
+            vec![1, vit.num_register_tokens, d],
+        ));
+    }
+    v.push((format!("{b}.patch_embed.proj.weight"), vec![d, 3, p, p]));
+    v.push((format!("{b}.patch_embed.proj.bias"), vec![d]));
+    for i in 0..vit.depth {
+        let k = format!("{b}.blocks.{i}");
+        v.push((format!("{k}.norm1.weight"), vec![d]));
+        v.push((format!("{k}.norm1.bias"), vec![d]));
+        push_lin(&mut v, &format!("{k}.attn.qkv"), d, 3 * d);
+        push_lin(&mut v, &format!("{k}.attn.proj"), d, d);
+        v.push((format!("{k}.ls1.gamma"), vec![d]));
+        v.push((format!("{k}.norm2.weight"), vec![d]));
+        v.push((format!("{k}.norm2.bias"), vec![d]));
+        push_lin(&mut v, &format!("{k}.mlp.fc1"), d, vit.mlp_ratio * d);
+        push_lin(&mut v, &format!("{k}.mlp.fc2"), vit.mlp_ratio * d, d);
+        v.push((format!("{k}.ls2.gamma"), vec![d]));
+    }
+    v.push((format!("{b}.norm.weight"), vec![d]));
+    v.push((format!("{b}.norm.bias"), vec![d]));
+    v.push(("visual.refine_conv.weight".to_string(), vec![d, d, 3, 3]));
+    v.push(("visual.refine_conv.bias".to_string(), vec![d]));
+    push_lin(&mut v, "visual.proj", d, cfg.embed_dim);
+
+    let pn = &cfg.pointnet;
+    let mut cat = 0;
+    for k in 0..pn.radii.len() {
+        cat += push_chain(&mut v, &format!("pointnet.radii.{k}"), 3, &pn.radius_dims);
+    }
+    let f = push_chain(&mut v, "pointnet.fuse", cat, &pn.fuse_dims);
+    push_lin(&mut v, "pointnet.proj", f, cfg.embed_dim);
+
+    let pair = vec![cfg.pair_dim; cfg.pair_layers];
+    let pd = push_chain(&mut v, "pair_encoder", 3 + 4 * cfg.embed_dim, &pair);
+    push_chain(&mut v, "box_head", pd, &cfg.box_dims);
+    let mut nocs = cfg.nocs_dims.clone();
+    nocs.push(cfg.gm_output_dim());
+    push_chain(
+        &mut v,
+        "nocs_head.mlp",
+        pd + cfg.time_dim + cfg.nocs_channels,
+        &nocs,
+    );
+    let hidden = cfg.nocs_dims.last().copied().unwrap_or(pd);
+    push_lin(&mut v, "nocs_head.logstd", hidden, 1);
+    v
+}
+
+/// One tensor's entry in a safetensors header.
+#[derive(Clone, Debug, PartialEq)]
+pub struct TensorEntry {
+    pub dtype: String,
+    pub shape: Vec<usize>,
+}
+
+/// A safetensors header: tensor entries and the `__metadata__` map.
+#[derive(Clone, Debug, Default)]
+pub struct Header {
+    pub tensors: BTreeMap<String, TensorEntry>,
+    pub metadata: BTreeMap<String, String>,
+}
+
+impl Header {
+    /// The model config stored in the metadata, if any.
+    pub fn config(&self, path: &Path) -> Result<Option<ModelConfig>> {
+        match self.metadata.get(META_CONFIG) {
+            None => Ok(None),
+            Some(s) => serde_json::from_str(s)
+                .map(Some)
+                .map_err(|e| Error::BadWeights {
+                    path: path.to_path_buf(),
+                    message: format!("metadata {META_CONFIG} is not a model config: {e}"),
+                }),
+        }
+    }
+}
+
+/// Reads only the header of a safetensors file.
+pub fn read_header(path: &Path) -> Result<Header> {
+    let bad = |m: String| Error::BadWeights {
+        path: path.to_path_buf(),
+        message: m,
+    };
+    let mut f = std::fs::File::open(path).map_err(|e| Error::io(path, e))?;
+    let file_len = f.metadata().map_err(|e| Error::io(path, e))?.len();
+    let mut n = [0u8; 8];
+    f.read_exact(&mut n)
+        .map_err(|_| bad("too short for a safetensors header".into()))?;
+    let n = u64::from_le_bytes(n);
+    if n > 100_000_000 || n + 8 > file_len {
+        return Err(bad(format!(
+            "header length {n} does not fit the file ({file_len} bytes)"
+        )));
+    }
+    let mut buf = vec![0u8; n as usize];
+    f.read_exact(&mut buf).map_err(|e| Error::io(path, e))?;
+    let json: serde_json::Map<String, serde_json::Value> =
+        serde_json::from_slice(&buf).map_err(|e| bad(format!("header is not JSON: {e}")))?;
+    let mut h = Header::default();
+    for (k, v) in json {
+        if k == "__metadata__" {
+            if let Some(m) = v.as_object() {
+                for (mk, mv) in m {
+                    h.metadata
+                        .insert(mk.clone(), mv.as_str().unwrap_or_default().to_string());
+                }
+            }
+            continue;
+        }
+        let dtype = v
+            .get("dtype")
+            .and_then(|d| d.as_str())
+            .ok_or_else(|| bad(format!("tensor {k}: no dtype")))?
+            .to_string();
+        let shape = v
+            .get("shape")
+            .and_then(|s| s.as_array())
+            .ok_or_else(|| bad(format!("tensor {k}: no shape")))?
+            .iter()
+            .map(|d| d.as_u64().map(|d| d as usize))
+            .collect::<Option<Vec<_>>>()
+            .ok_or_else(|| bad(format!("tensor {k}: bad shape")))?;
+        h.tensors.insert(k, TensorEntry { dtype, shape });
+    }
+    Ok(h)
+}
+
+/// Checks names and shapes of `available` against the config; lists every problem.
+pub fn check_tensors(
+    path: &Path,
+    available: &BTreeMap<String, Vec<usize>>,
+    cfg: &ModelConfig,
+) -> Result<()> {
+    let expected = expected_tensors(cfg);
+    let want: HashMap<&str, &Vec<usize>> = expected.iter().map(|(n, s)| (n.as_str(), s)).collect();
+    let mut problems = Vec::new();
+    for (name, shape) in &expected {
+        match available.get(name) {
+            None => problems.push(format!("missing tensor {name} (expected shape {shape:?})")),
+            Some(s) if s != shape => {
+                problems.push(format!("tensor {name} has shape {s:?}, expected {shape:?}"))
+            }
+            Some(_) => {}
+        }
+    }
+    for name in available.keys() {
+        if !want.contains_key(name.as_str()) {
+            problems.push(format!("unexpected tensor {name}"));
+        }
+    }
+    if problems.is_empty() {
+        Ok(())
+    } else {
+        Err(Error::IncompatibleWeights {
+            path: path.to_path_buf(),
+            problems,
+        })
+    }
+}
+
+/// Loads the network from a safetensors file. The config comes from `cfg` or, when `None`, from
+/// the file's metadata.
+pub fn load_network(path: &Path, cfg: Option<&ModelConfig>) -> Result<(UniPose9DNet, ModelConfig)> {
+    let header = read_header(path)?;
+    let cfg = match cfg {
+        Some(c) => c.clone(),
+        None => header.config(path)?.ok_or_else(|| Error::BadWeights {
+            path: path.to_path_buf(),
+            message: format!("no {META_CONFIG} in the metadata and no config given"),
+        })?,
+    };
+    let mut problems = Vec::new();
+    for (name, e) in &header.tensors {
+        if !matches!(e.dtype.as_str(), "F32" | "F16" | "BF16" | "F64") {
+            problems.push(format!(
+                "tensor {name} has dtype {}, expected a float type",
+                e.dtype
+            ));
+        }
+    }
+    let shapes: BTreeMap<String, Vec<usize>> = header
+        .tensors
+        .iter()
+        .map(|(k, e)| (k.clone(), e.shape.clone()))
+        .collect();
+    if let Err(Error::IncompatibleWeights { problems: p, .. }) = check_tensors(path, &shapes, &cfg)
+    {
+        problems.extend(p);
+    }
+    if !problems.is_empty() {
+        return Err(Error::IncompatibleWeights {
+            path: path.to_path_buf(),
+            problems,
+        });
+    }
+    // SAFETY: the file is mapped read-only for the duration of this call; each tensor is copied
+    // out of the mapping before the mapping is dropped at the end of this scope.
+    let vb = unsafe { VarBuilder::from_mmaped_safetensors(&[path], DType::F32, &Device::Cpu) }
+        .map_err(|e| Error::BadWeights {
+            path: path.to_path_buf(),
+            message: e.to_string(),
+        })?;
+    let net = UniPose9DNet::new(vb, &cfg).map_err(|e| Error::BadWeights {
+        path: path.to_path_buf(),
+        message: e.to_string(),
+    })?;
+    Ok((net, cfg))
+}
+
+/// Writes tensors as a safetensors file with the config (and any extra metadata) in its header.
+pub fn save_weights(
+    path: &Path,
+    tensors: &HashMap<String, candle_core::Tensor>,
+    cfg: &ModelConfig,
+    extra: &[(&str, String)],
+) -> Result<()> {
+    let mut meta = HashMap::new();
+    meta.insert(
+        META_CONFIG.to_string(),
+        serde_json::to_string(cfg).map_err(|e| Error::Config {
+            message: e.to_string(),
+        })?,
+    );
+    meta.insert(META_FORMAT.to_string(), "1".to_string());
+    for (k, v) in extra {
+        meta.insert(k.to_string(), v.clone());
+    }
+    let mut names: Vec<&String> = tensors.keys().collect();
+    names.sort();
+    let mut views = Vec::with_capacity(names.len());
+    let mut datas = Vec::with_capacity(names.len());
+    for n in &names {
+        let t = tensors[*n].to_dtype(DType::F32)?.contiguous()?;
+        let v: Vec<f32> = t.flatten_all()?.to_vec1()?;
+        let bytes: Vec<u8> = v.iter().flat_map(|x| x.to_le_bytes()).collect();
+        datas.push((n.as_str(), t.dims().to_vec(), bytes));
+    }
+    for (n, shape, bytes) in &datas {
+        let view =
+            safetensors::tensor::TensorView::new(safetensors::Dtype::F32, shape.clone(), bytes)
+                .map_err(|e| Error::BadWeights {
+                    path: path.to_path_buf(),
+                    message: format!("tensor {n}: {e}"),
+                })?;
+        views.push((*n, view));
+    }
+    safetensors::serialize_to_file(views, Some(meta), path).map_err(|e| Error::BadWeights {
+        path: path.to_path_buf(),
+        message: e.to_string(),
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn vits14_tensor_count_and_sizes() {
+        let cfg = ModelConfig::vits14();
+        let t = expected_tensors(&cfg);
+        let numel = |prefix: &str| -> usize {
+            t.iter()
+                .filter(|(n, _)| n.starts_with(prefix))
+                .map(|(_, s)| s.iter().product::<usize>())
+                .sum()
+        };
+        // DINOv2 ViT-S/14 without mask_token: 22 056 192 parameters (the hub model has 22 056 576 with
+        // its 384-wide mask token).
+        assert_eq!(numel("visual.backbone."), 22_056_192);
+        assert!(
+            t.iter()
+                .any(|(n, s)| n == "nocs_head.mlp.0.fc0.weight" && s == &vec![512, 1030])
+        );
+        assert!(
+            t.iter()
+                .any(|(n, s)| n == "nocs_head.mlp.2.fc1.weight" && s == &vec![224, 512])
+        );
+        assert!(
+            t.iter()
+                .any(|(n, s)| n == "pair_encoder.0.fc1.weight" && s == &vec![512, 2051])
+        );
+        assert!(!t.iter().any(|(n, _)| n == "pair_encoder.1.fc0.weight"));
+        assert!(
+            t.iter()
+                .any(|(n, s)| n == "nocs_head.logstd.weight" && s == &vec![1, 512])
+        );
+    }
+
+    #[test]
+    fn check_lists_every_problem() {
+        let cfg = ModelConfig::small();
+        let mut avail: BTreeMap<String, Vec<usize>> = expected_tensors(&cfg).into_iter().collect();
+        avail.remove("visual.proj.bias");
+        avail.remove("box_head.2.fc2.weight");
+        avail.insert("pointnet.proj.weight".into(), vec![1, 2]);
+        avail.insert("visual.backbone.mask_token".into(), vec![1, 96]);
+        let err = check_tensors(Path::new("w.safetensors"), &avail, &cfg).unwrap_err();
+        let Error::IncompatibleWeights { problems, .. } = &err else {
+            panic!("{err}")
+        };
+        assert_eq!(problems.len(), 4, "{problems:?}");
+        let msg = err.to_string();
+        for needle in [
+            "w.safetensors",
+            "missing tensor visual.proj.bias",
+            "missing tensor box_head.2.fc2.weight",
+            "pointnet.proj.weight has shape [1, 2], expected [64, 64]",
+            "unexpected tensor visual.backbone.mask_token",
+        ] {
+            assert!(msg.contains(needle), "{needle} not in {msg}");
+        }
+    }
+}

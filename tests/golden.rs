@@ -1,0 +1,69 @@
+//! Runs every committed golden case (`conformance/cases/`) through the same code path as
+//! `unipose9d golden`: each stage must be within its tolerance (issue 3: ≤ 1e-4 · max |ref|).
+
+use std::path::Path;
+
+use unipose9d::conformance::{case_dirs, run_case};
+
+fn cases_root() -> &'static Path {
+    Path::new(concat!(env!("CARGO_MANIFEST_DIR"), "/conformance/cases"))
+}
+
+fn check(name: &str) {
+    let dir = cases_root().join(name);
+    let rep = run_case(&dir).unwrap_or_else(|e| panic!("case {name}: {e}"));
+    let mut text = String::new();
+    for s in &rep.stages {
+        text.push_str(&format!("{s}\n"));
+    }
+    println!("{name}:\n{text}");
+    assert!(rep.skipped.is_none(), "{name} skipped: {:?}", rep.skipped);
+    assert!(rep.passed(), "case {name} failed:\n{text}");
+}
+
+#[test]
+fn small() {
+    check("small");
+}
+
+#[test]
+fn small_pth() {
+    check("small_pth");
+}
+
+#[test]
+fn reg_small() {
+    check("reg_small");
+}
+
+#[test]
+fn nonsquare_small() {
+    check("nonsquare_small");
+}
+
+#[test]
+fn vits14_224() {
+    check("vits14_224");
+}
+
+#[test]
+fn every_network_case_is_listed_here() {
+    let listed = [
+        "small",
+        "small_pth",
+        "reg_small",
+        "nonsquare_small",
+        "vits14_224",
+    ];
+    for dir in case_dirs(cases_root()).unwrap() {
+        let text = std::fs::read_to_string(dir.join("case.json")).unwrap();
+        let v: serde_json::Value = serde_json::from_str(&text).unwrap();
+        if v["kind"] == "network" {
+            let name = dir.file_name().unwrap().to_string_lossy().to_string();
+            assert!(
+                listed.contains(&name.as_str()),
+                "network case {name} has no test"
+            );
+        }
+    }
+}
