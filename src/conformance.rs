@@ -221,7 +221,7 @@ pub fn compare(
         } else {
             base + tol.rtol * (ev as f64).abs()
         };
-        let bad = !(diff <= bound); // NaN fails
+        let bad = diff.is_nan() || diff > bound;
         if diff.is_nan() {
             rep.max_abs = f64::NAN;
         } else if !rep.max_abs.is_nan() {

@@ -157,7 +157,8 @@ mod tests {
         assert_eq!(x0, 2.0 * (14_819_496.0f32 / 16_777_216.0) - 1.0);
         // Element 1 is the second stream output 0x6E789E6AA1B965F4: top 24 bits 0x6E789E.
         assert_eq!(uniform(0, 1), 2.0 * (0x6E_789E as f32 / 16_777_216.0) - 1.0);
-        let v = golden_values("w", 2, Kind::FanIn(4), 0 ^ fnv1a64("w"));
+        // base seed fnv1a64("w") makes the tensor seed s = 0.
+        let v = golden_values("w", 2, Kind::FanIn(4), fnv1a64("w"));
         assert_eq!(v[0], x0 * 0.5);
         let g = golden_values("ls1.gamma", 1, Kind::Gamma, fnv1a64("ls1.gamma"));
         assert_eq!(g[0], 0.5 + 0.25 * x0);
