@@ -21,6 +21,8 @@ enum Command {
     Info,
     /// Generate synthetic RGB-D scenes with exact 9D ground truth in BOP layout.
     Synth(cli::synth::SynthArgs),
+    /// Score a results JSONL against a dataset's ground truth (NOCS, PACE, Omni6DPose, cross-domain).
+    Eval(cli::eval::EvalArgs),
 }
 
 fn main() -> anyhow::Result<()> {
@@ -28,5 +30,6 @@ fn main() -> anyhow::Result<()> {
     match cli.command {
         Command::Info => cli::info::run(),
         Command::Synth(args) => cli::synth::run(args),
+        Command::Eval(args) => cli::eval::run(args),
     }
 }

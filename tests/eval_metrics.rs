@@ -148,6 +148,7 @@ fn ap_of_a_known_matching() {
         degrees: vec![360.0],
         shifts_cm: vec![100.0],
         iou_pose_threshold: None,
+        pose_cells: None,
     });
     acc.add(
         "mug",

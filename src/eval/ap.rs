@@ -138,6 +138,10 @@ pub struct ApGrid {
     pub shifts_cm: Vec<f64>,
     /// Pose matching only among the pairs matched at this IoU threshold (NOCS/PACE: 0.1).
     pub iou_pose_threshold: Option<f64>,
+    /// Compute pose AP only at these `(degree index, cm index)` cells (others are NaN); `None`
+    /// computes the full grid.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub pose_cells: Option<Vec<(usize, usize)>>,
 }
 
 impl ApGrid {
@@ -153,6 +157,7 @@ impl ApGrid {
             degrees,
             shifts_cm,
             iou_pose_threshold: Some(0.1),
+            pose_cells: None,
         }
     }
 
@@ -168,6 +173,7 @@ impl ApGrid {
             degrees,
             shifts_cm,
             iou_pose_threshold: Some(0.1),
+            pose_cells: None,
         }
     }
 
@@ -304,26 +310,60 @@ impl ApAccumulator {
         }
         let pose_n_gt: usize = subs.iter().map(|s| s.1).sum();
         let pose_order = global_order(&sel);
-        let pose_ap = g
-            .degrees
+        // Ground truths of each prediction row in increasing degrees + cm (fixed per row).
+        let row_orders: Vec<Vec<Vec<usize>>> = subs
             .iter()
-            .map(|&d| {
-                g.shifts_cm
-                    .iter()
-                    .map(|&s| {
-                        let per: Vec<Vec<Option<usize>>> = subs
-                            .iter()
-                            .map(|(m, ng)| match_by_pose(m, *ng, d, s).0)
-                            .collect();
-                        let flags: Vec<bool> = pose_order
-                            .iter()
-                            .map(|&(fi, k)| per[fi][k].is_some())
-                            .collect();
-                        ap_sorted(&flags, pose_n_gt)
+            .map(|(m, ng)| {
+                m.iter()
+                    .map(|row| {
+                        let mut js: Vec<usize> = (0..*ng).collect();
+                        js.sort_by(|&a, &b| {
+                            (row[a].0 + row[a].1).total_cmp(&(row[b].0 + row[b].1))
+                        });
+                        js
                     })
                     .collect()
             })
             .collect();
+        let cell = |d: f64, s: f64| -> f64 {
+            let mut per: Vec<Vec<bool>> = Vec::with_capacity(subs.len());
+            for ((m, ng), orders) in subs.iter().zip(&row_orders) {
+                let mut gm = vec![false; *ng];
+                let mut pm = vec![false; m.len()];
+                for (i, row) in m.iter().enumerate() {
+                    for &j in &orders[i] {
+                        if gm[j] || row[j].0 > d || row[j].1 > s {
+                            continue;
+                        }
+                        gm[j] = true;
+                        pm[i] = true;
+                        break;
+                    }
+                }
+                per.push(pm);
+            }
+            let flags: Vec<bool> = pose_order.iter().map(|&(fi, k)| per[fi][k]).collect();
+            ap_sorted(&flags, pose_n_gt)
+        };
+        let nd = g.degrees.len();
+        let ns = g.shifts_cm.len();
+        let mut pose_ap = vec![vec![f64::NAN; ns]; nd];
+        match &g.pose_cells {
+            None => {
+                for (di, &d) in g.degrees.iter().enumerate() {
+                    for (si, &s) in g.shifts_cm.iter().enumerate() {
+                        pose_ap[di][si] = cell(d, s);
+                    }
+                }
+            }
+            Some(cells) => {
+                for &(di, si) in cells {
+                    if di < nd && si < ns {
+                        pose_ap[di][si] = cell(g.degrees[di], g.shifts_cm[si]);
+                    }
+                }
+            }
+        }
         ClassAp {
             iou_ap,
             pose_ap,

@@ -14,3 +14,9 @@ pub mod rotation;
 
 pub use iou::{IouMode, OrientedBox};
 pub use rotation::Symmetry;
+pub mod bop;
+pub mod record;
+
+pub use record::{GtRecord, PredictionRecord};
+pub mod plot;
+pub mod protocols;

@@ -1,0 +1,151 @@
+//! `unipose9d eval`: score a results JSONL against a dataset's ground truth under one benchmark
+//! protocol; writes `report.json`, `report.md` and PNG plots (see `docs/EVAL.md`).
+
+use std::path::PathBuf;
+
+use anyhow::{Context, bail};
+use unipose9d::eval::bop::{find_models_info, load_bop_gt, load_class_map, load_models_info};
+use unipose9d::eval::protocols::{EvalConfig, Protocol, evaluate};
+use unipose9d::eval::record::{GtRecord, PredictionRecord, SCHEMA_VERSION, read_jsonl};
+use unipose9d::eval::{IouMode, plot};
+
+#[derive(clap::ValueEnum, Clone, Copy, Debug)]
+pub enum ProtocolArg {
+    /// NOCS REAL275 / HouseCat6D: IoU25/50/75 and 5°2cm … 10°5cm mAP.
+    Nocs,
+    /// PACE: IoU25/50, AP@0:20°, 0:60°, 0:5 cm, 0:15 cm and the joint sweeps.
+    Pace,
+    /// Omni6DPose: AUC@IoU25/50/75 and VUS at 5°2cm … 10°5cm.
+    Omni6d,
+    /// YCB-Video / HOPE: median rotation error, Acc@5°, Acc@2 cm.
+    Xdomain,
+}
+
+#[derive(clap::ValueEnum, Clone, Copy, Debug)]
+pub enum IouArg {
+    /// True oriented-box IoU (default).
+    Exact,
+    /// The official NOCS evaluation code (not a box IoU; the published REAL275 numbers use it).
+    Nocs,
+    /// IoU of the camera-frame axis-aligned bounding boxes.
+    Aabb,
+}
+
+#[derive(clap::Args, Debug)]
+pub struct EvalArgs {
+    /// Results JSONL: one prediction record per line (schema in docs/EVAL.md).
+    #[arg(long)]
+    pub results: PathBuf,
+    /// Ground truth: a BOP split folder (scene folders with scene_gt.json) or a ground-truth JSONL
+    /// file (one GtRecord per line).
+    #[arg(long)]
+    pub dataset: PathBuf,
+    /// Benchmark protocol.
+    #[arg(long, value_enum)]
+    pub protocol: ProtocolArg,
+    /// Use the official NOCS IoU (as in published REAL275/HouseCat6D tables).
+    #[arg(long)]
+    pub nocs_iou: bool,
+    /// IoU definition (overrides --nocs-iou).
+    #[arg(long, value_enum)]
+    pub iou: Option<IouArg>,
+    /// BOP models_info.json (default: searched next to the dataset folder).
+    #[arg(long)]
+    pub models_info: Option<PathBuf>,
+    /// JSON map {obj_id: class name} for BOP datasets (default: models_info "category", else obj_<id>).
+    #[arg(long)]
+    pub classes: Option<PathBuf>,
+    /// Method name in the tables.
+    #[arg(long, default_value = "Ours")]
+    pub method: String,
+    /// Dataset name in the reports (default: the dataset folder's name).
+    #[arg(long)]
+    pub name: Option<String>,
+    /// Output folder (created): report.json, report.md, *.png.
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Skip the PNG plots.
+    #[arg(long)]
+    pub no_plots: bool,
+}
+
+pub fn run(args: EvalArgs) -> anyhow::Result<()> {
+    let preds: Vec<PredictionRecord> = read_jsonl(&args.results)?;
+    if let Some(p) = preds.iter().find(|p| p.schema_version > SCHEMA_VERSION) {
+        bail!(
+            "{}: schema_version {} is newer than this build understands ({SCHEMA_VERSION})",
+            args.results.display(),
+            p.schema_version
+        );
+    }
+    let name = args.name.clone().unwrap_or_else(|| {
+        args.dataset
+            .file_stem()
+            .map(|s| s.to_string_lossy().into_owned())
+            .unwrap_or_default()
+    });
+    let gts: Vec<GtRecord> = if args.dataset.is_file() {
+        read_jsonl(&args.dataset)?
+    } else {
+        let mi = match &args.models_info {
+            Some(p) => p.clone(),
+            None => find_models_info(&args.dataset).with_context(|| {
+                format!(
+                    "{}: no models_info.json found (looked in the folder, models/, ../models/, ../models_eval/); pass --models-info",
+                    args.dataset.display()
+                )
+            })?,
+        };
+        let models = load_models_info(&mi)?;
+        let classes = args.classes.as_deref().map(load_class_map).transpose()?;
+        load_bop_gt(&args.dataset, &name, &models, classes.as_ref())?
+    };
+    if gts.is_empty() {
+        bail!("{}: no ground-truth objects", args.dataset.display());
+    }
+    let iou_mode = match (args.iou, args.nocs_iou) {
+        (Some(IouArg::Exact), _) => IouMode::Exact,
+        (Some(IouArg::Nocs), _) | (None, true) => IouMode::NocsOfficial,
+        (Some(IouArg::Aabb), _) => IouMode::CameraAabb,
+        (None, false) => IouMode::Exact,
+    };
+    let cfg = EvalConfig {
+        iou_mode,
+        method: args.method.clone(),
+        dataset: name,
+        ..EvalConfig::default()
+    };
+    let protocol = match args.protocol {
+        ProtocolArg::Nocs => Protocol::Nocs,
+        ProtocolArg::Pace => Protocol::Pace,
+        ProtocolArg::Omni6d => Protocol::Omni6d,
+        ProtocolArg::Xdomain => Protocol::Xdomain,
+    };
+    let report = evaluate(protocol, &cfg, &gts, &preds);
+    std::fs::create_dir_all(&args.out)
+        .with_context(|| format!("cannot create {}", args.out.display()))?;
+    let json_path = args.out.join("report.json");
+    let mut json = serde_json::to_string_pretty(&report)?;
+    json.push('\n');
+    std::fs::write(&json_path, json)
+        .with_context(|| format!("cannot write {}", json_path.display()))?;
+    let md = report.markdown();
+    let md_path = args.out.join("report.md");
+    std::fs::write(&md_path, &md).with_context(|| format!("cannot write {}", md_path.display()))?;
+    let mut written = vec![
+        json_path.display().to_string(),
+        md_path.display().to_string(),
+    ];
+    if !args.no_plots {
+        for p in report.plots() {
+            let path = args.out.join(&p.file);
+            plot::write_png(&p, &path)?;
+            written.push(path.display().to_string());
+        }
+    }
+    // The headline table (up to the per-class section) on stdout.
+    let head = md.split("\n## ").next().unwrap_or(&md);
+    println!("{head}");
+    eprintln!("wrote {}", written.join(", "));
+    Ok(())
+}

@@ -1,0 +1,320 @@
+//! Omni6DPose protocol (`Omni6DPose/Omni6DPoseAPI` `cutoop.eval_utils.DetectMatch.metrics`; paper
+//! Table "Omni6DPose").
+//!
+//! Ground-truth detection: every ground-truth object is paired with the prediction made for its
+//! mask (same instance id). The prediction's rotation is first calibrated to the symmetric
+//! equivalent closest to the ground truth (`calibrate_rotation`), then per object: the IoU, the
+//! rotation error (degrees) and the translation error (cm). A ground truth without a usable
+//! prediction counts as a failure (IoU 0, 180°, infinite shift). Per class, then averaged over
+//! classes:
+//! - AUC@IoU25/50/75: the mean over interval midpoints of `P(IoU > t)` for `t` on
+//!   `arange(0.25, 1, 0.075)`, `arange(0.5, 1, 0.005)`, `arange(0.75, 1, 0.0025)`;
+//! - VUS@n°m cm: the mean over the midpoint grid of `arange(0, n, n/100) × arange(0, m, m/100)` of
+//!   `P(deg < x and cm < y)` (the official ranges: 5° step 0.05, 10° step 0.1, 2 cm step 0.02,
+//!   5 cm step 0.05).
+
+use std::collections::BTreeMap;
+
+use serde::{Deserialize, Serialize};
+
+use super::{EvalConfig, InputStats, assemble, mean_curve, num, pct};
+use crate::eval::ap::{auc_midpoint, fraction, mean, vus_midpoint};
+use crate::eval::iou::{IouMode, iou};
+use crate::eval::plot::{PlotSpec, Series};
+use crate::eval::record::{GtRecord, PredictionRecord};
+use crate::eval::rotation::translation_error_m;
+
+/// The paper's Omni6DPose columns, as fractions, plus mean errors.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct Omni6dRow {
+    pub auc_iou25: f64,
+    pub auc_iou50: f64,
+    pub auc_iou75: f64,
+    pub vus_5deg_2cm: f64,
+    pub vus_5deg_5cm: f64,
+    pub vus_10deg_2cm: f64,
+    pub vus_10deg_5cm: f64,
+    pub iou_mean: f64,
+    pub deg_mean: f64,
+    pub cm_mean: f64,
+    pub n_gt: usize,
+    pub n_missing: usize,
+}
+
+/// Per-object errors of one class.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct ObjectErrors {
+    pub iou: Vec<f64>,
+    pub deg: Vec<f64>,
+    pub cm: Vec<f64>,
+    pub missing: usize,
+}
+
+/// Accuracy curves for plotting.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct AccCurves {
+    pub iou_thresholds: Vec<f64>,
+    pub acc_vs_iou: BTreeMap<String, Vec<f64>>,
+    pub degrees: Vec<f64>,
+    pub acc_vs_degrees: BTreeMap<String, Vec<f64>>,
+    pub shifts_cm: Vec<f64>,
+    pub acc_vs_cm: BTreeMap<String, Vec<f64>>,
+}
+
+impl AccCurves {
+    /// Curves of `P(IoU > t)`, `P(deg < t)`, `P(cm < t)` per class and their class mean.
+    pub fn from_errors(errs: &BTreeMap<String, ObjectErrors>, max_deg: f64, max_cm: f64) -> Self {
+        let mut c = AccCurves {
+            iou_thresholds: (0..=100).map(|i| f64::from(i) / 100.0).collect(),
+            degrees: (0..=120).map(|i| f64::from(i) * max_deg / 120.0).collect(),
+            shifts_cm: (0..=100).map(|i| f64::from(i) * max_cm / 100.0).collect(),
+            ..Default::default()
+        };
+        for (k, e) in errs {
+            c.acc_vs_iou.insert(
+                k.clone(),
+                c.iou_thresholds
+                    .iter()
+                    .map(|&t| fraction(&e.iou, |x| x > t))
+                    .collect(),
+            );
+            c.acc_vs_degrees.insert(
+                k.clone(),
+                c.degrees
+                    .iter()
+                    .map(|&t| fraction(&e.deg, |x| x < t))
+                    .collect(),
+            );
+            c.acc_vs_cm.insert(
+                k.clone(),
+                c.shifts_cm
+                    .iter()
+                    .map(|&t| fraction(&e.cm, |x| x < t))
+                    .collect(),
+            );
+        }
+        let (a, b, d) = (
+            mean_curve(&c.acc_vs_iou),
+            mean_curve(&c.acc_vs_degrees),
+            mean_curve(&c.acc_vs_cm),
+        );
+        c.acc_vs_iou.insert("mean".into(), a);
+        c.acc_vs_degrees.insert("mean".into(), b);
+        c.acc_vs_cm.insert("mean".into(), d);
+        c
+    }
+
+    fn series(m: &BTreeMap<String, Vec<f64>>, xs: &[f64], with_classes: bool) -> Vec<Series> {
+        let mut out: Vec<Series> = Vec::new();
+        if with_classes {
+            out.extend(
+                m.iter()
+                    .filter(|(k, _)| k.as_str() != "mean")
+                    .map(|(k, v)| Series {
+                        name: k.clone(),
+                        xs: xs.to_vec(),
+                        ys: v.clone(),
+                    }),
+            );
+        }
+        if let Some(v) = m.get("mean") {
+            out.push(Series {
+                name: "mean".into(),
+                xs: xs.to_vec(),
+                ys: v.clone(),
+            });
+        }
+        out
+    }
+
+    /// Accuracy plots (per-class curves only when there are at most 10 classes).
+    pub fn plots(&self) -> Vec<PlotSpec> {
+        let few = self.acc_vs_iou.len() <= 11;
+        let last = |v: &[f64]| v.last().copied().unwrap_or(1.0);
+        vec![
+            PlotSpec {
+                file: "acc_vs_iou.png".into(),
+                title: "Fraction with IoU above threshold".into(),
+                x_label: "IoU threshold".into(),
+                y_label: "accuracy".into(),
+                x_range: (0.0, 1.0),
+                y_range: (0.0, 1.0),
+                series: Self::series(&self.acc_vs_iou, &self.iou_thresholds, few),
+            },
+            PlotSpec {
+                file: "acc_vs_degrees.png".into(),
+                title: "Fraction with rotation error below threshold".into(),
+                x_label: "rotation threshold (degrees)".into(),
+                y_label: "accuracy".into(),
+                x_range: (0.0, last(&self.degrees)),
+                y_range: (0.0, 1.0),
+                series: Self::series(&self.acc_vs_degrees, &self.degrees, few),
+            },
+            PlotSpec {
+                file: "acc_vs_cm.png".into(),
+                title: "Fraction with translation error below threshold".into(),
+                x_label: "translation threshold (cm)".into(),
+                y_label: "accuracy".into(),
+                x_range: (0.0, last(&self.shifts_cm)),
+                y_range: (0.0, 1.0),
+                series: Self::series(&self.acc_vs_cm, &self.shifts_cm, few),
+            },
+        ]
+    }
+}
+
+/// Report of the Omni6DPose protocol.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Omni6dReport {
+    pub dataset: String,
+    pub method: String,
+    pub iou_mode: IouMode,
+    pub per_class: BTreeMap<String, Omni6dRow>,
+    pub mean: Omni6dRow,
+    pub curves: AccCurves,
+    pub input: InputStats,
+}
+
+/// Per-object IoU, degrees and cm for every ground truth (GT-detection pairing, calibrated
+/// rotations), grouped by class. Shared with the cross-domain protocol.
+pub fn object_errors(
+    cfg: &EvalConfig,
+    gts: &[GtRecord],
+    preds: &[PredictionRecord],
+    with_iou: bool,
+) -> (BTreeMap<String, ObjectErrors>, InputStats) {
+    let (frames, input) = assemble(gts, preds);
+    let mut out: BTreeMap<String, ObjectErrors> = BTreeMap::new();
+    for f in &frames {
+        for (g, p) in f.gts.iter().zip(f.pair_by_instance()) {
+            let e = out.entry(g.class().to_string()).or_default();
+            let Some(pb) = p.and_then(|p| p.oriented_box()) else {
+                e.iou.push(0.0);
+                e.deg.push(180.0);
+                e.cm.push(f64::INFINITY);
+                e.missing += 1;
+                continue;
+            };
+            let gb = g.oriented_box();
+            let (deg, r_eq) = g.symmetry.closest(&pb.rotation, &gb.rotation);
+            // Calibrated prediction: R_p · S⁻¹ with R_g·S = r_eq the closest equivalent.
+            let s = gb.rotation.transpose() * r_eq;
+            let calibrated = pb.with_rotation(pb.rotation * s.transpose());
+            e.iou.push(if with_iou {
+                iou(&calibrated, &gb, cfg.iou_mode)
+            } else {
+                f64::NAN
+            });
+            e.deg.push(deg);
+            e.cm.push(100.0 * translation_error_m(pb.center, gb.center));
+        }
+    }
+    (out, input)
+}
+
+fn row(e: &ObjectErrors) -> Omni6dRow {
+    let pose = |xr: (f64, f64, f64), yr: (f64, f64, f64)| {
+        let n = e.deg.len().max(1) as f64;
+        vus_midpoint(xr, yr, |tx, ty| {
+            e.deg
+                .iter()
+                .zip(&e.cm)
+                .filter(|(d, c)| **d < tx && **c < ty)
+                .count() as f64
+                / n
+        })
+    };
+    let iou_auc = |r| auc_midpoint(r, |t| fraction(&e.iou, |x| x > t));
+    Omni6dRow {
+        auc_iou25: iou_auc((0.25, 1.0, 0.075)),
+        auc_iou50: iou_auc((0.5, 1.0, 0.005)),
+        auc_iou75: iou_auc((0.75, 1.0, 0.0025)),
+        vus_5deg_2cm: pose((0.0, 5.0, 0.05), (0.0, 2.0, 0.02)),
+        vus_5deg_5cm: pose((0.0, 5.0, 0.05), (0.0, 5.0, 0.05)),
+        vus_10deg_2cm: pose((0.0, 10.0, 0.1), (0.0, 2.0, 0.02)),
+        vus_10deg_5cm: pose((0.0, 10.0, 0.1), (0.0, 5.0, 0.05)),
+        iou_mean: mean(e.iou.iter().copied()),
+        deg_mean: mean(e.deg.iter().copied()),
+        cm_mean: mean(e.cm.iter().copied()),
+        n_gt: e.iou.len(),
+        n_missing: e.missing,
+    }
+}
+
+/// Scores the Omni6DPose protocol.
+pub fn evaluate(cfg: &EvalConfig, gts: &[GtRecord], preds: &[PredictionRecord]) -> Omni6dReport {
+    let (errs, input) = object_errors(cfg, gts, preds, true);
+    let per_class: BTreeMap<String, Omni6dRow> =
+        errs.iter().map(|(k, e)| (k.clone(), row(e))).collect();
+    let rows: Vec<&Omni6dRow> = per_class.values().collect();
+    let m = |f: fn(&Omni6dRow) -> f64| mean(rows.iter().map(|r| f(r)));
+    let mean_row = Omni6dRow {
+        auc_iou25: m(|r| r.auc_iou25),
+        auc_iou50: m(|r| r.auc_iou50),
+        auc_iou75: m(|r| r.auc_iou75),
+        vus_5deg_2cm: m(|r| r.vus_5deg_2cm),
+        vus_5deg_5cm: m(|r| r.vus_5deg_5cm),
+        vus_10deg_2cm: m(|r| r.vus_10deg_2cm),
+        vus_10deg_5cm: m(|r| r.vus_10deg_5cm),
+        iou_mean: m(|r| r.iou_mean),
+        deg_mean: m(|r| r.deg_mean),
+        cm_mean: m(|r| r.cm_mean),
+        n_gt: rows.iter().map(|r| r.n_gt).sum(),
+        n_missing: rows.iter().map(|r| r.n_missing).sum(),
+    };
+    Omni6dReport {
+        dataset: cfg.dataset.clone(),
+        method: cfg.method.clone(),
+        iou_mode: cfg.iou_mode,
+        curves: AccCurves::from_errors(&errs, 60.0, 15.0),
+        per_class,
+        mean: mean_row,
+        input,
+    }
+}
+
+impl Omni6dReport {
+    pub fn markdown(&self) -> String {
+        let mut s = format!(
+            "# Omni6DPose protocol{} (IoU: {:?})\n\nAUC / VUS (%) averaged over {} classes.\n\n",
+            if self.dataset.is_empty() {
+                String::new()
+            } else {
+                format!(" — {}", self.dataset)
+            },
+            self.iou_mode,
+            self.per_class.len()
+        );
+        let head = "| AUC IoU25 | AUC IoU50 | AUC IoU75 | VUS 5°2 cm | VUS 5°5 cm | VUS 10°2 cm | VUS 10°5 cm | mean IoU | mean ° | mean cm |\n|---|---|---|---|---|---|---|---|---|---|---|\n";
+        let line = |name: &str, r: &Omni6dRow| {
+            format!(
+                "| {name} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} |\n",
+                pct(r.auc_iou25),
+                pct(r.auc_iou50),
+                pct(r.auc_iou75),
+                pct(r.vus_5deg_2cm),
+                pct(r.vus_5deg_5cm),
+                pct(r.vus_10deg_2cm),
+                pct(r.vus_10deg_5cm),
+                num(r.iou_mean, 3),
+                num(r.deg_mean, 2),
+                num(r.cm_mean, 2)
+            )
+        };
+        s.push_str(&format!("| Method {head}"));
+        s.push_str(&line(&self.method, &self.mean));
+        s.push_str(&format!("\n## Per class\n\n| Class {head}"));
+        for (k, r) in &self.per_class {
+            s.push_str(&line(
+                &format!("{k} ({} GT, {} missing)", r.n_gt, r.n_missing),
+                r,
+            ));
+        }
+        s.push_str(&super::stats_markdown(&self.input));
+        s
+    }
+
+    pub fn plots(&self) -> Vec<PlotSpec> {
+        self.curves.plots()
+    }
+}

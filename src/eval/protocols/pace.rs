@@ -1,0 +1,182 @@
+//! PACE category-level protocol (`qq456cvb/PACE` `eval/category/compute_ap.py`; paper Table
+//! "PACE").
+//!
+//! NOCS-style AP with the PACE grids: degrees `linspace(0,1,61)·60`, cm `linspace(0,1,61)·15`,
+//! IoU `linspace(0,1,101)`, pose matching among the IoU-0.1 matches. Symmetries are per object
+//! (BOP `models_info.json`): the IoU is the maximum over the ground truth's symmetric poses
+//! `R_g·S` (continuous axes sampled), the rotation error the minimum (exact for continuous axes);
+//! an object with more than 2000 discrete symmetries is a sphere (error 0, IoU with the
+//! prediction's rotation). Reported (mean over classes with ground truth):
+//! - IoU25, IoU50: IoU AP at 0.25, 0.50;
+//! - AP@0:20° (0:60°): mean AP over 0°, 1°, …, 20° (60°), any translation;
+//! - AP@0:5 cm (0:15 cm): mean AP over 0, 0.25, …, 5 cm (15 cm), any rotation;
+//! - AP@0:20°,0:5 cm (0:60°,0:15 cm): mean over k = 0…20 (60) of AP at (k°, k/4 cm).
+
+use std::collections::BTreeMap;
+
+use serde::{Deserialize, Serialize};
+
+use super::nocs::{ApCurves, accumulate, gt_classes};
+use super::{EvalConfig, InputStats, assemble, pct};
+use crate::eval::ap::{ApGrid, ClassAp, mean};
+use crate::eval::iou::{IouMode, iou};
+use crate::eval::plot::PlotSpec;
+use crate::eval::record::{GtRecord, PredictionRecord};
+use crate::eval::rotation::translation_error_m;
+
+/// The paper's PACE columns, as fractions.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct PaceRow {
+    pub iou25: f64,
+    pub iou50: f64,
+    pub ap_0_20deg: f64,
+    pub ap_0_60deg: f64,
+    pub ap_0_5cm: f64,
+    pub ap_0_15cm: f64,
+    pub ap_0_20deg_0_5cm: f64,
+    pub ap_0_60deg_0_15cm: f64,
+    pub n_gt: usize,
+    pub n_pred: usize,
+}
+
+/// Report of the PACE protocol.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct PaceReport {
+    pub dataset: String,
+    pub method: String,
+    pub iou_mode: IouMode,
+    pub per_class: BTreeMap<String, PaceRow>,
+    pub mean: PaceRow,
+    pub curves: ApCurves,
+    pub input: InputStats,
+}
+
+/// The PACE grid with only the cells the report uses (the any-translation column, the
+/// any-rotation row and the diagonal).
+pub fn pace_grid() -> ApGrid {
+    let mut g = ApGrid::pace();
+    let nd = g.degrees.len();
+    let ns = g.shifts_cm.len();
+    let mut cells: Vec<(usize, usize)> = (0..nd).map(|d| (d, ns - 1)).collect();
+    cells.extend((0..ns).map(|s| (nd - 1, s)));
+    cells.extend((0..nd.min(ns) - 1).map(|k| (k, k)));
+    cells.sort_unstable();
+    cells.dedup();
+    g.pose_cells = Some(cells);
+    g
+}
+
+fn row(g: &ApGrid, t: &ClassAp) -> PaceRow {
+    let nd = g.degrees.len();
+    let ns = g.shifts_cm.len();
+    let any_t = |d: usize| t.pose_ap[d][ns - 1];
+    let any_r = |s: usize| t.pose_ap[nd - 1][s];
+    PaceRow {
+        iou25: t.iou_ap[25],
+        iou50: t.iou_ap[50],
+        ap_0_20deg: mean((0..=20).map(any_t)),
+        ap_0_60deg: mean((0..=60).map(any_t)),
+        ap_0_5cm: mean((0..=20).map(any_r)),
+        ap_0_15cm: mean((0..=60).map(any_r)),
+        ap_0_20deg_0_5cm: mean((0..=20).map(|k| t.pose_ap[k][k])),
+        ap_0_60deg_0_15cm: mean((0..=60).map(|k| t.pose_ap[k][k])),
+        n_gt: t.n_gt,
+        n_pred: t.n_pred,
+    }
+}
+
+/// Scores the PACE protocol.
+pub fn evaluate(cfg: &EvalConfig, gts: &[GtRecord], preds: &[PredictionRecord]) -> PaceReport {
+    let (frames, input) = assemble(gts, preds);
+    let grid = pace_grid();
+    let acc = accumulate(&frames, grid.clone(), |_c, _p, pb, g| {
+        let gb = g.oriented_box();
+        let sym = &g.symmetry;
+        let v = if sym.is_full() {
+            iou(pb, &gb.with_rotation(pb.rotation), cfg.iou_mode)
+        } else if sym.is_none() {
+            iou(pb, &gb, cfg.iou_mode)
+        } else {
+            sym.sampled_equivalents(&gb.rotation, cfg.continuous_iou_steps)
+                .iter()
+                .map(|r| iou(pb, &gb.with_rotation(*r), cfg.iou_mode))
+                .fold(0.0, f64::max)
+        };
+        let deg = sym.rotation_error_deg(&pb.rotation, &gb.rotation);
+        (v, (deg, 100.0 * translation_error_m(pb.center, gb.center)))
+    });
+    let classes = gt_classes(gts);
+    let tables: BTreeMap<String, ClassAp> = acc
+        .finish()
+        .into_iter()
+        .filter(|(k, _)| classes.contains(k))
+        .collect();
+    let per_class: BTreeMap<String, PaceRow> = tables
+        .iter()
+        .map(|(k, t)| (k.clone(), row(&grid, t)))
+        .collect();
+    let rows: Vec<&PaceRow> = per_class.values().collect();
+    let m = |f: fn(&PaceRow) -> f64| mean(rows.iter().map(|r| f(r)));
+    let mean_row = PaceRow {
+        iou25: m(|r| r.iou25),
+        iou50: m(|r| r.iou50),
+        ap_0_20deg: m(|r| r.ap_0_20deg),
+        ap_0_60deg: m(|r| r.ap_0_60deg),
+        ap_0_5cm: m(|r| r.ap_0_5cm),
+        ap_0_15cm: m(|r| r.ap_0_15cm),
+        ap_0_20deg_0_5cm: m(|r| r.ap_0_20deg_0_5cm),
+        ap_0_60deg_0_15cm: m(|r| r.ap_0_60deg_0_15cm),
+        n_gt: rows.iter().map(|r| r.n_gt).sum(),
+        n_pred: rows.iter().map(|r| r.n_pred).sum(),
+    };
+    PaceReport {
+        dataset: cfg.dataset.clone(),
+        method: cfg.method.clone(),
+        iou_mode: cfg.iou_mode,
+        curves: ApCurves::from_tables(&grid, &tables),
+        per_class,
+        mean: mean_row,
+        input,
+    }
+}
+
+impl PaceReport {
+    pub fn markdown(&self) -> String {
+        let mut s = format!(
+            "# PACE protocol{} (IoU: {:?})\n\nAP (%) averaged over {} classes.\n\n",
+            if self.dataset.is_empty() {
+                String::new()
+            } else {
+                format!(" — {}", self.dataset)
+            },
+            self.iou_mode,
+            self.per_class.len()
+        );
+        let head = "| IoU25 | IoU50 | 0:20° | 0:60° | 0:5 cm | 0:15 cm | 0:20°, 0:5 cm | 0:60°, 0:15 cm |\n|---|---|---|---|---|---|---|---|---|\n";
+        let line = |name: &str, r: &PaceRow| {
+            format!(
+                "| {name} | {} | {} | {} | {} | {} | {} | {} | {} |\n",
+                pct(r.iou25),
+                pct(r.iou50),
+                pct(r.ap_0_20deg),
+                pct(r.ap_0_60deg),
+                pct(r.ap_0_5cm),
+                pct(r.ap_0_15cm),
+                pct(r.ap_0_20deg_0_5cm),
+                pct(r.ap_0_60deg_0_15cm)
+            )
+        };
+        s.push_str(&format!("| Method {head}"));
+        s.push_str(&line(&self.method, &self.mean));
+        s.push_str(&format!("\n## Per class\n\n| Class {head}"));
+        for (k, r) in &self.per_class {
+            s.push_str(&line(&format!("{k} ({} GT)", r.n_gt), r));
+        }
+        s.push_str(&super::stats_markdown(&self.input));
+        s
+    }
+
+    pub fn plots(&self) -> Vec<PlotSpec> {
+        self.curves.plots("")
+    }
+}
