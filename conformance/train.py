@@ -1,0 +1,357 @@
+#!/usr/bin/env python3
+"""Train a small UniPose9D model on our synthetic BOP data (issue 5; paper §3.3 losses and the
+supplement's "Training Details").
+
+Losses: the GMFlow transition NLL of the NOCS head (``notes/gmflow_math.py``: ``sample_training_pair``,
+``reverse_transition_u``, ``gm_nll``) plus the squared error of the box-size head (metres), weight
+``lambda_scale = 1``. AdamW, linear warmup then cosine decay, gradient clipping at norm 1. Augmentation:
+point jitter, colour jitter + Gaussian noise, dynamic zoom-in (DZI: the square ROI is shifted and
+rescaled at random before cropping).
+
+The preprocessing is SPEC §2 (valid points, N samples, square ROI from the mask bbox, masked crop,
+bilinear resize, ImageNet normalization) applied per object; the network is ``unipose9d_ref.model``
+run batched with the same modules (so the trained ``state_dict`` has the canonical names of
+``docs/WEIGHTS.md``).
+
+    conformance/.venv/bin/python conformance/train.py --data /path/to/synth_train \
+        --out weights/run --minutes 60
+
+writes ``<out>.pth`` (state_dict), ``<out>.json`` (config, arguments, loss log) and
+``<out>.safetensors`` (weights + ``unipose9d.config`` metadata, loadable by the engine).
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+from PIL import Image
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from unipose9d_ref import config as cfgs  # noqa: E402
+from unipose9d_ref.model import UniPose9D, ball_query, run_stack, time_embedding  # noqa: E402
+from unipose9d_ref.preprocess import IMAGENET_MEAN, IMAGENET_STD  # noqa: E402
+
+EPS = 1e-6
+T_SCALE = 1000.0
+
+
+def trained_small_config() -> dict:
+    """The shipped default model: the `small` preset with lighter PointNet neighbourhoods
+    (8/16/32 instead of 16/32/64), so a step fits the CPU budget."""
+    cfg = cfgs.small()
+    cfg["pointnet"]["neighbours"] = [8, 16, 32]
+    return cfg
+
+
+# ----------------------------------------------------------------------------- data
+def load_png(path: Path) -> np.ndarray:
+    return np.array(Image.open(path))
+
+
+class ObjectBank:
+    """Every usable object view of a BOP-layout synthetic dataset, reduced to what training needs:
+    valid pixels (u, v, depth, NOCS), the mask bbox, and an RGB patch around it (masked)."""
+
+    def __init__(self, root: Path, min_points: int = 64, min_visib: float = 0.15, max_images: int | None = None):
+        self.items = []
+        scenes = sorted(p for p in root.iterdir() if p.is_dir())
+        n_img = 0
+        for sd in scenes:
+            cams = json.loads((sd / "scene_camera.json").read_text())
+            gt9 = json.loads((sd / "scene_gt_9d.json").read_text())
+            info = json.loads((sd / "scene_gt_info.json").read_text())
+            for im_key in sorted(cams, key=int):
+                im = int(im_key)
+                cam = cams[im_key]
+                K = np.array(cam["cam_K"], dtype=np.float64).reshape(3, 3)
+                ds = float(cam.get("depth_scale", 1.0))
+                rgb = load_png(sd / "rgb" / f"{im:06d}.png")[..., :3]
+                depth = load_png(sd / "depth" / f"{im:06d}.png").astype(np.float32) * (ds / 1000.0)
+                nocs_raw = load_png(sd / "nocs" / f"{im:06d}.png")
+                nocs = nocs_raw.astype(np.float32) / 65535.0 - 0.5
+                for k, (obj, inf) in enumerate(zip(gt9[im_key], info[im_key])):
+                    if inf.get("visib_fract", 1.0) < min_visib:
+                        continue
+                    mp = sd / "mask_visib" / f"{im:06d}_{k:06d}.png"
+                    mask = load_png(mp) > 0
+                    ok = mask & (depth > 0) & (depth <= 10.0) & (nocs_raw.max(axis=2) > 0)
+                    vs, us = np.nonzero(ok)
+                    if len(us) < min_points:
+                        continue
+                    mv, mu = np.nonzero(mask)
+                    bbox = (int(mu.min()), int(mu.max()), int(mv.min()), int(mv.max()))
+                    w, h = bbox[1] - bbox[0] + 1, bbox[3] - bbox[2] + 1
+                    cx, cy = (bbox[0] + bbox[1]) / 2, (bbox[2] + bbox[3]) / 2
+                    half = int(math.ceil(0.85 * max(w, h))) + 2
+                    px0, py0 = int(cx) - half, int(cy) - half
+                    pside = 2 * half + 1
+                    patch = np.zeros((pside, pside, 3), np.uint8)
+                    H, W = mask.shape
+                    xa, xb, ya, yb = max(px0, 0), min(px0 + pside, W), max(py0, 0), min(py0 + pside, H)
+                    patch[ya - py0:yb - py0, xa - px0:xb - px0] = rgb[ya:yb, xa:xb] * mask[ya:yb, xa:xb, None]
+                    self.items.append(dict(
+                        uv=np.stack([us, vs], 1).astype(np.int32), z=depth[vs, us].astype(np.float32),
+                        nocs=nocs[vs, us].astype(np.float32), K=K, bbox=bbox, patch=patch, px0=px0, py0=py0,
+                        size=np.array(obj["size_m"], np.float32), category=obj.get("category", "?")))
+                n_img += 1
+                if max_images and n_img >= max_images:
+                    return
+
+
+def make_sample(item: dict, rng: np.random.Generator, cfg: dict, n_points: int, n_pairs: int, augment: bool):
+    S = cfg["image_size"]
+    m = len(item["z"])
+    idx = rng.choice(m, n_points, replace=m < n_points)
+    uv = item["uv"][idx].astype(np.float64)
+    z = item["z"][idx].astype(np.float64)
+    K = item["K"]
+    pts = np.stack([(uv[:, 0] - K[0, 2]) * z / K[0, 0], (uv[:, 1] - K[1, 2]) * z / K[1, 1], z], 1)
+    if augment:
+        pts = pts + rng.normal(0.0, 0.002, pts.shape)  # point jitter (2 mm)
+    nocs = item["nocs"][idx]
+    # SPEC §2.3 square ROI from the mask bbox, with dynamic zoom-in when augmenting.
+    xmin, xmax, ymin, ymax = item["bbox"]
+    w, h = xmax - xmin + 1, ymax - ymin + 1
+    side = max(w, h)
+    x0 = xmin - (side - w) // 2
+    y0 = ymin - (side - h) // 2
+    if augment and rng.random() < 0.8:
+        s2 = max(8, int(round(side * rng.uniform(0.9, 1.25))))
+        cxx = x0 + side / 2 + rng.uniform(-0.1, 0.1) * side
+        cyy = y0 + side / 2 + rng.uniform(-0.1, 0.1) * side
+        side, x0, y0 = s2, int(round(cxx - s2 / 2)), int(round(cyy - s2 / 2))
+    patch = item["patch"]
+    ps = patch.shape[0]
+    out = np.zeros((side, side, 3), np.uint8)
+    ax0, ay0 = x0 - item["px0"], y0 - item["py0"]
+    xa, xb, ya, yb = max(ax0, 0), min(ax0 + side, ps), max(ay0, 0), min(ay0 + side, ps)
+    if xa < xb and ya < yb:
+        out[ya - ay0:yb - ay0, xa - ax0:xb - ax0] = patch[ya:yb, xa:xb]
+    img = torch.from_numpy(out.astype(np.float32)).permute(2, 0, 1)[None]
+    img = F.interpolate(img, size=(S, S), mode="bilinear", align_corners=False, antialias=False)[0] / 255.0
+    if augment:
+        fg = (img.sum(0, keepdim=True) > 0).float()
+        b = rng.uniform(0.75, 1.25)
+        c = rng.uniform(0.75, 1.25)
+        sat = rng.uniform(0.7, 1.3)
+        gains = torch.tensor(rng.uniform(0.92, 1.08, 3), dtype=torch.float32)[:, None, None]
+        gray = img.mean(0, keepdim=True)
+        img = gray + (img - gray) * sat
+        img = (img - img.mean()) * c + img.mean()
+        img = img * b * gains
+        img = img + torch.randn(img.shape, generator=None) * float(rng.uniform(0.0, 0.03))
+        img = img.clamp(0, 1) * fg
+    mean = torch.tensor(IMAGENET_MEAN).reshape(3, 1, 1)
+    std = torch.tensor(IMAGENET_STD).reshape(3, 1, 1)
+    img = (img - mean) / std
+    g = S // cfg["vit"]["patch_size"]
+    gx = (uv[:, 0] + 0.5 - x0) * g / side - 0.5
+    gy = (uv[:, 1] + 0.5 - y0) * g / side - 0.5
+    i1 = rng.integers(0, n_points, n_pairs)
+    i2 = (i1 + rng.integers(1, n_points, n_pairs)) % n_points
+    return dict(crop=img, points=torch.from_numpy(pts.astype(np.float32)),
+                gxy=torch.from_numpy(np.stack([gx, gy], 1).astype(np.float32)),
+                pairs=torch.from_numpy(np.stack([i1, i2], 1).astype(np.int64)),
+                x0=torch.from_numpy(np.concatenate([nocs[i1], nocs[i2]], 1)),
+                size=torch.from_numpy(item["size"]))
+
+
+def collate(samples):
+    return {k: torch.stack([s[k] for s in samples]) for k in samples[0]}
+
+
+# ----------------------------------------------------------------------------- batched network
+@torch.no_grad()
+def ball_query_batched(points: torch.Tensor, radius: float, k: int) -> torch.Tensor:
+    """SPEC §4 ball query for a batch [B, N, 3] -> [B, N, k]: the same indices as
+    ``unipose9d_ref.model.ball_query`` (first k in index order with d2 < r², missing slots repeat the
+    first one found), with a cumulative count instead of a sort."""
+    p = points.float()
+    diff = p[:, None, :, :] - p[:, :, None, :]
+    d2 = diff[..., 0] * diff[..., 0] + diff[..., 1] * diff[..., 1] + diff[..., 2] * diff[..., 2]
+    r32 = torch.tensor(np.float32(radius), dtype=torch.float32)
+    within = d2 < r32 * r32  # [B, i, j]
+    pos = within.to(torch.int32).cumsum(-1) - 1
+    slot = torch.where(within & (pos < k), pos, torch.full_like(pos, k)).to(torch.int64)
+    n = p.shape[1]
+    j = torch.arange(n, dtype=torch.int64).expand_as(slot)
+    out = torch.full(slot.shape[:2] + (k + 1,), -1, dtype=torch.int64)
+    out.scatter_(-1, slot, j)
+    out = out[..., :k]
+    first = out[..., :1]
+    return torch.where(out < 0, first, out)
+
+
+def forward_features(model: UniPose9D, b: dict) -> tuple[torch.Tensor, torch.Tensor]:
+    """-> pair features [B, T, pair_dim], box sizes [B, T, 3]."""
+    tok = model.visual.backbone.forward_tokens(b["crop"])
+    gh, gw = tok["grid"]
+    pt = tok["patch_tokens"]
+    B, _, D = pt.shape
+    grid = pt.transpose(1, 2).reshape(B, D, gh, gw)
+    refined = model.visual.refine_conv(grid)
+    gxy = b["gxy"]
+    xn = (2.0 * gxy[..., 0] + 1.0) / gw - 1.0
+    yn = (2.0 * gxy[..., 1] + 1.0) / gh - 1.0
+    g = torch.stack([xn, yn], -1)[:, None]  # [B, 1, N, 2]
+    sampled = F.grid_sample(refined, g, mode="bilinear", padding_mode="zeros", align_corners=False)[:, :, 0]
+    fv = model.visual.proj(sampled.transpose(1, 2))  # [B, N, d]
+    pts = b["points"]
+    pn = model.pointnet
+    feats = []
+    for k, (r, kn) in enumerate(zip(pn.radii_m, pn.neighbours)):
+        idx = ball_query_batched(pts, r, kn)  # [B, N, K]
+        nb = pts[torch.arange(B)[:, None, None], idx]  # [B, N, K, 3]
+        local = (nb - pts[:, :, None, :]) / np.float32(r)
+        feats.append(run_stack(pn.radii[k], local).max(dim=2).values)
+    fg = pn.proj(run_stack(pn.fuse, torch.cat(feats, -1)))
+    pf = torch.cat([fv, fg], -1)  # [B, N, 2d]
+    c = pts.mean(1, keepdim=True)
+    r = (pts - c).norm(dim=-1).max(dim=1).values  # [B]
+    i1, i2 = b["pairs"][..., 0], b["pairs"][..., 1]
+    bi = torch.arange(B)[:, None]
+    dp = (pts[bi, i1] - pts[bi, i2]) / r[:, None, None]
+    x = torch.cat([dp, pf[bi, i1], pf[bi, i2]], -1)
+    pair = run_stack(model.pair_encoder, x)
+    size = run_stack(model.box_head, pair)
+    return pair, size
+
+
+def transition_nll(model: UniPose9D, pair: torch.Tensor, x0: torch.Tensor, trans_ratio: float) -> torch.Tensor:
+    """GMFlow transition loss (gmflow_math.py: sample_training_pair, reverse_transition_u, gm_nll),
+    vectorized over all pairs. pair [M, P], x0 [M, C] -> mean NLL."""
+    cfg = model.cfg
+    M, C = x0.shape
+    Kc = cfg["gm_components"]
+    t_eps = 1e-4
+    tl = 1.0 - torch.rand(M, dtype=torch.float64)
+    t_high = (tl * T_SCALE).clamp(t_eps, T_SCALE)
+    t_low = torch.minimum(t_high * (1 - trans_ratio), t_high - t_eps).clamp_min(0.0)
+    s_low, s_high = t_low / T_SCALE, t_high / T_SCALE
+    a_low, a_high = 1 - s_low, 1 - s_high
+    x0d = x0.double()
+    x_low = a_low[:, None] * x0d + s_low[:, None] * torch.randn(M, C, dtype=torch.float64)
+    scale = a_high / a_low.clamp_min(EPS)
+    std = (s_high ** 2 - (scale * s_low) ** 2).clamp_min(0.0).sqrt()
+    x_high = scale[:, None] * x_low + std[:, None] * torch.randn(M, C, dtype=torch.float64)
+    temb = time_embedding(t_high.float(), cfg["time_dim"])
+    raw, logstd_u = model.nocs_head(pair, temb, x_high.float())
+    means_u = raw[:, :Kc * C].reshape(M, Kc, C)
+    logw = torch.log_softmax(raw[:, Kc * C:], dim=-1)
+    # reverse_transition_u
+    sigma, sigma_to = s_high.float(), s_low.float()
+    alpha, alpha_to = 1 - sigma, 1 - sigma_to
+    r_s = sigma_to / sigma.clamp_min(EPS)
+    r_a = alpha / alpha_to.clamp_min(EPS)
+    beta = 1 - (r_s * r_a) ** 2
+    c1 = r_s * r_s * r_a
+    c2 = beta * alpha_to
+    c3 = beta * sigma_to * sigma_to
+    xh = x_high.float()
+    mx0 = xh[:, None, :] - sigma[:, None, None] * means_u
+    means = c1[:, None, None] * xh[:, None, :] + c2[:, None, None] * mx0
+    ls = logstd_u[:, 0]
+    logstd = 0.5 * torch.logaddexp(2 * (ls + torch.log((sigma * c2).clamp_min(EPS))), torch.log(c3.clamp_min(EPS)))
+    # gm_nll (no 2π constant, inverse std clamped at 1/1e-4)
+    inv_std = torch.exp(-logstd).clamp_max(1e4)
+    xl = x_low.float()
+    ll = logw + (-0.5 * ((means - xl[:, None, :]) * inv_std[:, None, None]) ** 2 - logstd[:, None, None]).sum(-1)
+    return -torch.logsumexp(ll, dim=-1).mean()
+
+
+def export_safetensors(model: UniPose9D, cfg: dict, path: Path, provenance: dict):
+    from safetensors.torch import save_file
+    sd = {k: v.detach().contiguous().float() for k, v in model.state_dict().items()}
+    meta = {"unipose9d.config": json.dumps(cfg), "unipose9d.format": "1",
+            "unipose9d.source": "conformance/train.py", "unipose9d.training": json.dumps(provenance)}
+    save_file(sd, str(path), metadata=meta)
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--data", type=Path, required=True, help="BOP-layout synthetic dataset (unipose9d synth)")
+    ap.add_argument("--out", type=Path, required=True, help="output prefix (writes .pth, .json, .safetensors)")
+    ap.add_argument("--minutes", type=float, default=60.0, help="wall-clock training budget")
+    ap.add_argument("--steps", type=int, default=0, help="stop after this many steps (0: budget only)")
+    ap.add_argument("--batch", type=int, default=8)
+    ap.add_argument("--points", type=int, default=1024)
+    ap.add_argument("--pairs", type=int, default=256, help="pairs per object per step")
+    ap.add_argument("--lr", type=float, default=1e-3)
+    ap.add_argument("--weight-decay", type=float, default=0.05)
+    ap.add_argument("--warmup", type=int, default=200)
+    ap.add_argument("--est-steps", type=int, default=3000, help="cosine schedule length (steps)")
+    ap.add_argument("--trans-ratio", type=float, default=0.5)
+    ap.add_argument("--lambda-scale", type=float, default=1.0)
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--threads", type=int, default=2)
+    ap.add_argument("--max-images", type=int, default=0)
+    args = ap.parse_args()
+
+    torch.set_num_threads(args.threads)
+    torch.manual_seed(args.seed)
+    rng = np.random.default_rng(args.seed)
+    cfg = trained_small_config()
+    t0 = time.time()
+    bank = ObjectBank(args.data, max_images=args.max_images or None)
+    print(f"loaded {len(bank.items)} object views in {time.time() - t0:.1f} s", flush=True)
+    model = UniPose9D(cfg)
+    opt = torch.optim.AdamW(model.parameters(), lr=args.lr, weight_decay=args.weight_decay)
+
+    def lr_at(step):
+        if step < args.warmup:
+            return args.lr * (step + 1) / args.warmup
+        p = min(1.0, (step - args.warmup) / max(1, args.est_steps - args.warmup))
+        return args.lr * (0.02 + 0.98 * 0.5 * (1 + math.cos(math.pi * p)))
+
+    log = []
+    start = time.time()
+    step = 0
+    ema = None
+    while True:
+        elapsed = time.time() - start
+        if elapsed > args.minutes * 60 or (args.steps and step >= args.steps):
+            break
+        for g in opt.param_groups:
+            g["lr"] = lr_at(step)
+        items = [bank.items[i] for i in rng.integers(0, len(bank.items), args.batch)]
+        b = collate([make_sample(it, rng, cfg, args.points, args.pairs, True) for it in items])
+        pair, size = forward_features(model, b)
+        B, T, P = pair.shape
+        l_nocs = transition_nll(model, pair.reshape(B * T, P), b["x0"].reshape(B * T, -1), args.trans_ratio)
+        l_size = ((size - b["size"][:, None, :]) ** 2).sum(-1).mean()
+        loss = l_nocs + args.lambda_scale * l_size
+        opt.zero_grad(set_to_none=True)
+        loss.backward()
+        gn = torch.nn.utils.clip_grad_norm_(model.parameters(), 1.0)
+        opt.step()
+        ema = loss.item() if ema is None else 0.98 * ema + 0.02 * loss.item()
+        if step % 20 == 0:
+            size_cm = math.sqrt(l_size.item() / 3) * 100
+            rec = dict(step=step, t=round(time.time() - start, 1), loss=round(loss.item(), 4), ema=round(ema, 4),
+                       nocs=round(l_nocs.item(), 4), size_rmse_cm=round(size_cm, 3), grad_norm=round(float(gn), 3),
+                       lr=lr_at(step))
+            log.append(rec)
+            print(json.dumps(rec), flush=True)
+        if step % 200 == 0 and step > 0:
+            torch.save(model.state_dict(), str(args.out) + ".pth")
+        step += 1
+
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    torch.save(model.state_dict(), str(args.out) + ".pth")
+    prov = dict(steps=step, seconds=round(time.time() - start, 1), objects=len(bank.items),
+                args={k: str(v) for k, v in vars(args).items()}, torch=torch.__version__)
+    export_safetensors(model, cfg, Path(str(args.out) + ".safetensors"), prov)
+    Path(str(args.out) + ".json").write_text(json.dumps(dict(config=cfg, provenance=prov, log=log), indent=1))
+    print(f"done: {step} steps in {time.time() - start:.0f} s -> {args.out}.{{pth,safetensors,json}}", flush=True)
+
+
+if __name__ == "__main__":
+    main()
