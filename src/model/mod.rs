@@ -6,6 +6,7 @@ pub mod dinov2;
 pub mod golden_init;
 pub mod heads;
 pub mod interpolate;
+pub mod kernels;
 pub mod loader;
 pub mod network;
 pub mod ops;

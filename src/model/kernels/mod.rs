@@ -1,0 +1,467 @@
+//! Fast CPU kernels for the network's hot operations (issue 3, "Must show" benchmark): LayerNorm,
+//! exact-erf GELU, softmax, fused ViT attention, 3×3 (k×k) convolution by im2col + gemm, and a
+//! fused Linear + bias (+ ReLU).
+//!
+//! They replace candle's CPU ops, which are 4–20× slower than torch's on this network. Each
+//! function takes and returns candle tensors. The fast path needs `f32` tensors on the CPU; other
+//! dtypes or devices fall back to candle's own ops (same math), and non-contiguous inputs are made
+//! contiguous first. Work is split over rayon (rows, heads, channels); matrix products go through
+//! the `gemm` crate (the one candle uses, with its AVX-512 microkernels picked at run time).
+//! Elementwise math is vectorized by compiling one branch-free body per instruction set and
+//! choosing at run time ([`simd`]), so the same binary runs on AVX2-only and older x86-64 CPUs.
+//!
+//! Numerics (all `f32` in and out):
+//! - [`layer_norm`]: torch's two-pass mean / biased variance, accumulated in **f64**; the affine
+//!   normalization `(x − mean)·rstd` in f64, the affine step in f32. Within ~1e-6 relative of
+//!   torch (closer to exact than torch when the mean is large).
+//! - [`gelu_erf`]: `0.5·x·(1+erf(x/√2))` with a rational erf accurate to ~2 ulp.
+//! - [`softmax_last_dim`]: max-subtracted, exp accurate to ~2 ulp, f32 sums in 16 lanes.
+//! - [`attention`], [`conv2d`], [`linear`]: f32 gemm (same summation as candle's matmul up to
+//!   blocking order).
+
+mod rows;
+pub mod simd;
+
+use candle_core::{CpuStorage, DType, Device, Storage, Tensor};
+use gemm::Parallelism;
+use rayon::prelude::*;
+
+pub use simd::{Isa, best_isa, erf_f32, exp_f32, gelu_erf_f32};
+
+type CResult<T> = candle_core::Result<T>;
+
+// ------------------------------------------------------------------------------ helpers
+
+/// Whether `t` can take the fast path (f32 on the CPU).
+fn fast(t: &Tensor) -> bool {
+    t.dtype() == DType::F32 && t.device().is_cpu()
+}
+
+/// Runs `f` on the contiguous `f32` data of `t` (which must be contiguous, f32, on the CPU).
+fn with_slice<R>(t: &Tensor, f: impl FnOnce(&[f32]) -> R) -> CResult<R> {
+    let (storage, layout) = t.storage_and_layout();
+    let Some((start, end)) = layout.contiguous_offsets() else {
+        candle_core::bail!("kernels: tensor is not contiguous")
+    };
+    match &*storage {
+        Storage::Cpu(CpuStorage::F32(v)) => Ok(f(&v[start..end])),
+        _ => candle_core::bail!("kernels: expected an f32 CPU tensor"),
+    }
+}
+
+fn threads() -> usize {
+    rayon::current_num_threads().max(1)
+}
+
+fn gemm_par() -> Parallelism {
+    match threads() {
+        1 => Parallelism::None,
+        n => Parallelism::Rayon(n),
+    }
+}
+
+/// A raw output pointer shared by rayon tasks that write disjoint parts of one buffer.
+#[derive(Clone, Copy)]
+struct SendPtr(*mut f32);
+// SAFETY: the pointer is only used to write disjoint regions, one task each, while the owning
+// buffer outlives the parallel loop (see each use).
+unsafe impl Send for SendPtr {}
+// SAFETY: as above.
+unsafe impl Sync for SendPtr {}
+
+/// Row-major f32 matrix product through `gemm`:
+/// `dst[i, j] (+)= scale · Σ_p lhs[i, p] · rhs[p, j]`, with explicit row/column strides.
+///
+/// # Safety
+/// The pointers must be valid for every index the shapes and strides reach, and `dst` must not
+/// overlap the inputs or be written concurrently elsewhere in the addressed elements.
+#[allow(clippy::too_many_arguments)]
+unsafe fn sgemm(
+    (m, n, k): (usize, usize, usize),
+    dst: *mut f32,
+    dst_rs: usize,
+    (lhs, lhs_rs, lhs_cs): (*const f32, usize, usize),
+    (rhs, rhs_rs, rhs_cs): (*const f32, usize, usize),
+    accumulate: bool,
+    scale: f32,
+    par: Parallelism,
+) {
+    // SAFETY: forwarded from the caller's contract; gemm reads lhs/rhs and writes dst only at
+    // the strided positions of the given shapes.
+    unsafe {
+        gemm::gemm(
+            m,
+            n,
+            k,
+            dst,
+            1,
+            dst_rs as isize,
+            accumulate,
+            lhs,
+            lhs_cs as isize,
+            lhs_rs as isize,
+            rhs,
+            rhs_cs as isize,
+            rhs_rs as isize,
+            if accumulate { 1.0 } else { 0.0 },
+            scale,
+            false,
+            false,
+            false,
+            par,
+        )
+    }
+}
+
+// ------------------------------------------------------------------------------ LayerNorm
+
+/// LayerNorm over the last dimension with weight and bias (`torch.nn.functional.layer_norm`):
+/// `y = (x − mean)/√(var + eps)·weight + bias`, `var` biased. `weight`, `bias`: `[D]`, `D` the
+/// last dimension of `x`. Statistics are two-pass, accumulated in f64.
+pub fn layer_norm(x: &Tensor, weight: &Tensor, bias: &Tensor, eps: f32) -> CResult<Tensor> {
+    let d = x.dim(candle_core::D::Minus1)?;
+    if weight.dims1()? != d || bias.dims1()? != d {
+        candle_core::bail!(
+            "layer_norm: weight {:?} / bias {:?} do not match last dim {d} of {:?}",
+            weight.shape(),
+            bias.shape(),
+            x.shape()
+        )
+    }
+    if !(fast(x) && fast(weight) && fast(bias)) {
+        return candle_nn::ops::layer_norm_slow(x, weight, bias, eps);
+    }
+    let x = x.contiguous()?;
+    let (weight, bias) = (weight.contiguous()?, bias.contiguous()?);
+    let mut out = vec![0f32; x.elem_count()];
+    if let Some(rows_per_task) = rows::ELEMS_PER_TASK.checked_div(d) {
+        let (isa, rows_per_task) = (best_isa(), rows_per_task.max(1));
+        with_slice(&x, |xs| {
+            with_slice(&weight, |w| {
+                with_slice(&bias, |b| {
+                    xs.par_chunks(rows_per_task * d)
+                        .zip(out.par_chunks_mut(rows_per_task * d))
+                        .for_each(|(xc, yc)| rows::layer_norm_rows(isa, xc, w, b, eps, yc));
+                })
+            })
+        })???;
+    }
+    Tensor::from_vec(out, x.shape(), &Device::Cpu)
+}
+
+// ------------------------------------------------------------------------------ GELU
+
+/// Exact GELU `0.5·x·(1 + erf(x/√2))` elementwise (torch's `gelu(approximate='none')`).
+pub fn gelu_erf(x: &Tensor) -> CResult<Tensor> {
+    if !fast(x) {
+        return x.gelu_erf();
+    }
+    let x = x.contiguous()?;
+    let mut out = vec![0f32; x.elem_count()];
+    let isa = best_isa();
+    with_slice(&x, |xs| {
+        xs.par_chunks(rows::ELEMS_PER_TASK)
+            .zip(out.par_chunks_mut(rows::ELEMS_PER_TASK))
+            .for_each(|(xc, yc)| rows::gelu_slice(isa, xc, yc));
+    })?;
+    Tensor::from_vec(out, x.shape(), &Device::Cpu)
+}
+
+/// [`gelu_erf`] on a plain slice, in place (single-threaded).
+pub fn gelu_erf_inplace(xs: &mut [f32]) {
+    rows::gelu_inplace(best_isa(), xs)
+}
+
+// ------------------------------------------------------------------------------ softmax
+
+/// Softmax over the last dimension (numerically stable: the row maximum is subtracted first).
+pub fn softmax_last_dim(x: &Tensor) -> CResult<Tensor> {
+    if !fast(x) {
+        return candle_nn::ops::softmax_last_dim(&x.contiguous()?);
+    }
+    let d = x.dim(candle_core::D::Minus1)?;
+    let x = x.contiguous()?;
+    let mut out = with_slice(&x, |xs| xs.to_vec())?;
+    if let Some(rows_per_task) = rows::ELEMS_PER_TASK.checked_div(d) {
+        let (isa, rows_per_task) = (best_isa(), rows_per_task.max(1));
+        out.par_chunks_mut(rows_per_task * d)
+            .for_each(|c| rows::softmax_rows(isa, c, d));
+    }
+    Tensor::from_vec(out, x.shape(), &Device::Cpu)
+}
+
+/// [`softmax_last_dim`] on a plain slice of rows of length `d`, in place (single-threaded).
+pub fn softmax_rows_inplace(xs: &mut [f32], d: usize) {
+    if d > 0 {
+        rows::softmax_rows(best_isa(), xs, d)
+    }
+}
+
+// ------------------------------------------------------------------------------ attention
+
+/// Multi-head self-attention core for a ViT block, fused: `qkv` is the output of the block's
+/// `qkv` Linear, `[B, L, 3·D]`, laid out as torch's `reshape(B, L, 3, H, D/H)` (q, then k, then
+/// v; heads contiguous inside each). Returns `softmax(q kᵀ / √(D/H)) v` per head, heads
+/// concatenated back: `[B, L, D]` (what `(attn @ v).transpose(1, 2).reshape(B, L, D)` gives).
+///
+/// The products read q, k, v in place through strides (no permute copies); rayon runs one
+/// (batch, head) per task.
+pub fn attention(qkv: &Tensor, num_heads: usize) -> CResult<Tensor> {
+    let (b, l, d3) = qkv.dims3()?;
+    if num_heads == 0 || d3 % (3 * num_heads) != 0 {
+        candle_core::bail!("attention: qkv width {d3} is not 3 × heads ({num_heads}) × head dim")
+    }
+    let d = d3 / 3;
+    let dh = d / num_heads;
+    let scale = 1.0 / (dh as f32).sqrt();
+    if !fast(qkv) {
+        return attention_reference(qkv, num_heads);
+    }
+    let qkv = qkv.contiguous()?;
+    let mut out = vec![0f32; b * l * d];
+    if l > 0 && dh > 0 {
+        let isa = best_isa();
+        let out_ptr = SendPtr(out.as_mut_ptr());
+        with_slice(&qkv, |src| {
+            (0..b * num_heads).into_par_iter().for_each(|task| {
+                let (bi, h) = (task / num_heads, task % num_heads);
+                let base = &src[bi * l * d3..(bi + 1) * l * d3];
+                let q = base[h * dh..].as_ptr();
+                let k = base[d + h * dh..].as_ptr();
+                let v = base[2 * d + h * dh..].as_ptr();
+                let mut s = vec![0f32; l * l];
+                // SAFETY: q, k, v address rows 0..l of a [l, 3d] block with row stride d3 and
+                // dh columns from their start, all inside `base`; s is l×l.
+                unsafe {
+                    sgemm(
+                        (l, l, dh),
+                        s.as_mut_ptr(),
+                        l,
+                        (q, d3, 1),
+                        (k, 1, d3),
+                        false,
+                        scale,
+                        Parallelism::None,
+                    );
+                }
+                rows::softmax_rows(isa, &mut s, l);
+                let o = out_ptr;
+                // SAFETY: this task alone writes columns h·dh..(h+1)·dh of rows bi·l..(bi+1)·l
+                // of `out` ([b·l, d]), which outlives the parallel loop; v is read as above.
+                unsafe {
+                    sgemm(
+                        (l, dh, l),
+                        o.0.add(bi * l * d + h * dh),
+                        d,
+                        (s.as_ptr(), l, 1),
+                        (v, d3, 1),
+                        false,
+                        1.0,
+                        Parallelism::None,
+                    );
+                }
+            });
+        })?;
+    }
+    Tensor::from_vec(out, (b, l, d), &Device::Cpu)
+}
+
+/// [`attention`] written with candle ops (the reference the tests and benchmarks compare to).
+pub fn attention_reference(qkv: &Tensor, num_heads: usize) -> CResult<Tensor> {
+    let (b, l, d3) = qkv.dims3()?;
+    let d = d3 / 3;
+    let dh = d / num_heads;
+    let qkv = qkv
+        .reshape((b, l, 3, num_heads, dh))?
+        .permute((2, 0, 3, 1, 4))?;
+    let q = (qkv.get(0)?.contiguous()? * (1.0 / (dh as f64).sqrt()))?;
+    let k = qkv.get(1)?.contiguous()?;
+    let v = qkv.get(2)?.contiguous()?;
+    let attn = q.matmul(&k.t()?)?;
+    let attn = candle_nn::ops::softmax_last_dim(&attn)?;
+    attn.matmul(&v)?.transpose(1, 2)?.reshape((b, l, d))
+}
+
+// ------------------------------------------------------------------------------ convolution
+
+/// 2-D convolution, stride 1, zero padding `padding`, groups 1, with optional bias, by im2col +
+/// gemm. `x`: `[B, C, H, W]`, `weight`: `[O, C, kh, kw]`, `bias`: `[O]`; returns
+/// `[B, O, H + 2p − kh + 1, W + 2p − kw + 1]` (torch's `conv2d(x, w, b, padding=p)`).
+pub fn conv2d(
+    x: &Tensor,
+    weight: &Tensor,
+    bias: Option<&Tensor>,
+    padding: usize,
+) -> CResult<Tensor> {
+    let (bsz, c, h, w) = x.dims4()?;
+    let (o, cw, kh, kw) = weight.dims4()?;
+    if cw != c {
+        candle_core::bail!("conv2d: input has {c} channels, weight expects {cw}")
+    }
+    if let Some(bias) = bias {
+        if bias.dims1()? != o {
+            candle_core::bail!("conv2d: bias {:?} does not match {o} outputs", bias.shape())
+        }
+    }
+    if h + 2 * padding < kh || w + 2 * padding < kw {
+        candle_core::bail!("conv2d: kernel {kh}×{kw} larger than padded input {h}×{w}")
+    }
+    let all_fast = fast(x) && fast(weight) && bias.is_none_or(fast);
+    if !all_fast {
+        let y = x.conv2d(weight, padding, 1, 1, 1)?;
+        return match bias {
+            Some(bias) => y.broadcast_add(&bias.reshape((1, o, 1, 1))?),
+            None => Ok(y),
+        };
+    }
+    let (ho, wo) = (h + 2 * padding - kh + 1, w + 2 * padding - kw + 1);
+    let (hw, kk) = (ho * wo, c * kh * kw);
+    let x = x.contiguous()?;
+    let weight = weight.contiguous()?;
+    let bias = bias.map(|b| b.contiguous()).transpose()?;
+    let mut out = vec![0f32; bsz * o * hw];
+    if let Some(bias) = &bias {
+        with_slice(bias, |bv| {
+            for (chan, v) in out.chunks_exact_mut(hw.max(1)).enumerate() {
+                v.fill(bv[chan % o]);
+            }
+        })?;
+    }
+    if hw == 0 || o == 0 {
+        return Tensor::from_vec(out, (bsz, o, ho, wo), &Device::Cpu);
+    }
+    let mut cols = vec![0f32; kk * hw];
+    with_slice(&x, |xs| {
+        with_slice(&weight, |wv| {
+            for bi in 0..bsz {
+                let img = &xs[bi * c * h * w..(bi + 1) * c * h * w];
+                // im2col: row (ci, ky, kx) holds the input shifted by (ky − p, kx − p).
+                cols.par_chunks_mut(kh * kw * hw)
+                    .enumerate()
+                    .for_each(|(ci, rows_c)| {
+                        let plane = &img[ci * h * w..(ci + 1) * h * w];
+                        for ky in 0..kh {
+                            for kx in 0..kw {
+                                let row = &mut rows_c[(ky * kw + kx) * hw..][..hw];
+                                im2col_row(plane, (h, w), (ho, wo), (ky, kx), padding, row);
+                            }
+                        }
+                    });
+                // SAFETY: out[bi] is o×hw, weight o×kk, cols kk×hw, all contiguous row-major
+                // and owned for the duration of the call.
+                unsafe {
+                    sgemm(
+                        (o, hw, kk),
+                        out[bi * o * hw..].as_mut_ptr(),
+                        hw,
+                        (wv.as_ptr(), kk, 1),
+                        (cols.as_ptr(), hw, 1),
+                        bias.is_some(),
+                        1.0,
+                        gemm_par(),
+                    );
+                }
+            }
+        })
+    })??;
+    Tensor::from_vec(out, (bsz, o, ho, wo), &Device::Cpu)
+}
+
+/// One im2col row: `row[oy·wo + ox] = plane[oy + ky − p, ox + kx − p]`, zero outside.
+fn im2col_row(
+    plane: &[f32],
+    (h, w): (usize, usize),
+    (ho, wo): (usize, usize),
+    (ky, kx): (usize, usize),
+    p: usize,
+    row: &mut [f32],
+) {
+    // Valid output columns: 0 ≤ ox + kx − p < w.
+    let ox0 = p.saturating_sub(kx);
+    let ox1 = (w + p).saturating_sub(kx).min(wo);
+    for oy in 0..ho {
+        let dst = &mut row[oy * wo..(oy + 1) * wo];
+        let iy = (oy + ky) as isize - p as isize;
+        if iy < 0 || iy >= h as isize || ox0 >= ox1 {
+            dst.fill(0.0);
+            continue;
+        }
+        let src = &plane[iy as usize * w..(iy as usize + 1) * w];
+        dst[..ox0].fill(0.0);
+        dst[ox0..ox1].copy_from_slice(&src[ox0 + kx - p..ox1 + kx - p]);
+        dst[ox1..].fill(0.0);
+    }
+}
+
+// ------------------------------------------------------------------------------ Linear
+
+/// Fused Linear: `y = x · weightᵀ + bias`, then ReLU if `relu` (torch's `F.linear` [+ `relu`]).
+/// `x`: `[…, K]`, `weight`: `[N, K]` (torch layout), `bias`: `[N]`; returns `[…, N]`.
+pub fn linear(x: &Tensor, weight: &Tensor, bias: Option<&Tensor>, relu: bool) -> CResult<Tensor> {
+    let k = x.dim(candle_core::D::Minus1)?;
+    let (n, kw) = weight.dims2()?;
+    if kw != k {
+        candle_core::bail!("linear: input width {k} but weight is {n}×{kw}")
+    }
+    if let Some(bias) = bias {
+        if bias.dims1()? != n {
+            candle_core::bail!("linear: bias {:?} does not match {n} outputs", bias.shape())
+        }
+    }
+    let mut out_dims = x.dims().to_vec();
+    if let Some(last) = out_dims.last_mut() {
+        *last = n;
+    }
+    let all_fast = fast(x) && fast(weight) && bias.is_none_or(fast);
+    if !all_fast {
+        let m = x.elem_count() / k.max(1);
+        let y = x.reshape((m, k))?.matmul(&weight.t()?)?;
+        let y = match bias {
+            Some(bias) => y.broadcast_add(bias)?,
+            None => y,
+        };
+        let y = if relu { y.relu()? } else { y };
+        return y.reshape(out_dims);
+    }
+    let m = x.elem_count() / k.max(1);
+    let x = x.contiguous()?;
+    let weight = weight.contiguous()?;
+    let mut out = vec![0f32; m * n];
+    if let Some(bias) = bias {
+        let bias = bias.contiguous()?;
+        with_slice(&bias, |bv| {
+            for row in out.chunks_exact_mut(n.max(1)) {
+                row.copy_from_slice(bv);
+            }
+        })?;
+    }
+    if m > 0 && n > 0 && k > 0 {
+        with_slice(&x, |xs| {
+            with_slice(&weight, |wv| {
+                // SAFETY: out is m×n, x m×k, weight n×k (read transposed: rhs[p, j] = w[j, p]),
+                // all contiguous and alive for the call.
+                unsafe {
+                    sgemm(
+                        (m, n, k),
+                        out.as_mut_ptr(),
+                        n,
+                        (xs.as_ptr(), k, 1),
+                        (wv.as_ptr(), 1, k),
+                        bias.is_some(),
+                        1.0,
+                        gemm_par(),
+                    );
+                }
+            })
+        })??;
+    }
+    if relu {
+        let isa = best_isa();
+        out.par_chunks_mut(rows::ELEMS_PER_TASK)
+            .for_each(|c| rows::relu_inplace(isa, c));
+    }
+    Tensor::from_vec(out, out_dims, &Device::Cpu)
+}
+
+#[cfg(test)]
+mod tests;

@@ -1,0 +1,162 @@
+//! Row kernels on `f32` slices: LayerNorm, softmax, GELU and ReLU. Each has a per-ISA build
+//! (see [`super::simd`]); the public tensor functions in [`super`] split the work over rayon.
+
+use super::simd::{LANES, exp_f32, gelu_erf_f32, multiversion};
+
+/// Rows per rayon task for the elementwise kernels (keeps tasks around 16 K elements).
+pub(crate) const ELEMS_PER_TASK: usize = 1 << 14;
+
+// ------------------------------------------------------------------------------ LayerNorm
+
+/// Two-pass LayerNorm of one row, statistics accumulated in f64:
+/// `mean = Σx/n`, `var = Σ(x−mean)²/n` (biased, like torch), `rstd = 1/√(var+eps)`, then
+/// `x̂ = (x − mean)·rstd` in f64, `y = x̂·w + b` in f32.
+#[inline(always)]
+fn layer_norm_row_body(x: &[f32], w: &[f32], b: &[f32], eps: f32, y: &mut [f32]) {
+    let n = x.len();
+    const L: usize = 8;
+    let mut acc = [0f64; L];
+    let chunks = x.chunks_exact(L);
+    let rest = chunks.remainder();
+    for c in chunks {
+        for i in 0..L {
+            acc[i] += c[i] as f64;
+        }
+    }
+    let mut sum: f64 = acc.iter().sum();
+    for v in rest {
+        sum += *v as f64;
+    }
+    let mean = sum / n as f64;
+    let mut acc = [0f64; L];
+    let chunks = x.chunks_exact(L);
+    let rest = chunks.remainder();
+    for c in chunks {
+        for i in 0..L {
+            let d = c[i] as f64 - mean;
+            acc[i] = d.mul_add(d, acc[i]);
+        }
+    }
+    let mut ss: f64 = acc.iter().sum();
+    for v in rest {
+        let d = *v as f64 - mean;
+        ss = d.mul_add(d, ss);
+    }
+    let var = ss / n as f64;
+    let rstd = 1.0 / (var + eps as f64).sqrt();
+    // x − mean in f64 so that a large mean costs no accuracy; the affine step in f32.
+    for (((y, x), w), b) in y.iter_mut().zip(x).zip(w).zip(b) {
+        let xn = ((*x as f64 - mean) * rstd) as f32;
+        *y = xn.mul_add(*w, *b);
+    }
+}
+
+#[inline(always)]
+fn layer_norm_rows_body(x: &[f32], w: &[f32], b: &[f32], eps: f32, y: &mut [f32]) {
+    let d = w.len();
+    for (xr, yr) in x.chunks_exact(d).zip(y.chunks_exact_mut(d)) {
+        layer_norm_row_body(xr, w, b, eps, yr);
+    }
+}
+
+multiversion!(
+    /// LayerNorm of every row of `x` (row length `w.len()`) into `y`.
+    pub(crate) fn layer_norm_rows(x: &[f32], w: &[f32], b: &[f32], eps: f32, y: &mut [f32]) => layer_norm_rows_body
+);
+
+// ------------------------------------------------------------------------------ softmax
+
+/// Numerically stable softmax of one row in place: `e^(x−max) / Σ e^(x−max)`. NaN anywhere in
+/// the row makes the whole row NaN (as in torch).
+#[inline(always)]
+fn softmax_row_body(row: &mut [f32]) {
+    let mut m = [f32::NEG_INFINITY; LANES];
+    let mut chunks = row.chunks_exact(LANES);
+    for c in &mut chunks {
+        for i in 0..LANES {
+            m[i] = if c[i] > m[i] { c[i] } else { m[i] };
+        }
+    }
+    let mut max = f32::NEG_INFINITY;
+    for v in m.iter().chain(chunks.remainder()) {
+        max = if *v > max { *v } else { max };
+    }
+    let mut s = [0f32; LANES];
+    let mut chunks = row.chunks_exact_mut(LANES);
+    for c in &mut chunks {
+        for i in 0..LANES {
+            let e = exp_f32(c[i] - max);
+            c[i] = e;
+            s[i] += e;
+        }
+    }
+    let mut tail = 0f32;
+    for v in chunks.into_remainder() {
+        let e = exp_f32(*v - max);
+        *v = e;
+        tail += e;
+    }
+    // Pairwise lane reduction.
+    let mut width = LANES / 2;
+    while width > 0 {
+        for i in 0..width {
+            s[i] += s[i + width];
+        }
+        width /= 2;
+    }
+    let inv = 1.0 / (s[0] + tail);
+    for v in row.iter_mut() {
+        *v *= inv;
+    }
+}
+
+#[inline(always)]
+fn softmax_rows_body(x: &mut [f32], d: usize) {
+    for r in x.chunks_exact_mut(d) {
+        softmax_row_body(r);
+    }
+}
+
+multiversion!(
+    /// Softmax of every row (length `d`) of `x`, in place.
+    pub(crate) fn softmax_rows(x: &mut [f32], d: usize) => softmax_rows_body
+);
+
+// ------------------------------------------------------------------------------ elementwise
+
+#[inline(always)]
+fn gelu_body(x: &[f32], y: &mut [f32]) {
+    for (y, x) in y.iter_mut().zip(x) {
+        *y = gelu_erf_f32(*x);
+    }
+}
+
+multiversion!(
+    /// `y = gelu_erf(x)` elementwise.
+    pub(crate) fn gelu_slice(x: &[f32], y: &mut [f32]) => gelu_body
+);
+
+#[inline(always)]
+fn gelu_inplace_body(x: &mut [f32]) {
+    for v in x.iter_mut() {
+        *v = gelu_erf_f32(*v);
+    }
+}
+
+multiversion!(
+    /// `x = gelu_erf(x)` elementwise, in place.
+    pub(crate) fn gelu_inplace(x: &mut [f32]) => gelu_inplace_body
+);
+
+#[inline(always)]
+fn relu_inplace_body(x: &mut [f32]) {
+    for v in x.iter_mut() {
+        // NaN stays NaN (torch's relu propagates NaN).
+        *v = if *v < 0.0 { 0.0 } else { *v };
+    }
+}
+
+multiversion!(
+    /// `x = max(x, 0)` elementwise, in place; NaN stays NaN.
+    pub(crate) fn relu_inplace(x: &mut [f32]) => relu_inplace_body
+);

@@ -1,0 +1,199 @@
+//! Instruction-set selection and branch-free scalar math that LLVM vectorizes.
+//!
+//! Every kernel body is an `#[inline(always)]` generic loop over plain `f32` code without
+//! branches (selects only). It is compiled three times: for AVX-512 (`avx512f`+`avx512vl`+`fma`),
+//! for AVX2+FMA, and for the baseline target. The variant is chosen at run time with
+//! `is_x86_feature_detected!`, so one binary runs on AVX2-only (and older) machines. All variants
+//! run the same IEEE operations (`mul_add` is a fused multiply-add in each), so they return
+//! bitwise-identical results; tests check that.
+//!
+//! The environment variable `UNIPOSE9D_KERNELS_ISA` (`scalar`, `avx2`, `avx512`) caps the
+//! instruction set the kernels use (it never enables one the CPU lacks).
+
+use std::sync::OnceLock;
+
+/// Instruction sets the kernels are compiled for.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord)]
+pub enum Isa {
+    /// Portable code for the baseline target (no `target_feature`).
+    Scalar,
+    /// x86-64 AVX2 + FMA (x86-64-v3).
+    Avx2,
+    /// x86-64 AVX-512 F/VL/DQ/BW + FMA (x86-64-v4).
+    Avx512,
+}
+
+impl Isa {
+    /// Whether this CPU can run the variant.
+    pub fn supported(self) -> bool {
+        match self {
+            Isa::Scalar => true,
+            #[cfg(target_arch = "x86_64")]
+            Isa::Avx2 => is_x86_feature_detected!("avx2") && is_x86_feature_detected!("fma"),
+            #[cfg(target_arch = "x86_64")]
+            Isa::Avx512 => {
+                Isa::Avx2.supported()
+                    && is_x86_feature_detected!("avx512f")
+                    && is_x86_feature_detected!("avx512vl")
+                    && is_x86_feature_detected!("avx512dq")
+                    && is_x86_feature_detected!("avx512bw")
+            }
+            #[cfg(not(target_arch = "x86_64"))]
+            _ => false,
+        }
+    }
+
+    /// Every variant this CPU can run, lowest first.
+    pub fn all_supported() -> Vec<Isa> {
+        [Isa::Scalar, Isa::Avx2, Isa::Avx512]
+            .into_iter()
+            .filter(|isa| isa.supported())
+            .collect()
+    }
+}
+
+/// The variant the kernels use: the best the CPU supports, capped by `UNIPOSE9D_KERNELS_ISA`.
+pub fn best_isa() -> Isa {
+    static BEST: OnceLock<Isa> = OnceLock::new();
+    *BEST.get_or_init(|| {
+        let cap = match std::env::var("UNIPOSE9D_KERNELS_ISA").ok().as_deref() {
+            Some("scalar") => Isa::Scalar,
+            Some("avx2") => Isa::Avx2,
+            _ => Isa::Avx512,
+        };
+        [Isa::Avx512, Isa::Avx2, Isa::Scalar]
+            .into_iter()
+            .find(|isa| *isa <= cap && isa.supported())
+            .unwrap_or(Isa::Scalar) // ok: Scalar is always supported, so find never fails
+    })
+}
+
+/// Defines `$name(isa, args…)` that runs the `#[inline(always)]` function `$body` compiled for
+/// the requested instruction set. `isa` must be supported (callers pass [`best_isa`] or a value
+/// checked with [`Isa::supported`]); an unsupported one falls back to the scalar build.
+macro_rules! multiversion {
+    ($(#[$meta:meta])* $vis:vis fn $name:ident($($arg:ident: $ty:ty),* $(,)?) => $body:ident) => {
+        $(#[$meta])*
+        $vis fn $name(isa: $crate::model::kernels::simd::Isa, $($arg: $ty),*) {
+            #[cfg(target_arch = "x86_64")]
+            {
+                #[target_feature(enable = "avx512f,avx512vl,avx512dq,avx512bw,avx2,fma")]
+                unsafe fn v4($($arg: $ty),*) {
+                    $body($($arg),*)
+                }
+                #[target_feature(enable = "avx2,fma")]
+                unsafe fn v3($($arg: $ty),*) {
+                    $body($($arg),*)
+                }
+                match isa {
+                    $crate::model::kernels::simd::Isa::Avx512
+                        if $crate::model::kernels::simd::Isa::Avx512.supported() =>
+                    {
+                        // SAFETY: the CPU supports every feature `v4` is compiled for (checked
+                        // just above); the body itself is safe code.
+                        return unsafe { v4($($arg),*) };
+                    }
+                    $crate::model::kernels::simd::Isa::Avx2
+                        if $crate::model::kernels::simd::Isa::Avx2.supported() =>
+                    {
+                        // SAFETY: as above, for AVX2 + FMA.
+                        return unsafe { v3($($arg),*) };
+                    }
+                    _ => {}
+                }
+            }
+            let _ = isa;
+            $body($($arg),*)
+        }
+    };
+}
+pub(crate) use multiversion;
+
+/// Lanes per unrolled chunk: one AVX-512 register of `f32`.
+pub const LANES: usize = 16;
+
+const MAGIC_ROUND: f32 = 12_582_912.0; // 1.5 · 2^23: adding it rounds to the nearest integer
+const MAGIC_BITS: u32 = 0x4B40_0000; // bit pattern of MAGIC_ROUND
+const EXP_HI: f32 = 88.0;
+const EXP_LO: f32 = -87.336_55; // ln(2^-126): below this the result is flushed to 0
+
+/// `e^x` for `f32`, within 2 ulp for `x ∈ [-87.3, 88]`; `0` below, `x > 88` is clamped to 88
+/// (the kernels only call it with `x ≤ 0`); NaN in gives NaN out. Branch-free.
+#[inline(always)]
+pub fn exp_f32(x: f32) -> f32 {
+    // Clamp with comparisons so that NaN passes through (f32::min/max would drop it).
+    let xc = if x > EXP_HI { EXP_HI } else { x };
+    let xc = if xc < EXP_LO { EXP_LO } else { xc };
+    // x = n ln2 + r, |r| ≤ ln2/2 (Cody–Waite, two-part ln2).
+    let t = xc.mul_add(std::f32::consts::LOG2_E, MAGIC_ROUND);
+    let n = t - MAGIC_ROUND;
+    let r = n.mul_add(-0.693_145_75, xc);
+    let r = n.mul_add(-1.428_606_8e-6, r);
+    // exp(r) by its Taylor polynomial to degree 7 (error < 2e-9 on |r| ≤ 0.347).
+    let mut p = 1.984_127e-4_f32;
+    p = p.mul_add(r, 1.388_888_9e-3);
+    p = p.mul_add(r, 8.333_334e-3);
+    p = p.mul_add(r, 4.166_666_8e-2);
+    p = p.mul_add(r, 0.166_666_67);
+    p = p.mul_add(r, 0.5);
+    p = p.mul_add(r, 1.0);
+    p = p.mul_add(r, 1.0);
+    // 2^n from the integer sitting in the low mantissa bits of t.
+    let scale = f32::from_bits(
+        t.to_bits()
+            .wrapping_sub(MAGIC_BITS)
+            .wrapping_add(127)
+            .wrapping_shl(23),
+    );
+    let y = p * scale;
+    if x < EXP_LO { 0.0 } else { y }
+}
+
+/// `erf(x)` for `f32`, within 2 ulp and 1.2e-7 absolute (tested against f64 `erf` on
+/// `[-10, 10]`; torch's vectorized erf is within 1.5e-7). Two branch-free pieces,
+/// both evaluated and one selected:
+/// - `|x| ≤ 1`: `x·P(x²)`, P of degree 6 (least-squares fit on Chebyshev nodes, relative error
+///   1.4e-9 in exact arithmetic);
+/// - `1 < |x|`: `±(1 − e^(−x²)·R(1/|x| − t₀))`, R of degree 7 fitted to `erfcx` weighted by
+///   `e^(−x²)` (absolute error 3e-10); `|x|` is clamped to 3.93, beyond which `erf` rounds to ±1,
+///   and `x²` is split exactly (`fma`) so that `e^(−x²)` keeps full accuracy.
+///
+/// NaN in gives NaN out; `erf(±∞) = ±1`.
+#[inline(always)]
+pub fn erf_f32(x: f32) -> f32 {
+    // Small |x|: odd polynomial.
+    let s = x * x;
+    let mut p = 7.898_21e-5_f32;
+    p = p.mul_add(s, -8.024_354e-4);
+    p = p.mul_add(s, 5.190_053_5e-3);
+    p = p.mul_add(s, -2.685_481e-2);
+    p = p.mul_add(s, 0.112_836_12);
+    p = p.mul_add(s, -0.376_126_3);
+    p = p.mul_add(s, std::f32::consts::FRAC_2_SQRT_PI); // fitted value = 2/√π in f32
+    let small = x * p;
+    // Large |x|: 1 − erfc, erfc = e^(−a²)·erfcx(a).
+    let a = if x < 0.0 { -x } else { x };
+    let a = if a < 1.0 { 1.0 } else { a };
+    let a = if a > 3.93 { 3.93 } else { a };
+    let t = 1.0 / a - 0.627_226_5;
+    let mut q = -1.830_911_8e-2_f32;
+    q = q.mul_add(t, 4.111_840_2e-2);
+    q = q.mul_add(t, -4.666_334_4e-2);
+    q = q.mul_add(t, 2.291_970_3e-2);
+    q = q.mul_add(t, 4.396_99e-2);
+    q = q.mul_add(t, -0.172_103_02);
+    q = q.mul_add(t, 0.381_516_8);
+    q = q.mul_add(t, 0.306_803_3);
+    let a2 = a * a;
+    let a2_err = a.mul_add(a, -a2); // a² = a2 + a2_err exactly
+    let erfc = q * (exp_f32(-a2) * (1.0 - a2_err));
+    let large = (1.0 - erfc).copysign(x);
+    let ax = if x < 0.0 { -x } else { x };
+    if ax <= 1.0 { small } else { large }
+}
+
+/// Exact-form GELU `0.5·x·(1 + erf(x/√2))`, evaluated in torch's order `(x·0.5)·(1 + erf(x·√½))`.
+#[inline(always)]
+pub fn gelu_erf_f32(x: f32) -> f32 {
+    (x * 0.5) * (1.0 + erf_f32(x * std::f32::consts::FRAC_1_SQRT_2))
+}

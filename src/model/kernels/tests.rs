@@ -1,0 +1,412 @@
+//! Kernel tests: each kernel against candle's op and against f64 math, on realistic and odd
+//! shapes, non-contiguous inputs, NaN, and on every instruction-set variant this CPU runs.
+
+use super::*;
+use candle_core::{D, IndexOp};
+
+/// SplitMix64 → uniform f32 in [lo, hi).
+struct Rng(u64);
+impl Rng {
+    fn next(&mut self) -> u64 {
+        self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
+        let mut z = self.0;
+        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+        z ^ (z >> 31)
+    }
+    fn uniform(&mut self, lo: f32, hi: f32) -> f32 {
+        let u = (self.next() >> 40) as f32 / (1u64 << 24) as f32;
+        lo + (hi - lo) * u
+    }
+    fn vec(&mut self, n: usize, lo: f32, hi: f32) -> Vec<f32> {
+        (0..n).map(|_| self.uniform(lo, hi)).collect()
+    }
+    fn tensor(&mut self, dims: &[usize], lo: f32, hi: f32) -> Tensor {
+        let n = dims.iter().product();
+        Tensor::from_vec(self.vec(n, lo, hi), dims, &Device::Cpu).unwrap()
+    }
+}
+
+fn flat(t: &Tensor) -> Vec<f32> {
+    t.flatten_all().unwrap().to_vec1::<f32>().unwrap()
+}
+
+/// max |a − b| / max(max |b|, tiny).
+fn max_rel(a: &[f32], b: &[f32]) -> f64 {
+    assert_eq!(a.len(), b.len());
+    let scale = b.iter().fold(0f64, |m, v| m.max(v.abs() as f64)).max(1e-30);
+    let err = a
+        .iter()
+        .zip(b)
+        .fold(0f64, |m, (x, y)| m.max((*x as f64 - *y as f64).abs()));
+    err / scale
+}
+
+fn ulp_distance(a: f32, b: f32) -> u32 {
+    fn key(x: f32) -> i64 {
+        let i = x.to_bits() as i32 as i64;
+        if i < 0 { i64::from(i32::MIN) - i } else { i }
+    }
+    (key(a) - key(b)).unsigned_abs() as u32
+}
+
+// ------------------------------------------------------------------------------ scalar math
+
+#[test]
+fn erf_matches_f64_erf_to_a_few_ulp() {
+    let mut worst_ulp = 0u32;
+    let mut worst_abs = 0f64;
+    let mut x = -10.0f32;
+    while x <= 10.0 {
+        let got = erf_f32(x);
+        let want = libm::erf(x as f64);
+        worst_abs = worst_abs.max((got as f64 - want).abs());
+        // ulp is meaningful away from the tiny-result region.
+        worst_ulp = worst_ulp.max(ulp_distance(got, want as f32));
+        x += 1.0 / 1024.0 + 1e-6;
+    }
+    // Small arguments: relative accuracy.
+    for i in 1..2000 {
+        let x = i as f32 * 1e-6;
+        let got = erf_f32(x);
+        let want = libm::erf(x as f64) as f32;
+        worst_ulp = worst_ulp.max(ulp_distance(got, want));
+        assert_eq!(erf_f32(-x), -got, "erf is odd");
+    }
+    assert!(worst_abs < 1.2e-7, "erf max abs error {worst_abs:e}");
+    assert!(worst_ulp <= 2, "erf max ulp error {worst_ulp}");
+    assert_eq!(erf_f32(0.0), 0.0);
+    assert_eq!(erf_f32(f32::INFINITY), 1.0);
+    assert_eq!(erf_f32(f32::NEG_INFINITY), -1.0);
+    assert!(erf_f32(f32::NAN).is_nan());
+}
+
+#[test]
+fn exp_matches_f64_exp_to_a_few_ulp() {
+    let mut worst = 0u32;
+    let mut x = -87.0f32;
+    while x <= 88.0 {
+        let got = exp_f32(x);
+        let want = (x as f64).exp() as f32;
+        worst = worst.max(ulp_distance(got, want));
+        x += 0.000_731;
+    }
+    assert!(worst <= 2, "exp max ulp error {worst}");
+    assert_eq!(exp_f32(0.0), 1.0);
+    assert_eq!(exp_f32(-200.0), 0.0);
+    assert_eq!(exp_f32(f32::NEG_INFINITY), 0.0);
+    assert!(exp_f32(f32::NAN).is_nan());
+}
+
+#[test]
+fn gelu_matches_f64_formula() {
+    let mut x = -12.0f32;
+    while x <= 12.0 {
+        let got = gelu_erf_f32(x) as f64;
+        let xd = x as f64;
+        let want = 0.5 * xd * (1.0 + libm::erf(xd / std::f64::consts::SQRT_2));
+        // erf is within ~2 ulp of 1; 1 + erf loses relative accuracy for x ≪ 0 exactly as torch's.
+        let tol = 1.5e-7 * xd.abs().max(1e-3);
+        assert!((got - want).abs() <= tol, "gelu({x}) = {got}, want {want}");
+        x += 0.00097;
+    }
+    assert!(gelu_erf_f32(f32::NAN).is_nan());
+    assert_eq!(gelu_erf_f32(f32::INFINITY), f32::INFINITY);
+}
+
+// ------------------------------------------------------------------------------ ISA variants
+
+#[test]
+fn every_isa_variant_gives_identical_bits() {
+    let isas = Isa::all_supported();
+    assert!(isas.contains(&Isa::Scalar));
+    let mut rng = Rng(7);
+    let d = 389;
+    let x = rng.vec(d * 5, -9.0, 9.0);
+    let w = rng.vec(d, -2.0, 2.0);
+    let b = rng.vec(d, -1.0, 1.0);
+    let mut ref_ln = vec![0f32; x.len()];
+    rows::layer_norm_rows(Isa::Scalar, &x, &w, &b, 1e-6, &mut ref_ln);
+    let mut ref_sm = x.clone();
+    rows::softmax_rows(Isa::Scalar, &mut ref_sm, d);
+    let mut ref_ge = vec![0f32; x.len()];
+    rows::gelu_slice(Isa::Scalar, &x, &mut ref_ge);
+    for isa in isas {
+        let mut ln = vec![0f32; x.len()];
+        rows::layer_norm_rows(isa, &x, &w, &b, 1e-6, &mut ln);
+        let mut sm = x.clone();
+        rows::softmax_rows(isa, &mut sm, d);
+        let mut ge = vec![0f32; x.len()];
+        rows::gelu_slice(isa, &x, &mut ge);
+        let mut ge2 = x.clone();
+        rows::gelu_inplace(isa, &mut ge2);
+        let bits = |v: &[f32]| v.iter().map(|f| f.to_bits()).collect::<Vec<_>>();
+        assert_eq!(bits(&ln), bits(&ref_ln), "layer_norm {isa:?}");
+        assert_eq!(bits(&sm), bits(&ref_sm), "softmax {isa:?}");
+        assert_eq!(bits(&ge), bits(&ref_ge), "gelu {isa:?}");
+        assert_eq!(bits(&ge2), bits(&ref_ge), "gelu in place {isa:?}");
+    }
+}
+
+// ------------------------------------------------------------------------------ LayerNorm
+
+fn layer_norm_f64(x: &[f32], w: &[f32], b: &[f32], eps: f64) -> Vec<f64> {
+    let d = w.len();
+    let mut out = Vec::with_capacity(x.len());
+    for row in x.chunks(d) {
+        let mean = row.iter().map(|v| *v as f64).sum::<f64>() / d as f64;
+        let var = row.iter().map(|v| (*v as f64 - mean).powi(2)).sum::<f64>() / d as f64;
+        let rstd = 1.0 / (var + eps).sqrt();
+        for j in 0..d {
+            out.push((row[j] as f64 - mean) * rstd * w[j] as f64 + b[j] as f64);
+        }
+    }
+    out
+}
+
+#[test]
+fn layer_norm_matches_f64_and_candle() {
+    let mut rng = Rng(1);
+    for (dims, offset) in [
+        (vec![257usize, 384], 0.0f32),
+        (vec![2, 7, 37], 0.0),
+        (vec![3, 1], 0.0),
+        (vec![33, 384], 300.0), // large mean: two-pass keeps full accuracy
+    ] {
+        let d = *dims.last().unwrap();
+        let x = (rng.tensor(&dims, -3.0, 3.0) + offset as f64).unwrap();
+        let w = rng.tensor(&[d], -2.0, 2.0);
+        let b = rng.tensor(&[d], -1.0, 1.0);
+        let got = flat(&layer_norm(&x, &w, &b, 1e-6).unwrap());
+        let want = layer_norm_f64(&flat(&x), &flat(&w), &flat(&b), 1e-6);
+        let scale = want.iter().fold(0f64, |m, v| m.max(v.abs())).max(1e-30);
+        let err = got
+            .iter()
+            .zip(&want)
+            .fold(0f64, |m, (g, w)| m.max((*g as f64 - w).abs()));
+        assert!(
+            err / scale < 1e-6,
+            "{dims:?}: rel err {:e} vs f64",
+            err / scale
+        );
+        if offset == 0.0 {
+            let cand = flat(&candle_nn::ops::layer_norm(&x, &w, &b, 1e-6).unwrap());
+            assert!(max_rel(&got, &cand) < 1e-5, "{dims:?} vs candle");
+        }
+    }
+}
+
+#[test]
+fn layer_norm_non_contiguous_nan_and_fallback() {
+    let mut rng = Rng(2);
+    let xt = rng.tensor(&[40, 19], -1.0, 1.0).t().unwrap(); // [19, 40], strided
+    assert!(!xt.is_contiguous());
+    let w = rng.tensor(&[40], 0.5, 1.5);
+    let b = rng.tensor(&[40], -0.5, 0.5);
+    let got = flat(&layer_norm(&xt, &w, &b, 1e-5).unwrap());
+    let want = flat(&candle_nn::ops::layer_norm(&xt.contiguous().unwrap(), &w, &b, 1e-5).unwrap());
+    assert!(max_rel(&got, &want) < 1e-5);
+    // f64 tensors take candle's path and agree.
+    let x64 = xt.to_dtype(DType::F64).unwrap();
+    let (w64, b64) = (
+        w.to_dtype(DType::F64).unwrap(),
+        b.to_dtype(DType::F64).unwrap(),
+    );
+    let y64 = layer_norm(&x64, &w64, &b64, 1e-5).unwrap();
+    assert_eq!(y64.dtype(), DType::F64);
+    assert!(max_rel(&flat(&y64.to_dtype(DType::F32).unwrap()), &got) < 1e-5);
+    // A NaN poisons its own row only.
+    let mut v = rng.vec(3 * 40, -1.0, 1.0);
+    v[45] = f32::NAN;
+    let x = Tensor::from_vec(v, (3, 40), &Device::Cpu).unwrap();
+    let y = flat(&layer_norm(&x, &w, &b, 1e-5).unwrap());
+    assert!(y[40..80].iter().all(|v| v.is_nan()));
+    assert!(y[..40].iter().chain(&y[80..]).all(|v| v.is_finite()));
+    // Bad shapes are errors, not panics.
+    assert!(layer_norm(&x, &b.i(..39).unwrap(), &b, 1e-5).is_err());
+}
+
+// ------------------------------------------------------------------------------ GELU
+
+#[test]
+fn gelu_tensor_matches_candle_and_handles_strides() {
+    let mut rng = Rng(3);
+    let x = rng.tensor(&[257, 1536], -6.0, 6.0);
+    let got = flat(&gelu_erf(&x).unwrap());
+    let cand = flat(&x.gelu_erf().unwrap());
+    assert!(max_rel(&got, &cand) < 1e-6);
+    let xt = rng.tensor(&[17, 33], -4.0, 4.0).t().unwrap();
+    let got = flat(&gelu_erf(&xt).unwrap());
+    let want: Vec<f32> = flat(&xt).iter().map(|v| gelu_erf_f32(*v)).collect();
+    assert_eq!(got, want);
+    let mut s = vec![-1.0f32, 0.0, 1.0, f32::NAN];
+    gelu_erf_inplace(&mut s);
+    assert!(s[3].is_nan());
+    assert_eq!(s[1], 0.0);
+    assert!((s[2] - 0.841_344_7).abs() < 1e-6);
+}
+
+// ------------------------------------------------------------------------------ softmax
+
+#[test]
+fn softmax_matches_f64_and_candle() {
+    let mut rng = Rng(4);
+    for dims in [
+        vec![6usize, 257, 257],
+        vec![5, 1],
+        vec![3, 31],
+        vec![2, 3, 1000],
+    ] {
+        let x = rng.tensor(&dims, -20.0, 20.0);
+        let got = flat(&softmax_last_dim(&x).unwrap());
+        let d = *dims.last().unwrap();
+        let xv = flat(&x);
+        for (row, grow) in xv.chunks(d).zip(got.chunks(d)) {
+            let m = row.iter().fold(f64::NEG_INFINITY, |m, v| m.max(*v as f64));
+            let s: f64 = row.iter().map(|v| (*v as f64 - m).exp()).sum();
+            for (v, g) in row.iter().zip(grow) {
+                let want = (*v as f64 - m).exp() / s;
+                // f32 rounding of x − max (half an ulp of |x − max|) is inherent, as in torch.
+                let tol = want * (4e-7 + 1.2e-7 * (*v as f64 - m).abs()) + 1e-38;
+                assert!((*g as f64 - want).abs() <= tol, "{g} vs {want}");
+            }
+        }
+        let cand = flat(&candle_nn::ops::softmax_last_dim(&x).unwrap());
+        assert!(max_rel(&got, &cand) < 1e-5);
+    }
+}
+
+#[test]
+fn softmax_special_values() {
+    let inf = f32::INFINITY;
+    let x = Tensor::from_vec(
+        vec![1.0, -inf, 2.0, -inf, 0.5, f32::NAN, 1e30, -1e30, 3.0],
+        (3, 3),
+        &Device::Cpu,
+    )
+    .unwrap();
+    let y = flat(&softmax_last_dim(&x).unwrap());
+    let e = (1.0f64 / (1.0 + 1f64.exp())) as f32;
+    assert!((y[0] - e).abs() < 1e-7 && y[1] == 0.0 && (y[2] - (1.0 - e)).abs() < 1e-7);
+    assert!(y[3..6].iter().all(|v| v.is_nan()), "NaN poisons the row");
+    assert_eq!(&y[6..9], &[1.0, 0.0, 0.0]);
+    // Non-contiguous input.
+    let mut rng = Rng(5);
+    let xt = rng.tensor(&[21, 13], -3.0, 3.0).t().unwrap();
+    let got = flat(&softmax_last_dim(&xt).unwrap());
+    let want = flat(&candle_nn::ops::softmax_last_dim(&xt.contiguous().unwrap()).unwrap());
+    assert!(max_rel(&got, &want) < 1e-6);
+    let mut rows = vec![0.0f32, 0.0, 0.0, 0.0];
+    softmax_rows_inplace(&mut rows, 2);
+    assert_eq!(rows, vec![0.5; 4]);
+}
+
+// ------------------------------------------------------------------------------ attention
+
+#[test]
+fn attention_matches_candle_ops() {
+    let mut rng = Rng(6);
+    for (b, l, d, h) in [
+        (1usize, 257usize, 384usize, 6usize),
+        (2, 19, 40, 4),
+        (1, 1, 6, 3),
+    ] {
+        let qkv = rng.tensor(&[b, l, 3 * d], -2.0, 2.0);
+        let got = attention(&qkv, h).unwrap();
+        assert_eq!(got.dims(), &[b, l, d]);
+        let want = attention_reference(&qkv, h).unwrap();
+        let rel = max_rel(&flat(&got), &flat(&want));
+        assert!(rel < 1e-5, "attention {b}×{l}×{d}/{h}: rel {rel:e}");
+    }
+    // Strided input: qkv sliced out of a wider tensor.
+    let wide = rng.tensor(&[2, 23, 3 * 40 + 5], -1.0, 1.0);
+    let qkv = wide.narrow(D::Minus1, 2, 120).unwrap();
+    assert!(!qkv.is_contiguous());
+    let got = flat(&attention(&qkv, 5).unwrap());
+    let want = flat(&attention_reference(&qkv.contiguous().unwrap(), 5).unwrap());
+    assert!(max_rel(&got, &want) < 1e-5);
+    assert!(attention(&qkv, 7).is_err());
+}
+
+// ------------------------------------------------------------------------------ conv
+
+#[test]
+fn conv2d_matches_candle() {
+    let mut rng = Rng(8);
+    for (b, c, o, h, w, k, p) in [
+        (1usize, 384usize, 384usize, 16usize, 16usize, 3usize, 1usize),
+        (2, 5, 7, 9, 11, 3, 1),
+        (1, 3, 4, 6, 5, 1, 0),
+        (1, 2, 3, 4, 7, 5, 2),
+        (3, 4, 2, 1, 1, 3, 1),
+    ] {
+        let fan = (c * k * k) as f32;
+        let x = rng.tensor(&[b, c, h, w], -1.0, 1.0);
+        let wt = rng.tensor(&[o, c, k, k], -1.0 / fan.sqrt(), 1.0 / fan.sqrt());
+        let bias = rng.tensor(&[o], -0.5, 0.5);
+        let got = conv2d(&x, &wt, Some(&bias), p).unwrap();
+        let want = x
+            .conv2d(&wt, p, 1, 1, 1)
+            .unwrap()
+            .broadcast_add(&bias.reshape((1, o, 1, 1)).unwrap())
+            .unwrap();
+        assert_eq!(got.dims(), want.dims());
+        let rel = max_rel(&flat(&got), &flat(&want));
+        assert!(rel <= 1e-5, "conv {b}×{c}×{h}×{w} k{k} p{p}: rel {rel:e}");
+        let nob = conv2d(&x, &wt, None, p).unwrap();
+        let want = x.conv2d(&wt, p, 1, 1, 1).unwrap();
+        assert!(max_rel(&flat(&nob), &flat(&want)) <= 1e-5);
+    }
+    // Non-contiguous input (NHWC storage viewed as NCHW).
+    let nhwc = rng.tensor(&[1, 6, 5, 4], -1.0, 1.0);
+    let x = nhwc.permute((0, 3, 1, 2)).unwrap();
+    let wt = rng.tensor(&[3, 4, 3, 3], -0.3, 0.3);
+    let got = flat(&conv2d(&x, &wt, None, 1).unwrap());
+    let want = flat(&x.contiguous().unwrap().conv2d(&wt, 1, 1, 1, 1).unwrap());
+    assert!(max_rel(&got, &want) <= 1e-5);
+    assert!(conv2d(&x, &rng.tensor(&[3, 5, 3, 3], 0.0, 1.0), None, 1).is_err());
+}
+
+// ------------------------------------------------------------------------------ Linear
+
+#[test]
+fn linear_matches_candle() {
+    let mut rng = Rng(9);
+    for (dims, n, with_bias, relu) in [
+        (vec![2048usize, 2051usize], 512usize, true, true),
+        (vec![3, 5, 7], 9, false, true),
+        (vec![4, 13], 1, true, false),
+    ] {
+        let k = *dims.last().unwrap();
+        let x = rng.tensor(&dims, -1.0, 1.0);
+        let wt = rng.tensor(&[n, k], -0.1, 0.1);
+        let bias = rng.tensor(&[n], -0.5, 0.5);
+        let got = linear(&x, &wt, with_bias.then_some(&bias), relu).unwrap();
+        let m = x.elem_count() / k;
+        let mut want = x.reshape((m, k)).unwrap().matmul(&wt.t().unwrap()).unwrap();
+        if with_bias {
+            want = want.broadcast_add(&bias).unwrap();
+        }
+        if relu {
+            want = want.relu().unwrap();
+        }
+        let mut out_dims = dims.clone();
+        *out_dims.last_mut().unwrap() = n;
+        assert_eq!(got.dims(), &out_dims[..]);
+        let rel = max_rel(&flat(&got), &flat(&want));
+        assert!(rel < 1e-5, "linear {dims:?}→{n}: rel {rel:e}");
+    }
+    // NaN passes through ReLU.
+    let x = Tensor::from_vec(vec![f32::NAN, -1.0, 2.0], (3, 1), &Device::Cpu).unwrap();
+    let one = Tensor::from_vec(vec![1.0f32], (1, 1), &Device::Cpu).unwrap();
+    let y = flat(&linear(&x, &one, None, true).unwrap());
+    assert!(y[0].is_nan());
+    assert_eq!(&y[1..], &[0.0, 2.0]);
+    // Strided input.
+    let xs = rng.tensor(&[6, 4], -1.0, 1.0).t().unwrap();
+    let wt = rng.tensor(&[5, 6], -1.0, 1.0);
+    let got = flat(&linear(&xs, &wt, None, false).unwrap());
+    let want = flat(&xs.matmul(&wt.t().unwrap()).unwrap());
+    assert!(max_rel(&got, &want) < 1e-6);
+    assert!(linear(&x, &rng.tensor(&[2, 3], 0.0, 1.0), None, false).is_err());
+}
