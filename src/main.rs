@@ -23,6 +23,10 @@ enum Command {
     Synth(cli::synth::SynthArgs),
     /// Score a results JSONL against a dataset's ground truth (NOCS, PACE, Omni6DPose, cross-domain).
     Eval(cli::eval::EvalArgs),
+    /// Run golden conformance cases and compare every stage with the PyTorch reference.
+    Golden(cli::golden::GoldenArgs),
+    /// Convert PyTorch checkpoints (.pth / .ckpt) to one safetensors weights file.
+    Convert(cli::convert::ConvertArgs),
 }
 
 fn main() -> anyhow::Result<()> {
@@ -31,5 +35,7 @@ fn main() -> anyhow::Result<()> {
         Command::Info => cli::info::run(),
         Command::Synth(args) => cli::synth::run(args),
         Command::Eval(args) => cli::eval::run(args),
+        Command::Golden(args) => cli::golden::run(args),
+        Command::Convert(args) => cli::convert::run(args),
     }
 }

@@ -1,0 +1,63 @@
+//! `unipose9d golden DIR`: runs every golden conformance case under DIR (or the case DIR itself)
+//! and prints, per stage, the max abs and max relative error against its tolerance and, on
+//! failure, the first bad element. Exits non-zero when any case fails or is skipped.
+
+use std::path::PathBuf;
+
+use anyhow::{Context, bail};
+use clap::Args;
+use unipose9d::conformance::{case_dirs, run_case};
+
+#[derive(Args)]
+pub struct GoldenArgs {
+    /// A golden case folder (with case.json) or a folder of cases (e.g. conformance/cases).
+    pub dir: PathBuf,
+    /// Do not fail on cases whose kind this runner does not handle (they are still listed).
+    #[arg(long)]
+    pub allow_skipped: bool,
+}
+
+pub fn run(args: GoldenArgs) -> anyhow::Result<()> {
+    let dirs = case_dirs(&args.dir)?;
+    if dirs.is_empty() {
+        bail!(
+            "{}: no golden cases (no case.json found)",
+            args.dir.display()
+        );
+    }
+    let (mut failed, mut skipped, mut passed) = (Vec::new(), Vec::new(), 0usize);
+    for dir in &dirs {
+        let rep = run_case(dir).with_context(|| format!("case {}", dir.display()))?;
+        println!("case {} ({}) — {}", rep.name, rep.kind, dir.display());
+        if let Some(why) = &rep.skipped {
+            println!("  SKIPPED: {why}");
+            skipped.push(rep.name.clone());
+            continue;
+        }
+        for s in &rep.stages {
+            for line in s.to_string().lines() {
+                println!("  {line}");
+            }
+        }
+        if rep.passed() {
+            passed += 1;
+        } else {
+            failed.push(rep.name.clone());
+        }
+    }
+    println!(
+        "{passed} passed, {} failed, {} skipped",
+        failed.len(),
+        skipped.len()
+    );
+    if !failed.is_empty() {
+        bail!("golden cases failed: {}", failed.join(", "));
+    }
+    if !skipped.is_empty() && !args.allow_skipped {
+        bail!(
+            "golden cases skipped (kind not handled): {} (pass --allow-skipped to accept)",
+            skipped.join(", ")
+        );
+    }
+    Ok(())
+}
