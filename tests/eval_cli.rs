@@ -6,7 +6,8 @@ use std::process::Command;
 
 use glam::{DMat3, DVec3};
 use serde_json::{Value, json};
-use unipose9d::eval::bop::{load_bop_gt, load_models_info};
+use unipose9d::dataset::{Dataset, DatasetOptions, Format};
+use unipose9d::eval::dataset_gt::gt_records;
 use unipose9d::eval::protocols::{EvalConfig, Protocol, Report, evaluate};
 use unipose9d::eval::record::{GtRecord, PredictionRecord, write_jsonl};
 use unipose9d::eval::rotation::{mat3_from_rows, mat3_to_rows};
@@ -41,7 +42,12 @@ fn write_dataset(dir: &Path) {
         let sd = dir.join(format!("{scene:06}"));
         std::fs::create_dir_all(&sd).unwrap();
         let mut gt = serde_json::Map::new();
+        let mut cams = serde_json::Map::new();
         for im in 0..2u32 {
+            cams.insert(
+                im.to_string(),
+                json!({"cam_K": [600.0, 0.0, 320.0, 0.0, 600.0, 240.0, 0.0, 0.0, 1.0], "depth_scale": 1.0}),
+            );
             let list: Vec<Value> = (0..3u32)
                 .map(|k| {
                     let r = DMat3::from_euler(
@@ -63,12 +69,19 @@ fn write_dataset(dir: &Path) {
             gt.insert(im.to_string(), Value::Array(list));
         }
         std::fs::write(sd.join("scene_gt.json"), Value::Object(gt).to_string()).unwrap();
+        std::fs::write(
+            sd.join("scene_camera.json"),
+            Value::Object(cams).to_string(),
+        )
+        .unwrap();
     }
 }
 
 fn load_gt(dir: &Path) -> Vec<GtRecord> {
-    let models = load_models_info(&dir.join("models_info.json")).unwrap();
-    load_bop_gt(dir, "tiny", &models, None).unwrap()
+    let ds = Dataset::open(dir, Format::Bop, &DatasetOptions::default()).unwrap();
+    let (gts, problems) = gt_records(&ds, "tiny", None);
+    assert!(problems.is_empty(), "{problems:?}");
+    gts
 }
 
 /// One prediction per ground truth, transformed by `f(index, gt) -> (R, t, s)`.
@@ -287,26 +300,36 @@ fn cli_reports_malformed_inputs_with_the_file_name() {
         "{err}"
     );
 
-    // Broken scene_gt.json.
+    // A broken scene_gt.json: a warning naming the file, the other scene is still scored.
     std::fs::write(&results, "").unwrap();
     std::fs::write(
         data.join("000001/scene_gt.json"),
         "{\"0\": [{\"obj_id\": 1}]}",
     )
     .unwrap();
+    let out = dir.path().join("o2");
     let o = bin()
         .args(["eval", "--results"])
         .arg(&results)
         .arg("--dataset")
         .arg(&data)
-        .args(["--protocol", "pace", "--out"])
-        .arg(dir.path().join("o"))
+        .args(["--protocol", "pace", "--no-plots", "--out"])
+        .arg(&out)
         .output()
         .unwrap();
-    assert!(!o.status.success());
     let err = String::from_utf8_lossy(&o.stderr);
+    assert!(o.status.success(), "{err}");
     assert!(
-        err.contains("000001") && err.contains("scene_gt.json") && err.contains("cam_R_m2c"),
+        err.contains("000001") && err.contains("scene_gt.json"),
         "{err}"
+    );
+    let report: Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("report.json")).unwrap()).unwrap();
+    assert_eq!(report["input"]["gt_objects"], 6);
+    assert!(
+        !report["input"]["gt_problems"]
+            .as_array()
+            .unwrap()
+            .is_empty()
     );
 }

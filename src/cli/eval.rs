@@ -4,7 +4,8 @@
 use std::path::PathBuf;
 
 use anyhow::{Context, bail};
-use unipose9d::eval::bop::{find_models_info, load_bop_gt, load_class_map, load_models_info};
+use unipose9d::dataset::{Dataset, DatasetOptions, Format};
+use unipose9d::eval::dataset_gt::{gt_records, load_class_map};
 use unipose9d::eval::protocols::{EvalConfig, Protocol, evaluate};
 use unipose9d::eval::record::{GtRecord, PredictionRecord, SCHEMA_VERSION, read_jsonl};
 use unipose9d::eval::{IouMode, plot};
@@ -49,9 +50,9 @@ pub struct EvalArgs {
     /// IoU definition (overrides --nocs-iou).
     #[arg(long, value_enum)]
     pub iou: Option<IouArg>,
-    /// BOP models_info.json (default: searched next to the dataset folder).
+    /// Dataset layout (default: bop when a subfolder has scene_camera.json, else nocs).
     #[arg(long)]
-    pub models_info: Option<PathBuf>,
+    pub format: Option<String>,
     /// JSON map {obj_id: class name} for BOP datasets (default: models_info "category", else obj_<id>).
     #[arg(long)]
     pub classes: Option<PathBuf>,
@@ -84,24 +85,33 @@ pub fn run(args: EvalArgs) -> anyhow::Result<()> {
             .map(|s| s.to_string_lossy().into_owned())
             .unwrap_or_default()
     });
+    let mut gt_problems = Vec::new();
     let gts: Vec<GtRecord> = if args.dataset.is_file() {
         read_jsonl(&args.dataset)?
     } else {
-        let mi = match &args.models_info {
-            Some(p) => p.clone(),
-            None => find_models_info(&args.dataset).with_context(|| {
-                format!(
-                    "{}: no models_info.json found (looked in the folder, models/, ../models/, ../models_eval/); pass --models-info",
-                    args.dataset.display()
-                )
-            })?,
+        let format: Format = match &args.format {
+            Some(f) => f.parse()?,
+            None => detect_format(&args.dataset),
         };
-        let models = load_models_info(&mi)?;
+        let ds = Dataset::open(&args.dataset, format, &DatasetOptions::default())?;
         let classes = args.classes.as_deref().map(load_class_map).transpose()?;
-        load_bop_gt(&args.dataset, &name, &models, classes.as_ref())?
+        let (gts, problems) = gt_records(&ds, &name, classes.as_ref());
+        for p in &problems {
+            eprintln!("warning: {p}");
+        }
+        gt_problems = problems;
+        gts
     };
     if gts.is_empty() {
-        bail!("{}: no ground-truth objects", args.dataset.display());
+        bail!(
+            "{}: no usable ground-truth objects{}",
+            args.dataset.display(),
+            if gt_problems.is_empty() {
+                String::new()
+            } else {
+                format!(":\n{}", gt_problems.join("\n"))
+            }
+        );
     }
     let iou_mode = match (args.iou, args.nocs_iou) {
         (Some(IouArg::Exact), _) => IouMode::Exact,
@@ -121,7 +131,8 @@ pub fn run(args: EvalArgs) -> anyhow::Result<()> {
         ProtocolArg::Omni6d => Protocol::Omni6d,
         ProtocolArg::Xdomain => Protocol::Xdomain,
     };
-    let report = evaluate(protocol, &cfg, &gts, &preds);
+    let mut report = evaluate(protocol, &cfg, &gts, &preds);
+    report.input_mut().gt_problems = gt_problems;
     std::fs::create_dir_all(&args.out)
         .with_context(|| format!("cannot create {}", args.out.display()))?;
     let json_path = args.out.join("report.json");
@@ -148,4 +159,18 @@ pub fn run(args: EvalArgs) -> anyhow::Result<()> {
     println!("{head}");
     eprintln!("wrote {}", written.join(", "));
     Ok(())
+}
+
+/// BOP when the folder (or a subfolder) has `scene_camera.json`, else NOCS.
+fn detect_format(dir: &std::path::Path) -> Format {
+    if dir.join("scene_camera.json").is_file() {
+        return Format::Bop;
+    }
+    let bop = std::fs::read_dir(dir)
+        .map(|rd| {
+            rd.filter_map(|e| e.ok())
+                .any(|e| e.path().join("scene_camera.json").is_file())
+        })
+        .unwrap_or(false);
+    if bop { Format::Bop } else { Format::Nocs }
 }

@@ -14,7 +14,7 @@ pub mod rotation;
 
 pub use iou::{IouMode, OrientedBox};
 pub use rotation::Symmetry;
-pub mod bop;
+pub mod dataset_gt;
 pub mod record;
 
 pub use record::{GtRecord, PredictionRecord};

@@ -88,6 +88,9 @@ pub struct InputStats {
     pub predictions_outside_gt: usize,
     /// Later records with the same (scene, image, instance) replaced earlier ones.
     pub duplicate_predictions: usize,
+    /// Ground-truth files or objects that could not be used (each names the file).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub gt_problems: Vec<String>,
 }
 
 /// One frame: its ground truths and its usable predictions (errors removed).
@@ -213,6 +216,16 @@ pub enum Report {
 }
 
 impl Report {
+    /// The input counts of the report.
+    pub fn input_mut(&mut self) -> &mut InputStats {
+        match self {
+            Report::Nocs(r) => &mut r.input,
+            Report::Pace(r) => &mut r.input,
+            Report::Omni6d(r) => &mut r.input,
+            Report::Xdomain(r) => &mut r.input,
+        }
+    }
+
     /// Markdown tables (paper layout, then per class), followed by the plot legend.
     pub fn markdown(&self) -> String {
         let mut s = match self {
@@ -294,7 +307,7 @@ pub(crate) fn mean_curve(per_class: &BTreeMap<String, Vec<f64>>) -> Vec<f64> {
 
 /// Markdown paragraph with the input counts.
 pub(crate) fn stats_markdown(s: &InputStats) -> String {
-    format!(
+    let mut out = format!(
         "\nInputs: {} ground-truth objects in {} frames; {} prediction records ({} errors, {} outside the ground-truth frames, {} duplicates replaced).\n",
         s.gt_objects,
         s.gt_frames,
@@ -302,5 +315,15 @@ pub(crate) fn stats_markdown(s: &InputStats) -> String {
         s.prediction_errors,
         s.predictions_outside_gt,
         s.duplicate_predictions
-    )
+    );
+    if !s.gt_problems.is_empty() {
+        out.push_str(&format!(
+            "\nGround-truth problems ({}):\n\n",
+            s.gt_problems.len()
+        ));
+        for p in &s.gt_problems {
+            out.push_str(&format!("- {p}\n"));
+        }
+    }
+    out
 }
