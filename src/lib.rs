@@ -25,6 +25,7 @@ pub mod io;
 pub mod model;
 pub mod preprocess;
 pub mod rng;
+pub mod sampler;
 pub mod synth;
 
 pub use error::{Error, Result};

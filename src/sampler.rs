@@ -1,0 +1,1028 @@
+//! GM-ODE sampler: turns the NOCS head's Gaussian-mixture velocity prediction into per-pair NOCS
+//! (paper §3.3 "Gaussian-mixture flow matching"; SPEC §6 "u → x0", SPEC §7).
+//!
+//! The NOCS head predicts, for every pair, a Gaussian mixture (GM) over the flow velocity
+//! `u = ε − x0` at the noisy NOCS `x_t = (1 − σ) x0 + σ ε`. [`sample`] integrates the probability-flow
+//! ODE from pure noise (σ = 1) to σ = 0 with GMFlow's GM-ODE solver: `num_steps` network
+//! evaluations (16), each followed by `num_substeps` Euler substeps (2). Substep 0 uses the mean of
+//! the x0-GM; later substeps reweight the same GM to the current `x` analytically (the GM posterior
+//! mean, no extra network call). With `order = 2` GMFlow's second-order correction
+//! (`gm_2nd_order`, no guidance) is applied to each step's GM.
+//!
+//! The sampler is batched: all pairs of all objects of a frame go through one [`GmHead::eval`] per
+//! step (the pairs share the time). The per-pair mixture arithmetic is done in `f64` on plain slices,
+//! in parallel over pairs with rayon; the result does not depend on the thread count.
+//!
+//! Formulas follow `notes/gmflow_math.py` (GMFlow `FlowEulerODE` sampler, `output_mode = "mean"`),
+//! restated in `docs/ARCHITECTURE.md` ("Sampler").
+
+use crate::rng::Rng;
+use crate::{Error, Result};
+use rayon::prelude::*;
+use serde::{Deserialize, Serialize};
+
+/// Network time scale: the network sees `t = T_SCALE · σ` (SPEC §6).
+pub const T_SCALE: f64 = 1000.0;
+/// Clamp used by GMFlow for σ and denominators.
+const EPS: f64 = 1e-6;
+
+/// Sampler settings (SPEC §7). `Default` is the paper's: 16 steps × 2 substeps, order 1, shift 1.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct SamplerConfig {
+    /// Network evaluations (16).
+    pub num_steps: usize,
+    /// Euler substeps per network evaluation (2); substeps after the first use the GM posterior.
+    pub num_substeps: usize,
+    /// 1 = GM-ODE (the paper's); 2 = GMFlow's second-order GM correction (`gm_2nd_order`).
+    pub order: u8,
+    /// Time-shift of the flow schedule, `σ ← shift σ / (1 + (shift − 1) σ)` (1 = uniform).
+    pub shift: f64,
+    /// Order-2 error-power coefficient `ca` of `gm_2nd_order` (0.005 in GMFlow).
+    pub order2_ca: f64,
+}
+
+impl Default for SamplerConfig {
+    fn default() -> Self {
+        SamplerConfig {
+            num_steps: 16,
+            num_substeps: 2,
+            order: 1,
+            shift: 1.0,
+            order2_ca: 0.005,
+        }
+    }
+}
+
+impl SamplerConfig {
+    /// The paper's sampler (same as `Default`).
+    pub fn paper() -> Self {
+        Self::default()
+    }
+    /// The paper's step budget with the second-order GM correction.
+    pub fn order2() -> Self {
+        SamplerConfig {
+            order: 2,
+            ..Self::default()
+        }
+    }
+    /// Half the network evaluations (8 × 2), for quick previews.
+    pub fn fast() -> Self {
+        SamplerConfig {
+            num_steps: 8,
+            ..Self::default()
+        }
+    }
+    /// Total number of Euler substeps `n = num_steps · num_substeps`.
+    pub fn total_substeps(&self) -> usize {
+        self.num_steps * self.num_substeps
+    }
+    /// Checks every field is in range.
+    pub fn validate(&self) -> Result<()> {
+        let bad = |m: String| Err(Error::Config { message: m });
+        if self.num_steps == 0 || self.num_substeps == 0 {
+            return bad(format!(
+                "sampler: num_steps ({}) and num_substeps ({}) must be ≥ 1",
+                self.num_steps, self.num_substeps
+            ));
+        }
+        if self.order != 1 && self.order != 2 {
+            return bad(format!("sampler: order must be 1 or 2, got {}", self.order));
+        }
+        if !(self.shift.is_finite() && self.shift > 0.0) {
+            return bad(format!(
+                "sampler: shift must be finite and > 0, got {}",
+                self.shift
+            ));
+        }
+        if !(self.order2_ca.is_finite() && self.order2_ca >= 0.0) {
+            return bad(format!(
+                "sampler: order2_ca must be finite and ≥ 0, got {}",
+                self.order2_ca
+            ));
+        }
+        Ok(())
+    }
+}
+
+/// The flow schedule of GMFlow's `FlowEulerODEScheduler.set_timesteps(n)`:
+/// `σ_j = shift(1 − j/n) / (1 + (shift − 1)(1 − j/n))` for `j < n`, plus `σ_n = 0`.
+/// Returns `(network times 1000 σ_j for j < n, sigmas σ_0..σ_n)`.
+pub fn flow_schedule(n: usize, shift: f64) -> (Vec<f64>, Vec<f64>) {
+    let mut sig: Vec<f64> = (0..n)
+        .map(|i| {
+            let s = 1.0 - i as f64 / n as f64;
+            shift * s / (1.0 + (shift - 1.0) * s)
+        })
+        .collect();
+    let times = sig.iter().map(|s| s * T_SCALE).collect();
+    sig.push(0.0);
+    (times, sig)
+}
+
+/// A batch of Gaussian mixtures with a shared isotropic std per item, as the NOCS head outputs it
+/// (SPEC §6): for item `b`, component `k`, channel `c`.
+#[derive(Clone, Debug, PartialEq)]
+pub struct GmOutput {
+    /// Items B (pairs).
+    pub batch: usize,
+    /// Mixture components Kc.
+    pub components: usize,
+    /// Channels C (6 for a pair's NOCS).
+    pub channels: usize,
+    /// Means `[B, Kc, C]` row-major (index `(b·Kc + k)·C + c`).
+    pub means: Vec<f32>,
+    /// Log-weights `[B, Kc]`, log-softmaxed over k.
+    pub logw: Vec<f32>,
+    /// Log-std `[B]`, shared by all components and channels of an item.
+    pub logstd: Vec<f32>,
+}
+
+impl GmOutput {
+    /// Parses the NOCS head's raw output `[B, Kc·C + Kc]` (means at `k·C + c`, then Kc logits)
+    /// and its log-std `[B]`; the logits are log-softmaxed (in f64).
+    pub fn from_raw(
+        raw: &[f32],
+        logstd: &[f32],
+        batch: usize,
+        components: usize,
+        channels: usize,
+    ) -> Result<Self> {
+        let width = components * channels + components;
+        if raw.len() != batch * width || logstd.len() != batch {
+            return Err(Error::ShapeMismatch {
+                message: format!(
+                    "GM head output: raw has {} values and logstd {}, expected {}×{} and {}",
+                    raw.len(),
+                    logstd.len(),
+                    batch,
+                    width,
+                    batch
+                ),
+            });
+        }
+        let kc = components * channels;
+        let mut means = Vec::with_capacity(batch * kc);
+        let mut logw = Vec::with_capacity(batch * components);
+        let mut buf = vec![0f64; components];
+        for row in raw.chunks_exact(width) {
+            means.extend_from_slice(&row[..kc]);
+            for (b, &l) in buf.iter_mut().zip(&row[kc..]) {
+                *b = f64::from(l);
+            }
+            log_softmax_in_place(&mut buf);
+            logw.extend(buf.iter().map(|&l| l as f32));
+        }
+        Ok(GmOutput {
+            batch,
+            components,
+            channels,
+            means,
+            logw,
+            logstd: logstd.to_vec(),
+        })
+    }
+
+    fn check(&self, batch: usize, channels: usize) -> Result<()> {
+        let k = self.components;
+        if self.batch != batch
+            || self.channels != channels
+            || k == 0
+            || self.means.len() != batch * k * channels
+            || self.logw.len() != batch * k
+            || self.logstd.len() != batch
+        {
+            return Err(Error::ShapeMismatch {
+                message: format!(
+                    "GM head returned batch {} × {} components × {} channels with {} means, {} \
+                     log-weights, {} log-stds; the sampler needs batch {} × {} channels",
+                    self.batch,
+                    k,
+                    self.channels,
+                    self.means.len(),
+                    self.logw.len(),
+                    self.logstd.len(),
+                    batch,
+                    channels
+                ),
+            });
+        }
+        Ok(())
+    }
+}
+
+/// A network that predicts the velocity GM (`u = ε − x0`) of every item at once.
+pub trait GmHead {
+    /// `x_t`: `[B, C]` row-major noisy NOCS; `t`: network time `1000 σ` (shared by the batch).
+    /// Returns the u-GM of every item (B and C as given).
+    fn eval(&self, x_t: &[f32], t: f64) -> Result<GmOutput>;
+}
+
+impl<F> GmHead for F
+where
+    F: Fn(&[f32], f64) -> Result<GmOutput>,
+{
+    fn eval(&self, x_t: &[f32], t: f64) -> Result<GmOutput> {
+        self(x_t, t)
+    }
+}
+
+/// The sampler's states, recorded for conformance.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Trajectory {
+    /// `σ_0 … σ_n` (n = num_steps · num_substeps).
+    pub sigmas: Vec<f64>,
+    /// Network time of each step (`1000 σ_{i·num_substeps}`).
+    pub net_times: Vec<f64>,
+    /// `x_j` at every σ_j, `[n + 1][B·C]` (x_0 = the initial noise, x_n = the result).
+    pub states: Vec<Vec<f32>>,
+}
+
+/// Result of [`sample`].
+#[derive(Clone, Debug, PartialEq)]
+pub struct SampleOutput {
+    /// Final `x` at σ = 0, `[B, C]` row-major: for a pair, its NOCS `[x̂_i1 ⊕ x̂_i2]`.
+    pub x: Vec<f32>,
+    /// All intermediate states, when asked for.
+    pub trajectory: Option<Trajectory>,
+}
+
+/// Standard normals for the initial noise (SPEC §7, §9), documented exactly so that a replay can
+/// reproduce them: Box–Muller on pairs of `u32` draws `(a, b)` from the generator, in `f64`:
+/// `u1 = (a + 1) / 2³²` ∈ (0, 1], `u2 = b / 2³²` ∈ [0, 1), `ρ = √(−2 ln u1)`,
+/// then the two normals `ρ cos(2π u2)`, `ρ sin(2π u2)` (in that order), rounded to `f32`.
+/// An odd `n` drops the last sine.
+pub fn standard_normals<R: Rng + ?Sized>(rng: &mut R, n: usize) -> Vec<f32> {
+    const INV_2_32: f64 = 1.0 / 4_294_967_296.0;
+    let mut out = Vec::with_capacity(n + 1);
+    while out.len() < n {
+        let a = rng.next_u32();
+        let b = rng.next_u32();
+        let u1 = (f64::from(a) + 1.0) * INV_2_32;
+        let u2 = f64::from(b) * INV_2_32;
+        let rho = (-2.0 * u1.ln()).sqrt();
+        let (s, c) = (std::f64::consts::TAU * u2).sin_cos();
+        out.push((rho * c) as f32);
+        out.push((rho * s) as f32);
+    }
+    out.truncate(n);
+    out
+}
+
+/// One item's x0-GM in f64.
+#[derive(Clone, Debug)]
+struct Gm {
+    means: Vec<f64>,
+    logw: Vec<f64>,
+    logstd: f64,
+}
+
+/// Per-item sampler state.
+struct ItemState {
+    x: Vec<f64>,
+    /// Order 2: the previous step's (uncorrected) x0-GM and the `x` it was predicted at.
+    prev: Option<(Gm, Vec<f64>)>,
+}
+
+/// Scalars shared by all items for one step.
+struct StepCtx<'a> {
+    sigmas: &'a [f64],
+    j0: usize,
+    num_substeps: usize,
+    t: f64,
+    /// Order 2: `(h, previous t, previous h, ca)`.
+    order2: Option<(f64, Option<(f64, f64)>, f64)>,
+}
+
+/// Runs the GM-ODE (SPEC §7) from `x_init` (`[B, C]` row-major, B = `x_init.len() / channels`).
+/// `record` keeps every intermediate state in [`SampleOutput::trajectory`].
+pub fn sample<H: GmHead + ?Sized>(
+    head: &H,
+    x_init: &[f32],
+    channels: usize,
+    cfg: &SamplerConfig,
+    record: bool,
+) -> Result<SampleOutput> {
+    cfg.validate()?;
+    if channels == 0 || !x_init.len().is_multiple_of(channels) {
+        return Err(Error::ShapeMismatch {
+            message: format!(
+                "sampler: initial noise has {} values, not a multiple of {} channels",
+                x_init.len(),
+                channels
+            ),
+        });
+    }
+    if let Some(i) = x_init.iter().position(|v| !v.is_finite()) {
+        return Err(Error::NonFinite {
+            what: "sampler initial noise".into(),
+            index: i,
+        });
+    }
+    let batch = x_init.len() / channels;
+    let n = cfg.total_substeps();
+    let (times, sigmas) = flow_schedule(n, cfg.shift);
+    let mut items: Vec<ItemState> = x_init
+        .chunks_exact(channels)
+        .map(|c| ItemState {
+            x: c.iter().map(|&v| f64::from(v)).collect(),
+            prev: None,
+        })
+        .collect();
+    let mut xf = x_init.to_vec();
+    let mut trajectory = record.then(|| Trajectory {
+        sigmas: sigmas.clone(),
+        net_times: Vec::with_capacity(cfg.num_steps),
+        states: vec![xf.clone()],
+    });
+    let mut prev_th: Option<(f64, f64)> = None;
+    for i in 0..cfg.num_steps {
+        let j0 = i * cfg.num_substeps;
+        let t = times[j0];
+        let gm_u = head.eval(&xf, t)?;
+        gm_u.check(batch, channels)?;
+        let order2 = (cfg.order == 2).then(|| {
+            let h = if i + 1 < cfg.num_steps {
+                t - times[(i + 1) * cfg.num_substeps]
+            } else {
+                t
+            };
+            (h, prev_th, cfg.order2_ca)
+        });
+        let ctx = StepCtx {
+            sigmas: &sigmas,
+            j0,
+            num_substeps: cfg.num_substeps,
+            t,
+            order2,
+        };
+        let k = gm_u.components;
+        let kc = k * channels;
+        let sc = cfg.num_substeps * channels;
+        // x after each substep, per item: [B, num_substeps, C].
+        let mut subs = vec![0f64; batch * sc];
+        items
+            .par_iter_mut()
+            .zip(subs.par_chunks_mut(sc))
+            .enumerate()
+            .for_each(|(b, (item, rec))| {
+                let gm = Gm {
+                    means: gm_u.means[b * kc..(b + 1) * kc]
+                        .iter()
+                        .map(|&v| f64::from(v))
+                        .collect(),
+                    logw: gm_u.logw[b * k..(b + 1) * k]
+                        .iter()
+                        .map(|&v| f64::from(v))
+                        .collect(),
+                    logstd: f64::from(gm_u.logstd[b]),
+                };
+                step_item(item, gm, &ctx, rec);
+            });
+        if let Some((h, _, _)) = order2 {
+            prev_th = Some((t, h));
+        }
+        for (b, item) in items.iter().enumerate() {
+            for (c, &v) in item.x.iter().enumerate() {
+                xf[b * channels + c] = v as f32;
+            }
+        }
+        if let Some(tr) = trajectory.as_mut() {
+            tr.net_times.push(t);
+            for s in 0..cfg.num_substeps {
+                let state = (0..batch)
+                    .flat_map(|b| {
+                        subs[b * sc + s * channels..b * sc + (s + 1) * channels]
+                            .iter()
+                            .map(|&v| v as f32)
+                    })
+                    .collect();
+                tr.states.push(state);
+            }
+        }
+    }
+    Ok(SampleOutput { x: xf, trajectory })
+}
+
+/// One network step for one item: u → x0, optional order-2 correction, then the substeps.
+/// `rec` receives `x` after each substep (`[num_substeps, C]`).
+fn step_item(item: &mut ItemState, gm_u: Gm, ctx: &StepCtx, rec: &mut [f64]) {
+    let c = item.x.len();
+    let sb = ctx.sigmas[ctx.j0];
+    // u → x0 (SPEC §6): μ_x0 = x_t − σ μ_u, logstd_x0 = logstd_u + ln max(σ, 1e-6).
+    let mut gm = Gm {
+        means: gm_u
+            .means
+            .chunks_exact(c)
+            .flat_map(|m| m.iter().zip(&item.x).map(|(mu, x)| x - sb * mu))
+            .collect(),
+        logw: gm_u.logw,
+        logstd: gm_u.logstd + sb.max(EPS).ln(),
+    };
+    let x_b = item.x.clone();
+    if let Some((h, prev_th, ca)) = ctx.order2 {
+        let raw = gm.clone();
+        if let (Some((prev_gm, prev_x)), Some((prev_t, prev_h))) = (item.prev.as_ref(), prev_th) {
+            gm = second_order(&gm, prev_gm, &x_b, prev_x, ctx.t, prev_t, h, prev_h, ca);
+        }
+        item.prev = Some((raw, x_b.clone()));
+    }
+    let mut x0 = vec![0.0; c];
+    for s in 0..ctx.num_substeps {
+        let j = ctx.j0 + s;
+        let (sig, sig_to) = (ctx.sigmas[j], ctx.sigmas[j + 1]);
+        if s == 0 {
+            gm_mean(&gm, &mut x0);
+        } else {
+            posterior_mean(&gm, &item.x, &x_b, sig, sb, &mut x0);
+        }
+        for (x, x0) in item.x.iter_mut().zip(&x0) {
+            *x += (*x - x0) / sig * (sig_to - sig);
+        }
+        rec[s * c..(s + 1) * c].copy_from_slice(&item.x);
+    }
+}
+
+fn log_softmax_in_place(v: &mut [f64]) {
+    let m = v.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+    if m == f64::NEG_INFINITY || !m.is_finite() {
+        // All −∞ (or a +∞/NaN logit): leave as is; the caller's result becomes non-finite.
+        return;
+    }
+    let lse = m + v.iter().map(|x| (x - m).exp()).sum::<f64>().ln();
+    for x in v.iter_mut() {
+        *x -= lse;
+    }
+}
+
+/// `softmax(logits)` in place.
+fn softmax_in_place(v: &mut [f64]) {
+    log_softmax_in_place(v);
+    for x in v.iter_mut() {
+        *x = x.exp();
+    }
+}
+
+/// Mixture mean `Σ_k softmax(logw)_k μ_k`.
+fn gm_mean(gm: &Gm, out: &mut [f64]) {
+    let c = out.len();
+    let mut w = gm.logw.clone();
+    softmax_in_place(&mut w);
+    out.fill(0.0);
+    for (wk, m) in w.iter().zip(gm.means.chunks_exact(c)) {
+        for (o, mv) in out.iter_mut().zip(m) {
+            *o += wk * mv;
+        }
+    }
+}
+
+/// GM posterior mean (SPEC §7 `post_mean`): `E[x0 | x]` at σ from the x0-GM predicted at
+/// `(x_src, σ_src)` (LakonLab `gmflow_posterior_mean`).
+fn posterior_mean(gm: &Gm, x: &[f64], x_src: &[f64], sigma: f64, sigma_src: f64, out: &mut [f64]) {
+    let c = x.len();
+    let s = sigma.max(EPS);
+    let sb = sigma_src.max(EPS);
+    let (r, rb) = ((1.0 - s) / s, (1.0 - sb) / sb);
+    let zeta = r * r - rb * rb;
+    let nu: Vec<f64> = x
+        .iter()
+        .zip(x_src)
+        .map(|(xt, xs)| r * xt / s - rb * xs / sb)
+        .collect();
+    let var = (2.0 * gm.logstd).exp();
+    let denom = (var * zeta + 1.0).max(EPS);
+    let mut l: Vec<f64> = gm
+        .logw
+        .iter()
+        .zip(gm.means.chunks_exact(c))
+        .map(|(lw, m)| {
+            lw + m
+                .iter()
+                .zip(&nu)
+                .map(|(mu, nu)| mu * (nu - 0.5 * zeta * mu))
+                .sum::<f64>()
+                / denom
+        })
+        .collect();
+    softmax_in_place(&mut l);
+    out.fill(0.0);
+    for (wk, m) in l.iter().zip(gm.means.chunks_exact(c)) {
+        for ((o, mu), nu) in out.iter_mut().zip(m).zip(&nu) {
+            *o += wk * (var * nu + mu) / denom;
+        }
+    }
+}
+
+/// `gm_to_iso_gaussian`: mixture mean and the isotropic variance
+/// `Σ_k w_k mean_c (μ_kc − m_c)² + exp(2 logstd)`.
+fn gm_to_iso_gaussian(gm: &Gm, mean: &mut [f64]) -> f64 {
+    let c = mean.len();
+    gm_mean(gm, mean);
+    let mut w = gm.logw.clone();
+    softmax_in_place(&mut w);
+    let mut var = 0.0;
+    for (wk, m) in w.iter().zip(gm.means.chunks_exact(c)) {
+        let d: f64 = m
+            .iter()
+            .zip(mean.iter())
+            .map(|(a, b)| (a - b) * (a - b))
+            .sum();
+        var += wk * d / c as f64;
+    }
+    var + (2.0 * gm.logstd).exp()
+}
+
+/// GMFlow `gm_2nd_order` without guidance for one item; returns the corrected x0-GM.
+/// `t`, `h`, `prev_t`, `prev_h` are network times (0..1000).
+#[allow(clippy::too_many_arguments)]
+fn second_order(
+    gm: &Gm,
+    prev_gm: &Gm,
+    x_t: &[f64],
+    prev_x: &[f64],
+    t: f64,
+    prev_t: f64,
+    h: f64,
+    prev_h: f64,
+    ca: f64,
+) -> Gm {
+    let c = x_t.len();
+    let mut mean = vec![0.0; c];
+    let var = gm_to_iso_gaussian(gm, &mut mean);
+    let avg_var = var;
+    let mut mean_prev = vec![0.0; c];
+    posterior_mean(
+        prev_gm,
+        x_t,
+        prev_x,
+        t / T_SCALE,
+        prev_t / T_SCALE,
+        &mut mean_prev,
+    );
+    let k = 0.5 * h / prev_h;
+    let prev_h_norm = prev_h / T_SCALE;
+    let err_power = avg_var * ca;
+    let fac = (1.0 - err_power / (prev_h_norm * prev_h_norm))
+        .max(0.0)
+        .sqrt()
+        * k;
+    let mut bias: Vec<f64> = mean
+        .iter()
+        .zip(&mean_prev)
+        .map(|(m, mp)| (m - mp) * fac)
+        .collect();
+    let bias_power = bias.iter().map(|b| b * b).sum::<f64>() / c as f64;
+    let scale = (avg_var / bias_power.max(1e-6)).min(1.0).sqrt();
+    for b in bias.iter_mut() {
+        *b *= scale;
+    }
+    let new_mean: Vec<f64> = mean.iter().zip(&bias).map(|(m, b)| m + b).collect();
+    let new_var = var * (1.0 - bias_power / avg_var.max(1e-6)).max(1e-6);
+    // iso_gaussian_div(new, old): the Gaussian that multiplied onto `old` gives `new`.
+    let nf = (var - new_var).max(EPS);
+    let r_var = var * new_var / nf;
+    let r_mean: Vec<f64> = new_mean
+        .iter()
+        .zip(&mean)
+        .map(|(m1, m2)| (var * m1 - new_var * m2) / nf)
+        .collect();
+    gm_mul_iso_gaussian(gm, &r_mean, r_var)
+}
+
+/// `gm_mul_iso_gaussian(gm, g, 1, 1)`: the (renormalized) product of a GM and an isotropic Gaussian.
+fn gm_mul_iso_gaussian(gm: &Gm, g_mean: &[f64], g_var: f64) -> Gm {
+    let c = g_mean.len();
+    let gm_var = (2.0 * gm.logstd).exp();
+    let nf = (g_var + gm_var).max(EPS);
+    let mut means = Vec::with_capacity(gm.means.len());
+    let mut logw: Vec<f64> = Vec::with_capacity(gm.logw.len());
+    for (lw, m) in gm.logw.iter().zip(gm.means.chunks_exact(c)) {
+        let mut d2 = 0.0;
+        for (mu, g) in m.iter().zip(g_mean) {
+            means.push((g_var * mu + gm_var * g) / nf);
+            d2 += (mu - g) * (mu - g);
+        }
+        logw.push(lw - 0.5 / nf * d2);
+    }
+    log_softmax_in_place(&mut logw);
+    Gm {
+        means,
+        logw,
+        logstd: gm.logstd + 0.5 * g_var.ln() - 0.5 * nf.ln(),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    //! Oracle checks ported from `notes/gmflow_math.py` (`main`, items 1–3) and the golden replay of
+    //! `conformance/sampler_golden.json` (written by `conformance/sampler_golden.py`).
+    use super::*;
+    use crate::rng::seeded;
+
+    /// Data distribution = GM with shared isotropic std `s0`, so `p(x0 | x_t)` is exactly a GM.
+    struct GmData {
+        m0: Vec<Vec<f64>>,
+        logpi: Vec<f64>,
+        s0: f64,
+    }
+
+    impl GmData {
+        fn random(k0: usize, c: usize, s0: f64, seed: u64) -> Self {
+            let mut rng = seeded(seed);
+            let z = standard_normals(&mut rng, k0 * c + k0);
+            let m0 = z[..k0 * c]
+                .chunks(c)
+                .map(|r| r.iter().map(|&v| f64::from(v)).collect())
+                .collect();
+            let mut logpi: Vec<f64> = z[k0 * c..].iter().map(|&v| f64::from(v)).collect();
+            log_softmax_in_place(&mut logpi);
+            GmData { m0, logpi, s0 }
+        }
+
+        fn x0_posterior(&self, x_t: &[f64], sigma: f64) -> Gm {
+            let a = 1.0 - sigma;
+            let s02 = self.s0 * self.s0;
+            let v = 1.0 / (1.0 / s02 + a * a / (sigma * sigma));
+            let tot = a * a * s02 + sigma * sigma;
+            let mut means = Vec::new();
+            let mut logw = Vec::new();
+            for (m, lp) in self.m0.iter().zip(&self.logpi) {
+                let mut d2 = 0.0;
+                for (mc, xc) in m.iter().zip(x_t) {
+                    means.push(v * (mc / s02 + a * xc / (sigma * sigma)));
+                    d2 += (xc - a * mc) * (xc - a * mc);
+                }
+                logw.push(lp - 0.5 * d2 / tot);
+            }
+            log_softmax_in_place(&mut logw);
+            Gm {
+                means,
+                logw,
+                logstd: 0.5 * v.ln(),
+            }
+        }
+
+        /// The exact u-GM (what a perfect network outputs), rounded to f32 like a network's.
+        fn net_u(&self, x_t: &[f32], t: f64) -> Result<GmOutput> {
+            let c = self.m0[0].len();
+            let k = self.m0.len();
+            let sigma = t / T_SCALE;
+            let batch = x_t.len() / c;
+            let mut out = GmOutput {
+                batch,
+                components: k,
+                channels: c,
+                means: Vec::new(),
+                logw: Vec::new(),
+                logstd: Vec::new(),
+            };
+            for x in x_t.chunks(c) {
+                let x: Vec<f64> = x.iter().map(|&v| f64::from(v)).collect();
+                let p = self.x0_posterior(&x, sigma);
+                for m in p.means.chunks(c) {
+                    for (xc, mc) in x.iter().zip(m) {
+                        out.means.push(((xc - mc) / sigma) as f32);
+                    }
+                }
+                out.logw.extend(p.logw.iter().map(|&l| l as f32));
+                out.logstd.push((p.logstd - sigma.ln()) as f32);
+            }
+            Ok(out)
+        }
+    }
+
+    fn euler_exact(data: &GmData, x_init: &[f64], n: usize) -> Vec<f64> {
+        let (_, sig) = flow_schedule(n, 1.0);
+        let mut x = x_init.to_vec();
+        let mut x0 = vec![0.0; x.len()];
+        for j in 0..n {
+            gm_mean(&data.x0_posterior(&x, sig[j]), &mut x0);
+            for (xc, x0c) in x.iter_mut().zip(&x0) {
+                *xc += (*xc - x0c) / sig[j] * (sig[j + 1] - sig[j]);
+            }
+        }
+        x
+    }
+
+    fn max_abs(a: &[f64], b: &[f64]) -> f64 {
+        a.iter()
+            .zip(b)
+            .map(|(x, y)| (x - y).abs())
+            .fold(0.0, f64::max)
+    }
+
+    fn l2(a: &[f64], b: &[f32]) -> f64 {
+        a.iter()
+            .zip(b)
+            .map(|(x, y)| (x - f64::from(*y)).powi(2))
+            .sum::<f64>()
+            .sqrt()
+    }
+
+    #[test]
+    fn schedule_matches_gmflow() {
+        let (t, s) = flow_schedule(32, 1.0);
+        assert_eq!(t.len(), 32);
+        assert_eq!(s.len(), 33);
+        assert_eq!(&t[..4], &[1000.0, 968.75, 937.5, 906.25]);
+        assert_eq!(&t[30..], &[62.5, 31.25]);
+        assert_eq!(s[32], 0.0);
+        let (_, s3) = flow_schedule(4, 3.0);
+        assert!((s3[1] - 3.0 * 0.75 / (1.0 + 2.0 * 0.75)).abs() < 1e-15);
+    }
+
+    #[test]
+    fn posterior_mean_is_the_exact_conditional_mean() {
+        // gmflow_math.py [1]: the reweighted x0-GM of (x_src, σ_src) at (x_t, σ_t) is E[x0 | x_t].
+        let data = GmData::random(5, 6, 0.3, 1);
+        let mut rng = seeded(2);
+        let mut worst = 0f64;
+        for _ in 0..200 {
+            let u: Vec<f64> = (0..2)
+                .map(|_| f64::from(rng.next_u32()) / 4_294_967_296.0)
+                .collect();
+            let s_src = 0.05 + 0.95 * u[0];
+            let s_t = s_src * (0.3 + 0.69 * u[1]);
+            let z = standard_normals(&mut rng, 12);
+            let x_src: Vec<f64> = z[..6].iter().map(|&v| f64::from(v)).collect();
+            let x_t: Vec<f64> = z[6..].iter().map(|&v| f64::from(v)).collect();
+            let gm = data.x0_posterior(&x_src, s_src);
+            let mut got = vec![0.0; 6];
+            posterior_mean(&gm, &x_t, &x_src, s_t, s_src, &mut got);
+            let mut exact = vec![0.0; 6];
+            gm_mean(&data.x0_posterior(&x_t, s_t), &mut exact);
+            worst = worst.max(max_abs(&got, &exact));
+        }
+        assert!(worst < 1e-9, "max |post_mean − E[x0|x_t]| = {worst:e}");
+    }
+
+    #[test]
+    fn substep_zero_identity() {
+        // gmflow_math.py [2]: the posterior at the source point is the plain mixture mean.
+        let data = GmData::random(5, 6, 0.3, 3);
+        let x: Vec<f64> = standard_normals(&mut seeded(4), 6)
+            .iter()
+            .map(|&v| f64::from(v))
+            .collect();
+        let gm = data.x0_posterior(&x, 0.6);
+        let (mut a, mut b) = (vec![0.0; 6], vec![0.0; 6]);
+        gm_mean(&gm, &mut a);
+        posterior_mean(&gm, &x, &x, 0.6, 0.6, &mut b);
+        assert!(max_abs(&a, &b) < 1e-12);
+    }
+
+    #[test]
+    fn gm_ode_order1_equals_exact_euler_and_converges() {
+        // gmflow_math.py [3]: with the exact network, GM-ODE 16×2 (order 1) is Euler-32 with the
+        // exact velocity; it beats 16×1, and 32×2 gets closer still to a fine Euler reference.
+        let data = GmData::random(5, 6, 0.3, 5);
+        let items = 12;
+        let z = standard_normals(&mut seeded(6), items * 6);
+        let head = |x: &[f32], t: f64| data.net_u(x, t);
+        let run = |steps, subs, order| {
+            let cfg = SamplerConfig {
+                num_steps: steps,
+                num_substeps: subs,
+                order,
+                ..SamplerConfig::default()
+            };
+            sample(&head, &z, 6, &cfg, false).unwrap().x
+        };
+        let g16x2 = run(16, 2, 1);
+        let g16x1 = run(16, 1, 1);
+        let g32x2 = run(32, 2, 1);
+        let g16x2o2 = run(16, 2, 2);
+        let (mut e32, mut e16x2, mut e16x1, mut e32x2, mut e_o2) = (0.0, 0.0, 0.0, 0.0, 0.0);
+        let mut worst_vs_euler = 0f64;
+        for b in 0..items {
+            let zb: Vec<f64> = z[b * 6..(b + 1) * 6]
+                .iter()
+                .map(|&v| f64::from(v))
+                .collect();
+            let reference = euler_exact(&data, &zb, 4000);
+            let euler32 = euler_exact(&data, &zb, 32);
+            let r = b * 6..(b + 1) * 6;
+            let g: Vec<f64> = g16x2[r.clone()].iter().map(|&v| f64::from(v)).collect();
+            worst_vs_euler = worst_vs_euler.max(max_abs(&g, &euler32));
+            e32 += l2(
+                &reference,
+                &euler32.iter().map(|&v| v as f32).collect::<Vec<_>>(),
+            );
+            e16x2 += l2(&reference, &g16x2[r.clone()]);
+            e16x1 += l2(&reference, &g16x1[r.clone()]);
+            e32x2 += l2(&reference, &g32x2[r.clone()]);
+            e_o2 += l2(&reference, &g16x2o2[r]);
+        }
+        assert!(
+            worst_vs_euler < 2e-4,
+            "GM-ODE 16×2 vs exact Euler-32: {worst_vs_euler:e}"
+        );
+        assert!((e16x2 - e32).abs() < 1e-3 * items as f64);
+        assert!(e16x2 < 0.7 * e16x1, "16×2 {e16x2} vs 16×1 {e16x1}");
+        assert!(e32x2 < 0.7 * e16x2, "32×2 {e32x2} vs 16×2 {e16x2}");
+        // Order 2 stays on the same accuracy level with the exact network (gmflow_math.py [3]).
+        assert!(e_o2 < 1.2 * e16x2, "order 2 {e_o2} vs order 1 {e16x2}");
+    }
+
+    #[test]
+    fn trajectory_records_every_substep() {
+        let data = GmData::random(3, 6, 0.3, 7);
+        let z = standard_normals(&mut seeded(8), 4 * 6);
+        let head = |x: &[f32], t: f64| data.net_u(x, t);
+        let cfg = SamplerConfig::default();
+        let out = sample(&head, &z, 6, &cfg, true).unwrap();
+        let tr = out.trajectory.unwrap();
+        assert_eq!(tr.states.len(), 33);
+        assert_eq!(tr.sigmas.len(), 33);
+        assert_eq!(tr.net_times.len(), 16);
+        assert_eq!(tr.states[0], z);
+        assert_eq!(tr.states[32], out.x);
+        assert_eq!(tr.net_times[1], 937.5);
+    }
+
+    #[test]
+    fn bad_shapes_and_configs_are_errors() {
+        let data = GmData::random(3, 6, 0.3, 9);
+        let head = |x: &[f32], t: f64| data.net_u(x, t);
+        let z = vec![0.0f32; 12];
+        assert!(matches!(
+            sample(&head, &z[..7], 6, &SamplerConfig::default(), false),
+            Err(Error::ShapeMismatch { .. })
+        ));
+        let bad = SamplerConfig {
+            order: 3,
+            ..SamplerConfig::default()
+        };
+        assert!(matches!(
+            sample(&head, &z, 6, &bad, false),
+            Err(Error::Config { .. })
+        ));
+        let mut nan = z.clone();
+        nan[3] = f32::NAN;
+        assert!(matches!(
+            sample(&head, &nan, 6, &SamplerConfig::default(), false),
+            Err(Error::NonFinite { index: 3, .. })
+        ));
+        // A head returning the wrong batch.
+        let short = |x: &[f32], t: f64| data.net_u(&x[..6], t);
+        assert!(matches!(
+            sample(&short, &z, 6, &SamplerConfig::default(), false),
+            Err(Error::ShapeMismatch { .. })
+        ));
+        let cfg: SamplerConfig = serde_json::from_str(r#"{"order": 2}"#).unwrap();
+        assert_eq!(cfg, SamplerConfig::order2());
+    }
+
+    #[test]
+    fn from_raw_log_softmaxes_the_logits() {
+        // 1 item, 2 components, 1 channel: means 0.5, −1, logits 0, ln 3.
+        let raw = [0.5f32, -1.0, 0.0, 3f32.ln()];
+        let gm = GmOutput::from_raw(&raw, &[-1.0], 1, 2, 1).unwrap();
+        assert_eq!(gm.means, vec![0.5, -1.0]);
+        assert!((gm.logw[0] - 0.25f32.ln()).abs() < 1e-6);
+        assert!((gm.logw[1] - 0.75f32.ln()).abs() < 1e-6);
+        assert!(GmOutput::from_raw(&raw[..3], &[-1.0], 1, 2, 1).is_err());
+    }
+
+    #[test]
+    fn standard_normals_are_standard() {
+        let z = standard_normals(&mut seeded(10), 20001);
+        assert_eq!(z.len(), 20001);
+        let n = z.len() as f64;
+        let mean = z.iter().map(|&v| f64::from(v)).sum::<f64>() / n;
+        let var = z
+            .iter()
+            .map(|&v| (f64::from(v) - mean).powi(2))
+            .sum::<f64>()
+            / n;
+        assert!(mean.abs() < 0.03, "mean {mean}");
+        assert!((var - 1.0).abs() < 0.05, "var {var}");
+        // Same seed, same draws; the documented Box–Muller on the first two u32s.
+        let mut r = seeded(11);
+        let (a, b) = (r.next_u32(), r.next_u32());
+        let u1 = (f64::from(a) + 1.0) / 4_294_967_296.0;
+        let u2 = f64::from(b) / 4_294_967_296.0;
+        let z0 = ((-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos()) as f32;
+        let z1 = ((-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).sin()) as f32;
+        assert_eq!(standard_normals(&mut seeded(11), 2), vec![z0, z1]);
+    }
+
+    // ------------------------------------------------------------ golden replay
+    use serde_json::Value;
+
+    fn f64s(v: &Value) -> Vec<f64> {
+        v.as_array()
+            .unwrap()
+            .iter()
+            .flat_map(|e| match e.as_array() {
+                Some(_) => f64s(e),
+                None => vec![e.as_f64().unwrap()],
+            })
+            .collect()
+    }
+
+    fn golden() -> Value {
+        let path = concat!(
+            env!("CARGO_MANIFEST_DIR"),
+            "/conformance/sampler_golden.json"
+        );
+        serde_json::from_str(&std::fs::read_to_string(path).unwrap()).unwrap()
+    }
+
+    #[test]
+    fn golden_posterior_means() {
+        let g = golden();
+        for case in g["posterior_mean"].as_array().unwrap() {
+            let gm = Gm {
+                means: f64s(&case["gm"]["means"]),
+                logw: f64s(&case["gm"]["logw"]),
+                logstd: case["gm"]["logstd"].as_f64().unwrap(),
+            };
+            let mut got = vec![0.0; 6];
+            posterior_mean(
+                &gm,
+                &f64s(&case["x_t"]),
+                &f64s(&case["x_src"]),
+                case["sigma_t"].as_f64().unwrap(),
+                case["sigma_src"].as_f64().unwrap(),
+                &mut got,
+            );
+            assert!(max_abs(&got, &f64s(&case["mean"])) < 1e-10);
+        }
+    }
+
+    #[test]
+    fn golden_sampler_runs() {
+        let g = golden();
+        let c = g["channels"].as_u64().unwrap() as usize;
+        let m0 = f64s(&g["oracle"]["m0"]);
+        let oracle = GmData {
+            m0: m0.chunks(c).map(|r| r.to_vec()).collect(),
+            logpi: f64s(&g["oracle"]["logpi"]),
+            s0: g["oracle"]["s0"].as_f64().unwrap(),
+        };
+        let aff = &g["affine"];
+        let (a, bm, d, l, w) = (
+            f64s(&aff["A"]),
+            f64s(&aff["B"]),
+            f64s(&aff["D"]),
+            f64s(&aff["L"]),
+            f64s(&aff["W"]),
+        );
+        let (s0, s1) = (aff["s0"].as_f64().unwrap(), aff["s1"].as_f64().unwrap());
+        let ka = l.len();
+        let affine = |x_t: &[f32], t: f64| -> Result<GmOutput> {
+            let tau = t / T_SCALE;
+            let batch = x_t.len() / c;
+            let mut raw = Vec::new();
+            for x in x_t.chunks(c) {
+                let x: Vec<f64> = x.iter().map(|&v| f64::from(v)).collect();
+                for k in 0..ka {
+                    for ch in 0..c {
+                        let i = k * c + ch;
+                        raw.push((a[i] + bm[i] * x[ch] + d[i] * tau) as f32);
+                    }
+                }
+                for k in 0..ka {
+                    let z: f64 = (0..c).map(|ch| w[k * c + ch] * x[ch]).sum();
+                    raw.push((l[k] + z) as f32);
+                }
+            }
+            let ls = vec![(s0 + s1 * tau) as f32; batch];
+            GmOutput::from_raw(&raw, &ls, batch, ka, c)
+        };
+        let oracle_head = |x: &[f32], t: f64| oracle.net_u(x, t);
+        let x_init: Vec<f32> = f64s(&g["x_init"]).iter().map(|&v| v as f32).collect();
+        let runs = g["runs"].as_array().unwrap();
+        assert_eq!(runs.len(), 8);
+        for run in runs {
+            let cfg = SamplerConfig {
+                num_steps: run["num_steps"].as_u64().unwrap() as usize,
+                num_substeps: run["num_substeps"].as_u64().unwrap() as usize,
+                order: run["order"].as_u64().unwrap() as u8,
+                shift: run["shift"].as_f64().unwrap(),
+                ..SamplerConfig::default()
+            };
+            let head: &dyn GmHead = match run["net"].as_str().unwrap() {
+                "oracle" => &oracle_head,
+                _ => &affine,
+            };
+            let out = sample(head, &x_init, c, &cfg, true).unwrap();
+            let tr = out.trajectory.unwrap();
+            let label = format!("{} {:?}", run["net"], cfg);
+            let times = f64s(&run["net_times"]);
+            assert!(max_abs(&tr.net_times, &times) < 1e-9, "{label}: times");
+            for (i, want) in run["step_inputs"].as_array().unwrap().iter().enumerate() {
+                let got: Vec<f64> = tr.states[i * cfg.num_substeps]
+                    .iter()
+                    .map(|&v| f64::from(v))
+                    .collect();
+                let err = max_abs(&got, &f64s(want));
+                assert!(err <= 1e-5, "{label}: step {i} input off by {err:e}");
+            }
+            let got: Vec<f64> = out.x.iter().map(|&v| f64::from(v)).collect();
+            let err = max_abs(&got, &f64s(&run["final"]));
+            assert!(err <= 1e-5, "{label}: final off by {err:e}");
+        }
+    }
+}
