@@ -284,14 +284,17 @@ struct ItemState {
     prev: Option<(Gm, Vec<f64>)>,
 }
 
+/// Order-2 scalars of one step: `(h, previous (t, h), ca)`.
+type Order2Step = (f64, Option<(f64, f64)>, f64);
+
 /// Scalars shared by all items for one step.
 struct StepCtx<'a> {
     sigmas: &'a [f64],
     j0: usize,
     num_substeps: usize,
     t: f64,
-    /// Order 2: `(h, previous t, previous h, ca)`.
-    order2: Option<(f64, Option<(f64, f64)>, f64)>,
+    /// Order 2: this step's `h`, the previous step's `(t, h)` and `ca`.
+    order2: Option<Order2Step>,
 }
 
 /// Runs the GM-ODE (SPEC §7) from `x_init` (`[B, C]` row-major, B = `x_init.len() / channels`).
@@ -304,7 +307,7 @@ pub fn sample<H: GmHead + ?Sized>(
     record: bool,
 ) -> Result<SampleOutput> {
     cfg.validate()?;
-    if channels == 0 || !x_init.len().is_multiple_of(channels) {
+    if channels == 0 || x_init.len() % channels != 0 {
         return Err(Error::ShapeMismatch {
             message: format!(
                 "sampler: initial noise has {} values, not a multiple of {} channels",
@@ -978,9 +981,9 @@ mod tests {
             for x in x_t.chunks(c) {
                 let x: Vec<f64> = x.iter().map(|&v| f64::from(v)).collect();
                 for k in 0..ka {
-                    for ch in 0..c {
+                    for (ch, xc) in x.iter().enumerate() {
                         let i = k * c + ch;
-                        raw.push((a[i] + bm[i] * x[ch] + d[i] * tau) as f32);
+                        raw.push((a[i] + bm[i] * xc + d[i] * tau) as f32);
                     }
                 }
                 for k in 0..ka {
