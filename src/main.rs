@@ -27,6 +27,8 @@ enum Command {
     Golden(cli::golden::GoldenArgs),
     /// Convert PyTorch checkpoints (.pth / .ckpt) to one safetensors weights file.
     Convert(cli::convert::ConvertArgs),
+    /// Solve a 9D pose from pair correspondences (JSON) with N-hop RANSAC-Kabsch.
+    Solve(cli::solve::SolveArgs),
 }
 
 fn main() -> anyhow::Result<()> {
@@ -37,5 +39,6 @@ fn main() -> anyhow::Result<()> {
         Command::Eval(args) => cli::eval::run(args),
         Command::Golden(args) => cli::golden::run(args),
         Command::Convert(args) => cli::convert::run(args),
+        Command::Solve(args) => cli::solve::run(args),
     }
 }

@@ -1,7 +1,8 @@
 //! Subcommands of the `unipose9d` binary, one module each.
 
-pub mod eval;
 pub mod convert;
+pub mod eval;
 pub mod golden;
 pub mod info;
+pub mod solve;
 pub mod synth;

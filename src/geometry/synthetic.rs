@@ -1,0 +1,191 @@
+//! Seeded synthetic pair correspondences with a known pose, for property tests, benchmarks and
+//! the shipped `samples/pairs.json` (not part of the paper; it exercises SPEC §8).
+//!
+//! Model ([`SyntheticSpec`]): rotation uniform on SO(3) (normalized Gaussian quaternion),
+//! translation uniform in a ball of radius `max_translation` (3 m), box extents log-uniform in
+//! `[min_size, max_size]` (2 cm – 2 m) per axis; `points` points uniform on the box surface;
+//! `pairs` pairs of distinct points; NOCS `x = p_obj / max(s)` (SPEC §1); observed points
+//! `R p_obj + t` plus i.i.d. Gaussian noise of standard deviation `noise · max(s)` per axis;
+//! exactly `round(outlier_ratio · pairs)` pairs (chosen at random) get both NOCS replaced by
+//! uniform draws in `[-0.5, 0.5]³`; the per-pair predicted size is the true size.
+
+use glam::{DMat3, DQuat, DVec3};
+
+use super::calibration::PairInput;
+use super::pose::Pose9D;
+use super::ransac::below;
+use crate::rng::Rng;
+
+/// Parameters of [`generate`].
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SyntheticSpec {
+    /// Number of pairs `T`.
+    pub pairs: usize,
+    /// Number of surface points the pairs are drawn from.
+    pub points: usize,
+    /// Fraction of outlier pairs (random NOCS), `[0, 1]`.
+    pub outlier_ratio: f64,
+    /// Point noise standard deviation per axis, as a fraction of the longest box side.
+    pub noise: f64,
+    /// Largest translation norm, metres.
+    pub max_translation: f64,
+    /// Smallest box extent, metres.
+    pub min_size: f64,
+    /// Largest box extent, metres.
+    pub max_size: f64,
+}
+
+impl Default for SyntheticSpec {
+    /// 2048 pairs from 1024 points, 30% outliers, 2% noise, |t| ≤ 3 m, sizes 2 cm – 2 m.
+    fn default() -> Self {
+        Self {
+            pairs: 2048,
+            points: 1024,
+            outlier_ratio: 0.3,
+            noise: 0.02,
+            max_translation: 3.0,
+            min_size: 0.02,
+            max_size: 2.0,
+        }
+    }
+}
+
+/// Generated correspondences and their ground truth.
+#[derive(Debug, Clone)]
+pub struct SyntheticPairs {
+    /// Observed `p_i1`.
+    pub points_1: Vec<[f64; 3]>,
+    /// Observed `p_i2`.
+    pub points_2: Vec<[f64; 3]>,
+    /// NOCS `x̂_i1`.
+    pub nocs_1: Vec<[f64; 3]>,
+    /// NOCS `x̂_i2`.
+    pub nocs_2: Vec<[f64; 3]>,
+    /// Predicted sizes (the true size).
+    pub sizes: Vec<[f64; 3]>,
+    /// Which pairs are outliers.
+    pub outlier: Vec<bool>,
+    /// The true `camera_from_object`.
+    pub truth: Pose9D,
+}
+
+impl SyntheticPairs {
+    /// Borrowed solver input.
+    pub fn input(&self) -> PairInput<'_, [f64; 3]> {
+        PairInput {
+            points_1: &self.points_1,
+            points_2: &self.points_2,
+            nocs_1: &self.nocs_1,
+            nocs_2: &self.nocs_2,
+            sizes: &self.sizes,
+        }
+    }
+}
+
+/// Uniform f64 in `[0, 1)` (53 random bits).
+pub fn uniform<R: Rng + ?Sized>(rng: &mut R) -> f64 {
+    (rng.next_u64() >> 11) as f64 * (1.0 / (1u64 << 53) as f64)
+}
+
+/// Standard normal (Box–Muller, one value per call).
+pub fn gaussian<R: Rng + ?Sized>(rng: &mut R) -> f64 {
+    let u1 = 1.0 - uniform(rng); // (0, 1]
+    let u2 = uniform(rng);
+    (-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos()
+}
+
+/// Rotation uniform on SO(3).
+pub fn random_rotation<R: Rng + ?Sized>(rng: &mut R) -> DMat3 {
+    loop {
+        let q = DQuat::from_xyzw(gaussian(rng), gaussian(rng), gaussian(rng), gaussian(rng));
+        let n = q.length();
+        if n > 1e-6 {
+            return DMat3::from_quat(q / n);
+        }
+    }
+}
+
+fn gaussian3<R: Rng + ?Sized>(rng: &mut R) -> DVec3 {
+    DVec3::new(gaussian(rng), gaussian(rng), gaussian(rng))
+}
+
+fn uniform_box<R: Rng + ?Sized>(rng: &mut R) -> DVec3 {
+    DVec3::new(uniform(rng), uniform(rng), uniform(rng)) - 0.5
+}
+
+/// Generates one problem (see the module doc for the model).
+pub fn generate<R: Rng + ?Sized>(rng: &mut R, spec: &SyntheticSpec) -> SyntheticPairs {
+    let rotation = random_rotation(rng);
+    let dir = loop {
+        let d = gaussian3(rng);
+        if d.length() > 1e-9 {
+            break d.normalize();
+        }
+    };
+    let translation = dir * spec.max_translation * uniform(rng).cbrt();
+    let (lo, hi) = (spec.min_size.ln(), spec.max_size.ln());
+    let size = DVec3::new(
+        (lo + (hi - lo) * uniform(rng)).exp(),
+        (lo + (hi - lo) * uniform(rng)).exp(),
+        (lo + (hi - lo) * uniform(rng)).exp(),
+    );
+    let gamma = size.max_element();
+    let truth = Pose9D::new(rotation, translation, size);
+
+    // Points uniform on the box surface: pick a face pair by area, then a side.
+    let areas = [size.y * size.z, size.x * size.z, size.x * size.y];
+    let total: f64 = areas.iter().sum();
+    let npts = spec.points.max(2);
+    let mut obj = Vec::with_capacity(npts);
+    let mut obs = Vec::with_capacity(npts);
+    for _ in 0..npts {
+        let u = uniform(rng) * total;
+        let axis = if u < areas[0] {
+            0
+        } else if u < areas[0] + areas[1] {
+            1
+        } else {
+            2
+        };
+        let mut p = uniform_box(rng) * size;
+        p[axis] = if uniform(rng) < 0.5 { -0.5 } else { 0.5 } * size[axis];
+        obj.push(p);
+        obs.push(rotation * p + translation + gaussian3(rng) * (spec.noise * gamma));
+    }
+
+    let t = spec.pairs;
+    let mut out = SyntheticPairs {
+        points_1: Vec::with_capacity(t),
+        points_2: Vec::with_capacity(t),
+        nocs_1: Vec::with_capacity(t),
+        nocs_2: Vec::with_capacity(t),
+        sizes: vec![size.to_array(); t],
+        outlier: vec![false; t],
+        truth,
+    };
+    let n = u32::try_from(npts).unwrap_or(u32::MAX);
+    for _ in 0..t {
+        let a = below(rng, n);
+        let mut b = below(rng, n - 1);
+        if b >= a {
+            b += 1;
+        }
+        let (a, b) = (a as usize, b as usize);
+        out.points_1.push(obs[a].to_array());
+        out.points_2.push(obs[b].to_array());
+        out.nocs_1.push((obj[a] / gamma).to_array());
+        out.nocs_2.push((obj[b] / gamma).to_array());
+    }
+    // Exactly round(ratio · T) outlier pairs: partial Fisher–Yates over pair indices.
+    let n_out = ((spec.outlier_ratio.clamp(0.0, 1.0) * t as f64).round() as usize).min(t);
+    let mut idx: Vec<usize> = (0..t).collect();
+    for i in 0..n_out {
+        let j = i + below(rng, u32::try_from(t - i).unwrap_or(u32::MAX)) as usize;
+        idx.swap(i, j);
+        let k = idx[i];
+        out.outlier[k] = true;
+        out.nocs_1[k] = uniform_box(rng).to_array();
+        out.nocs_2[k] = uniform_box(rng).to_array();
+    }
+    out
+}
