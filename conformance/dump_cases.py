@@ -319,14 +319,12 @@ def save_pipeline_case(name, description, cfg, weights, params, tensors, tol, ex
     return d
 
 
-def case_pipeline_vits14():
-    cfg = config.vits14()
+def pipeline_case(name, description, cfg, base_seed, frame_seed, n, t):
     model = M.UniPose9D(cfg).eval()
-    golden_init.init_golden_(model, 1)
-    frame = make_frame(101)
-    n, t = 1024, 2048
-    inputs, params = network_inputs(frame, n, t, 102, (224, 224))
-    rng = np.random.default_rng(103)
+    golden_init.init_golden_(model, base_seed)
+    frame = make_frame(frame_seed)
+    inputs, params = network_inputs(frame, n, t, frame_seed + 1, (cfg["image_size"], cfg["image_size"]))
+    rng = np.random.default_rng(frame_seed + 2)
     noise = torch.from_numpy(rng.standard_normal(size=(t, 6)).astype(np.float32))
     vis = M.run_visual(model, inputs["input.crop"], inputs["input.uv"], params)
     pn = M.run_pointnet(model, inputs["input.points"])
@@ -349,14 +347,25 @@ def case_pipeline_vits14():
     params.update({"robustness_nocs_noise": 1e-5, "sampler": {"steps": 16, "substeps": 2, "order": 1},
                    "ransac": {"hops": HOPS, "hypotheses": HYPS, "tau0_factor": 0.1, "tau_factor": 0.05,
                               "min_inlier_ratio": 0.1, "tau_grow": 1.5, "min_nocs_dist": 1e-3}})
-    return save_pipeline_case(
+    return save_pipeline_case(name, description, cfg, {"generator": "splitmix64", "base_seed": base_seed}, params,
+                              tensors, tol, {"hop_diagnostics": hop_diagnostics(res)})
+
+
+def case_pipeline_vits14():
+    return pipeline_case(
         "pipeline_vits14",
         "Full pipeline, ViT-S/14 paper config with golden weights (so the NOCS are not meaningful, the "
         "arithmetic is): network on the vits14_224 inputs but T = 2048 pairs (input.pairs), GM-ODE 16x2 "
         "from draw.noise, calibration, 3-hop RANSAC with draw.hypotheses (indices into the kept pairs), "
-        "final pose.",
-        cfg, {"generator": "splitmix64", "base_seed": 1}, params, tensors, tol,
-        {"hop_diagnostics": hop_diagnostics(res)})
+        "final pose.", config.vits14(), 1, 101, 1024, 2048)
+
+
+def case_pipeline_small():
+    return pipeline_case(
+        "pipeline_small",
+        "Full pipeline on ModelConfig::small() with golden weights (the quick variant of pipeline_vits14): "
+        "N = 256, T = 256, GM-ODE 16x2 from draw.noise, calibration, 3-hop RANSAC, final pose.",
+        config.small(), 4, 404, 256, 256)
 
 
 def case_pose_synthetic():
@@ -524,6 +533,7 @@ CASE_FNS = {
     "preprocess": case_preprocess,
     "checkpoints": checkpoints,
     "pipeline_vits14": case_pipeline_vits14,
+    "pipeline_small": case_pipeline_small,
     "pose_synthetic": case_pose_synthetic,
 }
 

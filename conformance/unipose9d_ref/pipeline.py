@@ -89,6 +89,22 @@ def kabsch(src: np.ndarray, dst: np.ndarray):
     return r, cd - r @ cs
 
 
+def kabsch_batch(src: np.ndarray, dst: np.ndarray):
+    """Batched kabsch: src, dst [B, n, 3] -> R [B, 3, 3], t [B, 3]."""
+    cs, cd = src.mean(axis=1, keepdims=True), dst.mean(axis=1, keepdims=True)
+    h = np.einsum("bni,bnj->bij", src - cs, dst - cd)
+    u, _, vt = np.linalg.svd(h)
+    v = np.swapaxes(vt, 1, 2)
+    d = np.sign(np.linalg.det(v @ np.swapaxes(u, 1, 2)))
+    d[d == 0] = 1.0
+    dm = np.zeros((len(d), 3, 3))
+    dm[:, 0, 0] = 1.0
+    dm[:, 1, 1] = 1.0
+    dm[:, 2, 2] = d
+    r = v @ dm @ np.swapaxes(u, 1, 2)
+    return r, cd[:, 0] - np.einsum("bij,bj->bi", r, cs[:, 0])
+
+
 def calibrate(points: np.ndarray, pairs: np.ndarray, nocs: np.ndarray):
     """Per pair gamma_T = |p_i2 - p_i1| / |x_i2 - x_i1|; pairs with |dx| < 1e-3 or non-finite dropped.
     -> keep [T] bool, gamma [T] (0 where dropped), obj [M, 2, 3] (gamma x), cam [M, 2, 3]."""
@@ -123,21 +139,17 @@ def ransac_nhop(obj, cam, sizes_inf, hyp, hops: int = 3, tau_factor0: float = 0.
     tau = tau_factor0 * float(np.median(sizes_inf))
     best_set, hop_log = None, []
     for h in range(hops):
-        scores = np.zeros(hyp.shape[1], dtype=np.int64)
-        masks = []
-        for j, (a, b) in enumerate(hyp[h]):
-            src = np.concatenate([obj[a], obj[b]])
-            dst = np.concatenate([cam[a], cam[b]])
-            r, t = kabsch(src, dst)
-            res = pair_residuals(r, t, obj, cam)
-            inl = (res < tau).all(axis=1)
-            scores[j] = int(inl.sum())
-            masks.append((inl, r, t, res))
-        jb = int(np.argmax(scores))  # first maximum
-        inl, r, t, res = masks[jb]
-        hop_log.append({"tau": tau, "best": jb, "score": int(scores[jb]), "R": r, "t": t,
-                        "inliers": inl.copy(),
-                        "near_threshold": int((np.abs(res - tau) < 1e-3 * tau).sum()),
+        a, b = hyp[h, :, 0], hyp[h, :, 1]
+        src = np.concatenate([obj[a], obj[b]], axis=1)  # [H, 4, 3]
+        dst = np.concatenate([cam[a], cam[b]], axis=1)
+        rs, ts = kabsch_batch(src, dst)
+        res = np.linalg.norm(np.einsum("hij,mcj->hmci", rs, obj) + ts[:, None, None, :] - cam[None], axis=3)
+        inl_all = (res < tau).all(axis=2)  # [H, M]
+        scores = inl_all.sum(axis=1)
+        jb = int(np.argmax(scores))  # first maximum: ties go to the lower index
+        inl, r, t = inl_all[jb].copy(), rs[jb], ts[jb]
+        hop_log.append({"tau": tau, "best": jb, "score": int(scores[jb]), "R": r, "t": t, "inliers": inl,
+                        "near_threshold": int((np.abs(res[jb] - tau) < 1e-3 * tau).sum()),
                         "second_score": int(np.sort(scores)[-2]) if len(scores) > 1 else -1})
         if best_set is None or inl.sum() > best_set.sum():
             best_set = inl.copy()
