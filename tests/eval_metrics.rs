@@ -243,3 +243,47 @@ proptest! {
         prop_assert!((e2 - e).abs() < 1e-6, "{} vs {}", e2, e);
     }
 }
+
+#[test]
+fn official_nocs_iou_of_half_overlapping_cubes_is_zero() {
+    // Unit cubes at z = 1 and z = 1.5 (identity rotation): the true IoU is 1/3, but corner
+    // (+, +, −) of the first cube is (0.5, 0.5, 0.5), whose coordinate span is 0, so the official
+    // formula's "volume" of box 1 and its intersection are 0 and it reports IoU 0.
+    let a = cube(DVec3::new(0.0, 0.0, 1.0));
+    let b = cube(DVec3::new(0.0, 0.0, 1.5));
+    assert!((iou_exact(&a, &b) - 1.0 / 3.0).abs() < 1e-12);
+    assert!((iou(&a, &b, IouMode::CameraAabb) - 1.0 / 3.0).abs() < 1e-12);
+    assert_eq!(iou(&a, &b, IouMode::NocsOfficial), 0.0);
+}
+
+#[test]
+fn pose_ap_only_counts_iou_matched_pairs_like_nocs() {
+    // GT 0 is detected (IoU 0.8, 2°, 1 cm); GT 1 only by a prediction with IoU 0.05 and 20°.
+    let frame = FrameClass {
+        scores: vec![0.9, 0.5],
+        iou: vec![vec![0.8, 0.0], vec![0.0, 0.05]],
+        pose: vec![
+            vec![(2.0, 1.0), (90.0, 50.0)],
+            vec![(90.0, 50.0), (20.0, 1.0)],
+        ],
+        n_gt: 2,
+    };
+    let grid = |restrict: Option<f64>| ApGrid {
+        iou: vec![0.1],
+        degrees: vec![5.0, 360.0],
+        shifts_cm: vec![2.0, 100.0],
+        iou_pose_threshold: restrict,
+        pose_cells: None,
+    };
+    let run = |restrict| {
+        let mut acc = ApAccumulator::new(grid(restrict));
+        acc.add("can", frame.clone());
+        acc.finish()["can"].clone()
+    };
+    // Restricted to IoU-0.1 matches (NOCS): only GT 0 and prediction 0 remain → AP 1 at 5°2 cm.
+    assert_eq!(run(Some(0.1)).pose_ap[0][0], 1.0);
+    // All pairs: TP then FP over 2 GT → AP 1/2.
+    assert_eq!(run(None).pose_ap[0][0], 0.5);
+    // Any rotation and translation: both match in the unrestricted case.
+    assert_eq!(run(None).pose_ap[1][1], 1.0);
+}
