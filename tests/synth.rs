@@ -500,3 +500,58 @@ fn synth_cli_writes_two_scenes() {
     assert!(!bad.status.success());
     assert!(String::from_utf8_lossy(&bad.stderr).contains("unknown synth preset"));
 }
+
+/// The written files load through the engine's own loaders (`io::Frame::load`, `io::load_mask`) and
+/// preprocessing (SPEC §2); the sampled camera-frame points map through the inverse GT pose into
+/// the NOCS cube and onto the NOCS map.
+#[test]
+fn frames_load_through_io_and_preprocess() {
+    use unipose9d::preprocess::{PreprocessConfig, preprocess};
+    let dir = tempfile::tempdir().unwrap();
+    let mut cfg = SynthConfig::clean();
+    cfg.width = 320;
+    cfg.height = 240;
+    generate(dir.path(), 1, 8, &cfg).unwrap();
+    let sd = dir.path().join("000000");
+    let frame = unipose9d::io::Frame::load(
+        sd.join("rgb/000000.png"),
+        sd.join("depth/000000.png"),
+        0.1,
+        sd.join("scene_camera.json"),
+        Some(0),
+    )
+    .unwrap();
+    let gt = read_json(&sd.join("scene_gt_9d.json"));
+    let nocs = image::open(sd.join("nocs/000000.png"))
+        .unwrap()
+        .into_rgb16();
+    let info = read_json(&sd.join("scene_gt_info.json"));
+    let mut rng = seeded(1);
+    let mut done = 0;
+    for (k, g) in gt["0"].as_array().unwrap().iter().enumerate() {
+        if info["0"][k]["px_count_valid"].as_u64().unwrap() < 64 {
+            continue;
+        }
+        let mask =
+            unipose9d::io::load_mask(sd.join(format!("mask_visib/000000_{k:06}.png"))).unwrap();
+        let pre = preprocess(&frame, &mask, &PreprocessConfig::default(), &mut rng).unwrap();
+        let r: Vec<f64> = serde_json::from_value(g["cam_R_m2c"].clone()).unwrap();
+        let rot = DMat3::from_cols_array(&[r[0], r[3], r[6], r[1], r[4], r[7], r[2], r[5], r[8]]);
+        let t: Vec<f64> = serde_json::from_value(g["cam_t_m2c_m"].clone()).unwrap();
+        let gamma = g["gamma_m"].as_f64().unwrap();
+        for (p, uv) in pre.points.iter().zip(&pre.uv) {
+            let p = DVec3::new(p[0] as f64, p[1] as f64, p[2] as f64);
+            let x = rot.transpose() * (p - DVec3::new(t[0], t[1], t[2])) / gamma;
+            let n = nocs.get_pixel(uv[0] as u32, uv[1] as u32).0;
+            let xn =
+                DVec3::new(n[0] as f64, n[1] as f64, n[2] as f64) / 65535.0 - DVec3::splat(0.5);
+            // 0.05 mm depth quantisation + f32 points, relative to γ ≥ 3 cm.
+            assert!(
+                (x - xn).abs().max_element() < 5e-3,
+                "object {k}: {x} vs {xn}"
+            );
+        }
+        done += 1;
+    }
+    assert!(done >= 1);
+}

@@ -85,7 +85,7 @@ pub fn generate_scene(cfg: &SynthConfig, seed: u64, index: usize) -> SceneData {
         .collect();
     // Place objects: non-overlapping footprint circles in a disc that grows when crowded.
     let foot: Vec<f64> = ext.iter().map(|e| 0.5 * e.x.hypot(e.z)).collect();
-    let mut region = 0.05 + 0.9 * foot.iter().map(|r| r * r).sum::<f64>().sqrt();
+    let mut region = 0.02 + 0.6 * foot.iter().map(|r| r * r).sum::<f64>().sqrt();
     let mut placed: Vec<(f64, f64, f64)> = Vec::new(); // x, z, footprint radius
     let mut keep = Vec::new();
     for (k, &r) in foot.iter().enumerate() {
