@@ -134,10 +134,12 @@ def ransac_nhop(obj, cam, sizes_inf, hyp, hops: int = 3, tau_factor0: float = 0.
     Hop h: score every hypothesis with tau_h (pair inlier iff both residuals < tau), best = max score,
     ties to the lower index; then tau <- 0.05 mean_{inliers} |s|_inf if the best has >= 10% inlier pairs,
     else 1.5 tau. The largest inlier set over the hops is kept (a later hop replaces it only when
-    strictly larger). tau_0 = 0.1 median |s|_inf (numpy median: mean of the two middle values)."""
+    strictly larger; a hop with no inlier never counts). tau_0 = 0.1 * the lower median of |s|_inf
+    (element (M - 1) // 2 of the sorted values, as torch.median and the engine's geometry::nhop).
+    -> (best inlier mask [M] or None when no hop found an inlier, index of the hop it came from, log)."""
     m = obj.shape[0]
-    tau = tau_factor0 * float(np.median(sizes_inf))
-    best_set, hop_log = None, []
+    tau = tau_factor0 * float(np.sort(sizes_inf)[(m - 1) // 2])
+    best_set, best_hop, hop_log = None, None, []
     for h in range(hops):
         a, b = hyp[h, :, 0], hyp[h, :, 1]
         src = np.concatenate([obj[a], obj[b]], axis=1)  # [H, 4, 3]
@@ -151,13 +153,13 @@ def ransac_nhop(obj, cam, sizes_inf, hyp, hops: int = 3, tau_factor0: float = 0.
         hop_log.append({"tau": tau, "best": jb, "score": int(scores[jb]), "R": r, "t": t, "inliers": inl,
                         "near_threshold": int((np.abs(res[jb] - tau) < 1e-3 * tau).sum()),
                         "second_score": int(np.sort(scores)[-2]) if len(scores) > 1 else -1})
-        if best_set is None or inl.sum() > best_set.sum():
-            best_set = inl.copy()
+        if inl.sum() > (0 if best_set is None else best_set.sum()):
+            best_set, best_hop = inl.copy(), h
         if inl.sum() >= min_inlier_ratio * m and inl.sum() > 0:
             tau = tau_factor * float(sizes_inf[inl].mean())
         else:
             tau = grow * tau
-    return best_set, hop_log
+    return best_set, best_hop, hop_log
 
 
 def recover_pose(points, pairs, nocs, sizes, hyp, **kw):
@@ -165,14 +167,18 @@ def recover_pose(points, pairs, nocs, sizes, hyp, **kw):
     keep, gamma, obj, cam = calibrate(points, pairs, nocs)
     s_kept = sizes[keep].astype(np.float64)
     s_inf = np.abs(s_kept).max(axis=1)
-    best_set, hops = ransac_nhop(obj, cam, s_inf, hyp, **kw)
-    if best_set.sum() >= 2:
-        r, t = kabsch(obj[best_set].reshape(-1, 3), cam[best_set].reshape(-1, 3))
-        size = s_kept[best_set].mean(axis=0)
-    else:  # reference choice: fewer than 2 inlier pairs -> hop 0's best hypothesis
-        a, b = hyp[0, hops[0]["best"]]
-        r, t = hops[0]["R"], hops[0]["t"]
-        size = s_kept[[a, b]].mean(axis=0)
+    best_set, best_hop, hops = ransac_nhop(obj, cam, s_inf, hyp, **kw)
+    if best_set is None:  # no hop found an inlier: Kabsch over all kept pairs (the engine flags it weak)
+        mask = np.ones(obj.shape[0], dtype=bool)
+        r, t = kabsch(obj.reshape(-1, 3), cam.reshape(-1, 3))
+        best_set = np.zeros(obj.shape[0], dtype=bool)
+    elif best_set.sum() == 1:  # one pair cannot fix the rotation: that hop's minimal-sample hypothesis
+        mask = best_set
+        r, t = hops[best_hop]["R"], hops[best_hop]["t"]
+    else:
+        mask = best_set
+        r, t = kabsch(obj[mask].reshape(-1, 3), cam[mask].reshape(-1, 3))
+    size = s_kept[mask].mean(axis=0)
     return {
         "calib.keep": keep, "calib.gamma": gamma, "calib.obj": obj, "calib.cam": cam,
         "ransac.tau": np.array([h["tau"] for h in hops]),
