@@ -19,10 +19,12 @@
 pub mod conformance;
 pub mod dataset;
 pub mod error;
+pub mod estimator;
 pub mod eval;
 pub mod geometry;
 pub mod io;
 pub mod model;
+pub mod overlay;
 pub mod preprocess;
 pub mod rng;
 pub mod sampler;
