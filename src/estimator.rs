@@ -319,7 +319,10 @@ impl Estimator {
                     .into_iter()
                     .map(|s| {
                         s.and_then(|_| {
-                            Err(Error::invalid("sampler", format!("batched sampler failed: {msg}")))
+                            Err(Error::invalid(
+                                "sampler",
+                                format!("batched sampler failed: {msg}"),
+                            ))
                         })
                     })
                     .collect();
@@ -365,9 +368,12 @@ impl Estimator {
         let prep = match src {
             Source::Prepared(p) => p,
             Source::Frame(frame, mask) => match &replay {
-                Some(d) => {
-                    preprocess::preprocess_with_indices(frame, mask, &cfg.preprocess, &d.point_indices)?
-                }
+                Some(d) => preprocess::preprocess_with_indices(
+                    frame,
+                    mask,
+                    &cfg.preprocess,
+                    &d.point_indices,
+                )?,
                 None => {
                     let p = preprocess::preprocess(frame, mask, &cfg.preprocess, &mut rng)?;
                     draws.point_indices = p.point_indices.clone();
@@ -395,7 +401,11 @@ impl Estimator {
                     ),
                 });
             }
-            if let Some(p) = d.pairs.iter().find(|p| p[0] >= n || p[1] >= n || p[0] == p[1]) {
+            if let Some(p) = d
+                .pairs
+                .iter()
+                .find(|p| p[0] >= n || p[1] >= n || p[0] == p[1])
+            {
                 return Err(Error::invalid(
                     "replay pairs",
                     format!("pair {p:?}: need two distinct indices < {n}"),
@@ -436,7 +446,10 @@ impl Estimator {
         }
         let feats: Vec<&Tensor> = objs.iter().map(|s| &s.encoded_pairs).collect();
         let pair_feat = Tensor::cat(&feats, 0)?;
-        let noise: Vec<f32> = objs.iter().flat_map(|s| s.draws.noise.iter().copied()).collect();
+        let noise: Vec<f32> = objs
+            .iter()
+            .flat_map(|s| s.draws.noise.iter().copied())
+            .collect();
         let head = NetHead {
             net: &self.net,
             pair: self.net.nocs_head.pair_part(&pair_feat)?,
@@ -611,7 +624,10 @@ mod tests {
         for (a, row) in seen.iter().enumerate() {
             for (b, &c) in row.iter().enumerate() {
                 // 20 ordered pairs, 200 expected each.
-                assert!(a == b || (120..280).contains(&c), "({a},{b}) drawn {c} times");
+                assert!(
+                    a == b || (120..280).contains(&c),
+                    "({a},{b}) drawn {c} times"
+                );
             }
         }
     }

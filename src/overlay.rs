@@ -19,7 +19,11 @@ pub const BOX_COLOURS: [[u8; 3]; 6] = [
 
 /// Line thickness in pixels (odd; 1 for tiny images).
 fn thickness(img: &RgbImage) -> i64 {
-    if img.width.min(img.height) >= 320 { 3 } else { 1 }
+    if img.width.min(img.height) >= 320 {
+        3
+    } else {
+        1
+    }
 }
 
 /// The 8 box corners in the camera frame, index bits (x, y, z) → sign (−, +).

@@ -21,7 +21,10 @@ fn i64s(t: &Tensor) -> Vec<i64> {
 
 fn max_abs(a: &[f32], b: &[f32]) -> f32 {
     assert_eq!(a.len(), b.len());
-    a.iter().zip(b).map(|(x, y)| (x - y).abs()).fold(0.0, f32::max)
+    a.iter()
+        .zip(b)
+        .map(|(x, y)| (x - y).abs())
+        .fold(0.0, f32::max)
 }
 
 fn run_case(name: &str) {
@@ -34,8 +37,10 @@ fn run_case(name: &str) {
     let net = case.network().unwrap();
     let model_cfg = case.config().unwrap();
 
-    let mut cfg = EstimatorConfig::default();
-    cfg.num_pairs = par("n_pairs") as usize;
+    let mut cfg = EstimatorConfig {
+        num_pairs: par("n_pairs") as usize,
+        ..EstimatorConfig::default()
+    };
     cfg.preprocess.num_points = par("n_points") as usize;
     cfg.sampler.num_steps = p["sampler"]["steps"].as_u64().unwrap() as usize;
     cfg.sampler.num_substeps = p["sampler"]["substeps"].as_u64().unwrap() as usize;
@@ -124,8 +129,14 @@ fn run_case(name: &str) {
     let tt = f32s(t("pose.t"));
     let sz = f32s(t("pose.size"));
     for i in 0..3 {
-        assert!((got.translation[i] - tt[i] as f64).abs() <= 1e-4, "{name}: t[{i}]");
-        assert!((got.size[i] - sz[i] as f64).abs() <= 1e-4, "{name}: size[{i}]");
+        assert!(
+            (got.translation[i] - tt[i] as f64).abs() <= 1e-4,
+            "{name}: t[{i}]"
+        );
+        assert!(
+            (got.size[i] - sz[i] as f64).abs() <= 1e-4,
+            "{name}: size[{i}]"
+        );
     }
     let ir = f32s(t("pose.inlier_ratio"))[0] as f64;
     assert!((e.inlier_ratio - ir).abs() <= 1e-6, "{name}: inlier ratio");
@@ -134,4 +145,9 @@ fn run_case(name: &str) {
 #[test]
 fn pipeline_vits14_matches_the_reference() {
     run_case("pipeline_vits14");
+}
+
+#[test]
+fn pipeline_small_matches_the_reference() {
+    run_case("pipeline_small");
 }

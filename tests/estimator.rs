@@ -1,0 +1,142 @@
+//! The library API end to end on an in-memory frame with golden (random) weights of the `small`
+//! network: per-object results and errors, determinism across thread counts, replay.
+
+use unipose9d::estimator::{Estimator, EstimatorConfig};
+use unipose9d::io::{DepthMap, Frame, Intrinsics, Mask, RgbImage};
+use unipose9d::model::ModelConfig;
+use unipose9d::model::golden_init::golden_network;
+use unipose9d::{Error, geometry::Pose9D};
+
+const W: usize = 96;
+const H: usize = 80;
+
+fn frame() -> Frame {
+    let mut rgb = vec![0u8; W * H * 3];
+    let mut depth = vec![0f32; W * H];
+    for v in 0..H {
+        for u in 0..W {
+            let i = v * W + u;
+            rgb[i * 3] = (u * 2) as u8;
+            rgb[i * 3 + 1] = (v * 3) as u8;
+            rgb[i * 3 + 2] = ((u * v) % 251) as u8;
+            // A tilted table at ~1 m with two boxes standing on it.
+            let mut z = 1.0 + 0.002 * v as f32;
+            if (10..40).contains(&u) && (20..60).contains(&v) {
+                z -= 0.05 + 0.001 * u as f32;
+            }
+            if (55..85).contains(&u) && (15..45).contains(&v) {
+                z -= 0.08 + 0.0005 * (v as f32 - 30.0).powi(2) / 10.0;
+            }
+            depth[i] = z;
+        }
+    }
+    Frame::new(
+        RgbImage::from_raw(W, H, rgb).unwrap(),
+        DepthMap::from_raw(W, H, depth).unwrap(),
+        Intrinsics::new(100.0, 100.0, 47.5, 39.5).unwrap(),
+    )
+    .unwrap()
+}
+
+fn masks() -> Vec<Mask> {
+    let a = Mask::from_bbox(W, H, 10, 20, 30, 40);
+    let b = Mask::from_bbox(W, H, 55, 15, 30, 30);
+    let empty = Mask::from_raw(W, H, vec![false; W * H]).unwrap();
+    // A 4×4 mask: 16 valid points, fewer than SPEC §2's 32.
+    let c = Mask::from_bbox(W, H, 0, 0, 4, 4);
+    vec![a, empty, b, c]
+}
+
+fn estimator() -> Estimator {
+    let net = golden_network(&ModelConfig::small(), 11).unwrap();
+    let cfg = EstimatorConfig {
+        num_pairs: 256,
+        ..EstimatorConfig::fast()
+    };
+    Estimator::from_network(net, cfg).unwrap()
+}
+
+fn check_pose(p: &Pose9D) {
+    let r = p.rotation;
+    let rtr = r.transpose() * r;
+    for (i, col) in [rtr.x_axis, rtr.y_axis, rtr.z_axis].iter().enumerate() {
+        for j in 0..3 {
+            let want = if i == j { 1.0 } else { 0.0 };
+            assert!((col[j] - want).abs() < 1e-9, "RᵀR[{i}][{j}] = {}", col[j]);
+        }
+    }
+    assert!((r.determinant() - 1.0).abs() < 1e-9);
+    assert!(p.translation.is_finite() && p.size.is_finite());
+}
+
+#[test]
+fn estimates_every_object_and_reports_bad_ones() {
+    let f = frame();
+    let est = estimator();
+    let out = est.estimate(&f, &masks());
+    assert_eq!(out.len(), 4);
+    for k in [0, 2] {
+        let e = out[k].as_ref().unwrap();
+        check_pose(&e.camera_from_object);
+        assert!((0.0..=1.0).contains(&e.inlier_ratio));
+        assert_eq!(e.hops.len(), est.config().ransac.hops);
+        assert!(e.timings.encode_s > 0.0 && e.timings.sampler_s > 0.0);
+        // The object sits ~1 m in front of the camera: the translation is finite and the
+        // valid-point count is the mask's.
+        assert!(e.valid_points > 100);
+    }
+    assert!(
+        matches!(out[1], Err(Error::InvalidInput { .. })),
+        "{:?}",
+        out[1]
+    );
+    // 16 px with depth: fewer than the 32 SPEC §2 needs.
+    assert!(matches!(out[3], Err(Error::TooFew { .. })), "{:?}", out[3]);
+}
+
+#[test]
+fn same_seed_same_result_on_any_thread_count_and_replay() {
+    let f = frame();
+    let m = masks();
+    let est = estimator();
+    let a = est.estimate(&f, &m[..1]);
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(1)
+        .build()
+        .unwrap();
+    let b = pool.install(|| est.estimate(&f, &m[..1]));
+    let (a, b) = (a[0].as_ref().unwrap(), b[0].as_ref().unwrap());
+    assert_eq!(a.camera_from_object, b.camera_from_object);
+    assert_eq!(a.hops, b.hops);
+    let other = est.estimate_with_seed(&f, &m[..1], 99);
+    assert_ne!(
+        other[0].as_ref().unwrap().camera_from_object,
+        a.camera_from_object
+    );
+
+    // Replay: the traced draws reproduce the same pose.
+    let traced = est.estimate_traced(&f, &m[..1]);
+    let (e, tr) = traced[0].as_ref().unwrap();
+    assert_eq!(e.camera_from_object, a.camera_from_object);
+    assert_eq!(tr.draws.pairs.len(), 256);
+    assert_eq!(tr.draws.noise.len(), 256 * 6);
+    assert_eq!(tr.draws.hypotheses.len(), est.config().ransac.hops);
+    assert_eq!(tr.sampler_steps.len(), est.config().sampler.num_steps + 1);
+    assert_eq!(tr.sampler_steps[0], tr.draws.noise);
+    let replay = est
+        .estimate_replay(&f, &m[..1], std::slice::from_ref(&tr.draws))
+        .unwrap();
+    let (e2, tr2) = replay[0].as_ref().unwrap();
+    assert_eq!(e2.camera_from_object, e.camera_from_object);
+    assert_eq!(tr2.nocs, tr.nocs);
+}
+
+#[test]
+fn load_rejects_missing_weights() {
+    let err =
+        Estimator::load("/nonexistent/w.safetensors", EstimatorConfig::default()).unwrap_err();
+    assert!(
+        err.to_string().contains("/nonexistent/w.safetensors"),
+        "{err}"
+    );
+}
