@@ -319,7 +319,7 @@ def save_pipeline_case(name, description, cfg, weights, params, tensors, tol, ex
     return d
 
 
-def pipeline_case(name, description, cfg, base_seed, frame_seed, n, t):
+def pipeline_case(name, description, cfg, base_seed, frame_seed, n, t, order=1):
     model = M.UniPose9D(cfg).eval()
     golden_init.init_golden_(model, base_seed)
     frame = make_frame(frame_seed)
@@ -333,7 +333,10 @@ def pipeline_case(name, description, cfg, base_seed, frame_seed, n, t):
     with torch.no_grad():
         pair_feat = M.run_pairs(model, inputs["input.points"], pf, r, inputs["input.pairs"])
         box = M.run_stack(model.box_head, pair_feat)
-    nocs, traj = PL.gm_ode_sample(model, pair_feat, noise)
+    if order == 1:
+        nocs, traj = PL.gm_ode_sample(model, pair_feat, noise)
+    else:
+        nocs, traj = PL.gm_ode_sample_order2(model, pair_feat, noise)
     keep, _, _, _ = PL.calibrate(inputs["input.points"].numpy(), inputs["input.pairs"].numpy(), nocs.numpy())
     hyp = PL.draw_hypotheses(int(keep.sum()), HOPS, HYPS, rng)
     res = PL.recover_pose(inputs["input.points"].numpy(), inputs["input.pairs"].numpy(), nocs.numpy(),
@@ -344,7 +347,7 @@ def pipeline_case(name, description, cfg, base_seed, frame_seed, n, t):
     tensors.update(pose_stage_tensors(res))
     tol = {"box.size": {"atol_rel": 1e-4}, "sampler.x": {"atol": 1e-3}, "sampler.nocs": {"atol": 1e-3}}
     tol.update(POSE_TOL)
-    params.update({"robustness_nocs_noise": 1e-5, "sampler": {"steps": 16, "substeps": 2, "order": 1},
+    params.update({"robustness_nocs_noise": 1e-5, "sampler": {"steps": 16, "substeps": 2, "order": order, "order2_ca": 0.005},
                    "ransac": {"hops": HOPS, "hypotheses": HYPS, "tau0_factor": 0.1, "tau_factor": 0.05,
                               "min_inlier_ratio": 0.1, "tau_grow": 1.5, "min_nocs_dist": 1e-3}})
     return save_pipeline_case(name, description, cfg, {"generator": "splitmix64", "base_seed": base_seed}, params,
@@ -366,6 +369,14 @@ def case_pipeline_small():
         "Full pipeline on ModelConfig::small() with golden weights (the quick variant of pipeline_vits14): "
         "N = 256, T = 256, GM-ODE 16x2 from draw.noise, calibration, 3-hop RANSAC, final pose.",
         config.small(), 4, 404, 256, 256)
+
+
+def case_pipeline_small_order2():
+    return pipeline_case(
+        "pipeline_small_order2",
+        "pipeline_small with the order-2 sampler (GMFlow gm_2nd_order, ca = 0.005, no guidance; GM "
+        "arithmetic in f64): same inputs and draws; sampler.x differs from order 1 by up to ~0.1.",
+        config.small(), 4, 404, 256, 256, order=2)
 
 
 def case_pose_synthetic():
@@ -534,6 +545,7 @@ CASE_FNS = {
     "checkpoints": checkpoints,
     "pipeline_vits14": case_pipeline_vits14,
     "pipeline_small": case_pipeline_small,
+    "pipeline_small_order2": case_pipeline_small_order2,
     "pose_synthetic": case_pose_synthetic,
 }
 

@@ -244,7 +244,9 @@ def pipeline_checks(name, d, meta, t):
         with torch.no_grad():
             pair_feat = M.run_pairs(model, t["input.points"], pf, M.roi_scale(t["input.points"]), t["input.pairs"])
             box = M.run_stack(model.box_head, pair_feat)
-        nocs, traj = PL.gm_ode_sample(model, pair_feat, t["draw.noise"])
+        order = meta["params"].get("sampler", {}).get("order", 1)
+        fn = PL.gm_ode_sample if order == 1 else PL.gm_ode_sample_order2
+        nocs, traj = fn(model, pair_feat, t["draw.noise"])
         got = {"box.size": box, "sampler.x": traj, "sampler.nocs": nocs}
         nocs, sizes = nocs.numpy(), box.numpy()
     else:
@@ -283,17 +285,26 @@ def sampler_vs_notes():
     g = torch.Generator().manual_seed(1)
     pf = torch.randn(4, cfg["pair_dim"], generator=g)
     x0 = torch.randn(4, 6, generator=g)
-    ours, _ = PL.gm_ode_sample(model, pf, x0)
     k, c = cfg["gm_components"], 6
+    msgs = []
+    for order in (1, 2):
+        ours = (PL.gm_ode_sample if order == 1 else PL.gm_ode_sample_order2)(model, pf, x0)[0]
+        err = sampler_err(gm, model, pf, x0, ours, k, c, order)
+        msgs.append((err <= 1e-4, f"{'sampler':16s} torch GM-ODE order {order} vs notes/gmflow_math.py "
+                                  f"max_abs_err {err:.2e}"))
+    return msgs
+
+
+def sampler_err(gm, model, pf, x0, ours, k, c, order):
     err = 0.0
     for p in range(4):
         def net_u(x, t, p=p):
             o = M.run_nocs_head(model, pf[p:p + 1], torch.tensor([x], dtype=torch.float32),
                                 torch.tensor([t], dtype=torch.float32))
             return gm.parse_gm_output(o["nocs.raw"][0].double().tolist(), k, c, float(o["nocs.logstd"][0, 0]))
-        ref = gm.gm_ode_sample(net_u, x0[p].double().tolist(), 16, 2, order=1)
+        ref = gm.gm_ode_sample(net_u, x0[p].double().tolist(), 16, 2, order=order)
         err = max(err, float(np.abs(np.array(ref) - ours[p].double().numpy()).max()))
-    return [(err <= 1e-4, f"{'sampler':16s} torch GM-ODE vs notes/gmflow_math.py max_abs_err {err:.2e}")]
+    return err
 
 
 def main():

@@ -1,5 +1,6 @@
 //! Cross-check of `geometry::solve_pairs_replay` (SPEC §8) against the PyTorch reference's pose
 //! stages in the pipeline golden cases (`conformance/cases/{pose_synthetic,pipeline_small,
+//! pipeline_small_order2,
 //! pipeline_vits14}`, written by `conformance/dump_cases.py`, see `conformance/README.md`): the
 //! same NOCS, sizes and hypothesis draws must give the same per-hop thresholds, winners and
 //! scores, the same inlier set and the same pose (issue 4's tolerances: rotation ≤ 0.05°,
@@ -160,6 +161,11 @@ fn pose_synthetic_matches_the_reference() {
 #[test]
 fn pipeline_small_pose_matches_the_reference() {
     check("pipeline_small");
+}
+
+#[test]
+fn pipeline_small_order2_pose_matches_the_reference() {
+    check("pipeline_small_order2");
 }
 
 #[test]

@@ -76,6 +76,75 @@ def gm_ode_sample(model: M.UniPose9D, pair_feat: torch.Tensor, x_init: torch.Ten
     return x, torch.stack(traj)
 
 
+def gm_to_iso_gaussian(means, logw, logstd):
+    """mean [T, C]; var [T, 1] = sum_k w_k mean_c (mu_kc - mean_c)^2 + exp(2 logstd)."""
+    w = torch.softmax(logw, dim=-1)
+    mean = (w[..., None] * means).sum(dim=1)
+    var = (w * ((means - mean[:, None, :]) ** 2).mean(dim=-1)).sum(dim=1, keepdim=True) + torch.exp(2 * logstd)
+    return mean, var
+
+
+def gm_mul_iso_gaussian(means, logw, logstd, g_mean, g_var):
+    gm_var = torch.exp(2 * logstd)
+    nf = torch.clamp(g_var + gm_var, min=EPS)  # [T, 1]
+    m2 = (g_var[:, :, None] * means + gm_var[:, :, None] * g_mean[:, None, :]) / nf[:, :, None]
+    logits = logw - 0.5 / nf * ((means - g_mean[:, None, :]) ** 2).sum(dim=-1)
+    ls = logstd + 0.5 * torch.log(g_var) - 0.5 * torch.log(nf)
+    return m2, torch.log_softmax(logits, dim=-1), ls
+
+
+@torch.no_grad()
+def gm_ode_sample_order2(model: M.UniPose9D, pair_feat: torch.Tensor, x_init: torch.Tensor, steps: int = 16,
+                         substeps: int = 2, ca: float = 0.005):
+    """GMFlow's second-order GM correction (`gm_2nd_order` of shared/notes/gmflow_math.py, no guidance),
+    batched over pairs; GM arithmetic and x in f64, the network sees f32(x). -> (x [T, C] f32, traj)."""
+    cfg = model.cfg
+    k, c = cfg["gm_components"], cfg["nocs_channels"]
+    n = steps * substeps
+    sig = [1.0 - j / n for j in range(n)] + [0.0]
+    times = [1000.0 * s for s in sig[:n]]
+    x = x_init.double().clone()
+    traj = [x.float().clone()]
+    tcount = x.shape[0]
+    prev = None  # (means, logw, logstd, x, t, h)
+    for i in range(steps):
+        t_raw = times[i * substeps]
+        sb = t_raw / 1000.0
+        h = t_raw - times[(i + 1) * substeps] if i < steps - 1 else t_raw
+        xb = x.clone()
+        o = M.run_nocs_head(model, pair_feat, xb.float(), torch.full((tcount,), t_raw, dtype=torch.float32))
+        mu_u, logw, ls_u = parse_gm(o["nocs.raw"].double(), o["nocs.logstd"].double(), k, c)
+        mu, logw, ls = u_to_x0(mu_u, logw, ls_u, xb, sb)
+        mean, var = gm_to_iso_gaussian(mu, logw, ls)
+        cur = (mu, logw, ls)
+        if prev is not None:
+            pmu, plogw, pls, px, pt, ph = prev
+            mean_prev = posterior_mean(pmu, plogw, pls, xb, px, t_raw / 1000.0, pt / 1000.0)
+            kk = 0.5 * h / ph
+            ph_norm = ph / 1000.0
+            err_power = var * ca
+            fac = torch.sqrt(torch.clamp(1 - err_power / (ph_norm * ph_norm), min=0.0)) * kk
+            bias = (mean - mean_prev) * fac
+            bias_power = (bias * bias).mean(dim=-1, keepdim=True)
+            bias = bias * torch.sqrt(torch.clamp(var / torch.clamp(bias_power, min=1e-6), max=1.0))
+            new_mean = mean + bias
+            new_var = var * torch.clamp(1 - bias_power / torch.clamp(var, min=1e-6), min=1e-6)
+            nf = torch.clamp(var - new_var, min=EPS)
+            r_var = var * new_var / nf
+            r_mean = (var * new_mean - new_var * mean) / nf
+            mu, logw, ls = gm_mul_iso_gaussian(mu, logw, ls, r_mean, r_var)
+        prev = (cur[0], cur[1], cur[2], xb, t_raw, h)
+        for s in range(substeps):
+            j = i * substeps + s
+            if s == 0:
+                x0 = gm_mean(mu, logw)
+            else:
+                x0 = posterior_mean(mu, logw, ls, x, xb, sig[j], sb)
+            x = x + (x - x0) / sig[j] * (sig[j + 1] - sig[j])
+        traj.append(x.float().clone())
+    return x.float(), torch.stack(traj)
+
+
 # ----------------------------------------------------------------------------- pose (SPEC §8)
 def kabsch(src: np.ndarray, dst: np.ndarray):
     """R, t minimizing sum |R src + t - dst|^2 (no scale), SVD with det fix; f64."""
