@@ -123,6 +123,31 @@ impl PredictionRecord {
         }
     }
 
+    /// A record for an object that could not be estimated.
+    pub fn failed(dataset: &str, scene_id: &str, im_id: u64, error: impl Into<String>) -> Self {
+        Self {
+            schema_version: SCHEMA_VERSION,
+            dataset: dataset.into(),
+            scene_id: scene_id.into(),
+            im_id,
+            obj_id: None,
+            inst_id: None,
+            class_name: None,
+            rotation: None,
+            translation: None,
+            size: None,
+            score: None,
+            timings_ms: None,
+            error: Some(error.into()),
+        }
+    }
+
+    /// Identity of the object the record is about: (canonical scene id, image id, instance id).
+    /// Two records with the same key describe the same object (resume, shard merging).
+    pub fn key(&self) -> (String, u64, Option<u64>) {
+        (canonical_scene_id(&self.scene_id), self.im_id, self.inst_id)
+    }
+
     /// The predicted box, or `None` for an error record or a record without a full pose.
     pub fn oriented_box(&self) -> Option<OrientedBox> {
         if self.error.is_some() {
@@ -244,6 +269,10 @@ mod tests {
         )
         .unwrap();
         assert_eq!(n.scene_id, "48");
+        assert_eq!(n.key(), ("48".to_string(), 2, None));
+        let f = PredictionRecord::failed("d", "000048", 2, "boom");
+        assert!(f.oriented_box().is_none());
+        assert_eq!(f.key().0, "48");
         assert!(n.oriented_box().is_none());
         assert_eq!(canonical_scene_id("000048"), "48");
         assert_eq!(canonical_scene_id("scene_1"), "scene_1");
