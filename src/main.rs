@@ -29,6 +29,8 @@ enum Command {
     Convert(cli::convert::ConvertArgs),
     /// Solve a 9D pose from pair correspondences (JSON) with N-hop RANSAC-Kabsch.
     Solve(cli::solve::SolveArgs),
+    /// Estimate the 9D pose of each masked object in an RGB-D frame.
+    Estimate(cli::estimate::EstimateArgs),
 }
 
 fn main() -> anyhow::Result<()> {
@@ -40,5 +42,6 @@ fn main() -> anyhow::Result<()> {
         Command::Golden(args) => cli::golden::run(args),
         Command::Convert(args) => cli::convert::run(args),
         Command::Solve(args) => cli::solve::run(args),
+        Command::Estimate(args) => cli::estimate::run(args),
     }
 }

@@ -1,0 +1,170 @@
+//! `unipose9d estimate` on the committed sample frame (`samples/synth/`) with golden random-init
+//! weights of the `small` network written to a temporary file: the pose is meaningless, but the
+//! JSON schema, finiteness, orthonormal rotations and the overlay are checked for real.
+
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+use unipose9d::model::ModelConfig;
+use unipose9d::model::golden_init::golden_tensors;
+use unipose9d::model::loader::save_weights;
+
+fn sample(name: &str) -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("samples/synth")
+        .join(name)
+}
+
+fn weights(dir: &Path) -> PathBuf {
+    let cfg = ModelConfig::small();
+    let path = dir.join("small.safetensors");
+    save_weights(&path, &golden_tensors(&cfg, 5).unwrap(), &cfg, &[]).unwrap();
+    path
+}
+
+fn estimate(args: &[&str]) -> std::process::Output {
+    Command::new(env!("CARGO_BIN_EXE_unipose9d"))
+        .arg("estimate")
+        .args(args)
+        .output()
+        .unwrap()
+}
+
+#[test]
+fn estimate_writes_pose_json_and_overlay() {
+    let dir = tempfile::tempdir().unwrap();
+    let w = weights(dir.path());
+    let out = dir.path().join("pose.json");
+    let overlay = dir.path().join("overlay.png");
+    let s = |p: &Path| p.to_str().unwrap().to_string();
+    let o = estimate(&[
+        "--rgb",
+        &s(&sample("rgb.png")),
+        "--depth",
+        &s(&sample("depth.png")),
+        "--mask",
+        &s(&sample("mask_0.png")),
+        "--mask",
+        &s(&sample("mask_1.png")),
+        "--intrinsics",
+        &s(&sample("scene_camera.json")),
+        "--image-id",
+        "0",
+        "--weights",
+        &s(&w),
+        "--preset",
+        "fast",
+        "--seed",
+        "3",
+        "--depth-predicted",
+        "--out",
+        &s(&out),
+        "--overlay",
+        &s(&overlay),
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let v: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&out).unwrap()).unwrap();
+    assert_eq!(v["schema"], "unipose9d.estimate");
+    assert_eq!(v["schema_version"], 1);
+    assert_eq!(v["inputs"]["depth_predicted"], true);
+    assert_eq!(v["config"]["seed"], 3);
+    let objs = v["objects"].as_array().unwrap();
+    assert_eq!(objs.len(), 2);
+    for o in objs {
+        assert_eq!(o["ok"], true);
+        let pose = &o["camera_from_object"];
+        let r: Vec<Vec<f64>> = serde_json::from_value(pose["rotation"].clone()).unwrap();
+        let t: Vec<f64> = serde_json::from_value(pose["translation"].clone()).unwrap();
+        let sz: Vec<f64> = serde_json::from_value(pose["size"].clone()).unwrap();
+        assert!(t.iter().chain(&sz).all(|x| x.is_finite()));
+        for i in 0..3 {
+            for j in 0..3 {
+                let dot: f64 = (0..3).map(|k| r[i][k] * r[j][k]).sum();
+                let want = if i == j { 1.0 } else { 0.0 };
+                assert!((dot - want).abs() < 1e-6, "R Rᵀ[{i}][{j}] = {dot}");
+            }
+        }
+        let ratio = o["estimate"]["inlier_ratio"].as_f64().unwrap();
+        assert!((0.0..=1.0).contains(&ratio));
+        assert_eq!(o["estimate"]["hops"].as_array().unwrap().len(), 3);
+        assert!(o["matrix4"].is_array() && o["quaternion_wxyz"].is_array());
+    }
+    let a = image::open(sample("rgb.png")).unwrap().to_rgb8();
+    let b = image::open(&overlay).unwrap().to_rgb8();
+    assert_eq!(a.dimensions(), b.dimensions());
+    assert_ne!(a.as_raw(), b.as_raw(), "overlay equals the input");
+}
+
+#[test]
+fn estimate_reports_bad_inputs() {
+    let dir = tempfile::tempdir().unwrap();
+    let w = weights(dir.path());
+    let s = |p: &Path| p.to_str().unwrap().to_string();
+    let out = dir.path().join("pose.json");
+    // Missing RGB file: non-zero exit naming the file, nothing written.
+    let o = estimate(&[
+        "--rgb",
+        "/nonexistent/rgb.png",
+        "--depth",
+        &s(&sample("depth.png")),
+        "--mask",
+        &s(&sample("mask_0.png")),
+        "--intrinsics",
+        &s(&sample("intrinsics.json")),
+        "--weights",
+        &s(&w),
+        "--out",
+        &s(&out),
+    ]);
+    assert!(!o.status.success());
+    assert!(String::from_utf8_lossy(&o.stderr).contains("/nonexistent/rgb.png"));
+    assert!(!out.exists());
+
+    // An empty mask next to a good one: exit ≠ 0, but the good object is in the JSON.
+    let empty = dir.path().join("empty.png");
+    image::GrayImage::new(320, 240).save(&empty).unwrap();
+    let o = estimate(&[
+        "--rgb",
+        &s(&sample("rgb.png")),
+        "--depth",
+        &s(&sample("depth.png")),
+        "--mask",
+        &s(&sample("mask_0.png")),
+        "--mask",
+        &s(&empty),
+        "--intrinsics",
+        &s(&sample("intrinsics.json")),
+        "--weights",
+        &s(&w),
+        "--preset",
+        "fast",
+        "--out",
+        &s(&out),
+    ]);
+    assert!(!o.status.success());
+    assert!(String::from_utf8_lossy(&o.stderr).contains("empty"));
+    let v: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&out).unwrap()).unwrap();
+    assert_eq!(v["objects"][0]["ok"], true);
+    assert_eq!(v["objects"][1]["ok"], false);
+    assert!(v["objects"][1]["error"].as_str().unwrap().contains("empty"));
+
+    // Missing weights.
+    let o = estimate(&[
+        "--rgb",
+        &s(&sample("rgb.png")),
+        "--depth",
+        &s(&sample("depth.png")),
+        "--mask",
+        &s(&sample("mask_0.png")),
+        "--intrinsics",
+        &s(&sample("intrinsics.json")),
+        "--weights",
+        "/nonexistent/w.safetensors",
+        "--out",
+        &s(&out),
+    ]);
+    assert!(!o.status.success());
+    assert!(String::from_utf8_lossy(&o.stderr).contains("/nonexistent/w.safetensors"));
+}
