@@ -151,3 +151,8 @@ fn pipeline_vits14_matches_the_reference() {
 fn pipeline_small_matches_the_reference() {
     run_case("pipeline_small");
 }
+
+#[test]
+fn pipeline_small_order2_matches_the_reference() {
+    run_case("pipeline_small_order2");
+}
