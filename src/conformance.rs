@@ -252,6 +252,8 @@ pub struct Case {
     pub spec: CaseSpec,
     pub dir: PathBuf,
     pub tensors: HashMap<String, Tensor>,
+    /// A safetensors weights file to use instead of the case's own weights.
+    pub weights_override: Option<PathBuf>,
 }
 
 impl Case {
@@ -268,6 +270,7 @@ impl Case {
             spec,
             dir: dir.to_path_buf(),
             tensors,
+            weights_override: None,
         })
     }
 
@@ -301,6 +304,9 @@ impl Case {
     /// Builds the network the case's weights describe.
     pub fn network(&self) -> Result<UniPose9DNet> {
         let cfg = self.config()?;
+        if let Some(path) = &self.weights_override {
+            return Ok(load_network(path, Some(&cfg))?.0);
+        }
         match &self.spec.weights {
             Some(WeightsSource::Generator {
                 generator,
@@ -386,7 +392,15 @@ fn run_network(case: &Case) -> Result<Vec<StageReport>> {
 
 /// Runs one case folder.
 pub fn run_case(dir: &Path) -> Result<CaseReport> {
-    let case = Case::load(dir)?;
+    run_case_with_weights(dir, None)
+}
+
+/// Runs one case folder, optionally with the weights of a safetensors file (e.g. the output of
+/// `unipose9d convert`, or full-size weights written from the golden generator) instead of the
+/// case's own.
+pub fn run_case_with_weights(dir: &Path, weights: Option<&Path>) -> Result<CaseReport> {
+    let mut case = Case::load(dir)?;
+    case.weights_override = weights.map(Path::to_path_buf);
     let mut rep = CaseReport {
         name: case.spec.name.clone(),
         dir: dir.to_path_buf(),

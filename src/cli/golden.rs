@@ -6,7 +6,7 @@ use std::path::PathBuf;
 
 use anyhow::{Context, bail};
 use clap::Args;
-use unipose9d::conformance::{case_dirs, run_case};
+use unipose9d::conformance::{case_dirs, run_case_with_weights};
 
 #[derive(Args)]
 pub struct GoldenArgs {
@@ -15,6 +15,17 @@ pub struct GoldenArgs {
     /// Do not fail on cases whose kind this runner does not handle (they are still listed).
     #[arg(long)]
     pub allow_skipped: bool,
+    /// Use this safetensors weights file instead of each case's own weights.
+    #[arg(long)]
+    pub weights: Option<PathBuf>,
+}
+
+/// Peak resident set size of this process (Linux `VmHWM`), in bytes.
+pub fn peak_rss_bytes() -> Option<u64> {
+    let s = std::fs::read_to_string("/proc/self/status").ok()?;
+    let line = s.lines().find(|l| l.starts_with("VmHWM:"))?;
+    let kb: u64 = line.split_whitespace().nth(1)?.parse().ok()?;
+    Some(kb * 1024)
 }
 
 pub fn run(args: GoldenArgs) -> anyhow::Result<()> {
@@ -27,7 +38,8 @@ pub fn run(args: GoldenArgs) -> anyhow::Result<()> {
     }
     let (mut failed, mut skipped, mut passed) = (Vec::new(), Vec::new(), 0usize);
     for dir in &dirs {
-        let rep = run_case(dir).with_context(|| format!("case {}", dir.display()))?;
+        let rep = run_case_with_weights(dir, args.weights.as_deref())
+            .with_context(|| format!("case {}", dir.display()))?;
         println!("case {} ({}) — {}", rep.name, rep.kind, dir.display());
         if let Some(why) = &rep.skipped {
             println!("  SKIPPED: {why}");
@@ -50,6 +62,9 @@ pub fn run(args: GoldenArgs) -> anyhow::Result<()> {
         failed.len(),
         skipped.len()
     );
+    if let Some(rss) = peak_rss_bytes() {
+        println!("peak RSS {:.1} MB", rss as f64 / 1e6);
+    }
     if !failed.is_empty() {
         bail!("golden cases failed: {}", failed.join(", "));
     }

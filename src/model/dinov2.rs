@@ -101,22 +101,8 @@ impl Attention {
 
 impl Module for Attention {
     fn forward(&self, x: &Tensor) -> Result<Tensor> {
-        let (b, n, c) = x.dims3()?;
-        let h = self.num_heads;
-        let hd = c / h;
-        let qkv = self
-            .qkv
-            .forward(x)?
-            .reshape((b, n, 3, h, hd))?
-            .permute((2, 0, 3, 1, 4))?;
-        let scale = 1.0 / (hd as f64).sqrt();
-        let q = (qkv.get(0)?.contiguous()? * scale)?;
-        let k = qkv.get(1)?.contiguous()?;
-        let v = qkv.get(2)?.contiguous()?;
-        let attn = q.matmul(&k.t()?)?;
-        let attn = ops::softmax_last_dim(&attn)?;
-        let y = attn.matmul(&v)?.transpose(1, 2)?.reshape((b, n, c))?;
-        self.proj.forward(&y)
+        let qkv = self.qkv.forward(x)?;
+        self.proj.forward(&ops::attention(&qkv, self.num_heads)?)
     }
 }
 

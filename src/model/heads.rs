@@ -247,3 +247,50 @@ impl NocsHead {
         self.tail(&h)
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::model::golden_init::golden_network;
+
+    #[test]
+    fn split_evaluation_is_the_plain_forward() {
+        let cfg = ModelConfig::small();
+        let net = golden_network(&cfg, 11).unwrap();
+        let dev = Device::Cpu;
+        let t = 16;
+        let pair = Tensor::randn(0f32, 1.0, (t, cfg.pair_dim), &dev).unwrap();
+        let x_t = Tensor::randn(0f32, 1.0, (t, 6), &dev).unwrap();
+        let times = vec![437.5f32; t];
+        let plain = net.nocs_head.forward(&pair, &x_t, &times).unwrap();
+        let pp = net.nocs_head.pair_part(&pair).unwrap();
+        let tp = net.nocs_head.time_part(&[437.5], &dev).unwrap();
+        let split = net.nocs_head.forward_split(&pp, &tp, &x_t).unwrap();
+        for (a, b) in [(&plain.raw, &split.raw), (&plain.logstd, &split.logstd)] {
+            let d: f32 = (a - b)
+                .unwrap()
+                .abs()
+                .unwrap()
+                .flatten_all()
+                .unwrap()
+                .max(0)
+                .unwrap()
+                .to_scalar()
+                .unwrap();
+            assert!(d < 1e-5, "split differs by {d}");
+        }
+        assert_eq!(plain.raw.dims(), &[t, cfg.gm_output_dim()]);
+    }
+
+    #[test]
+    fn time_embedding_by_hand() {
+        let e: Vec<Vec<f32>> = time_embedding(&[0.0, 2.0], 4, &Device::Cpu)
+            .unwrap()
+            .to_vec2()
+            .unwrap();
+        // half = 2: f = [1, 1e-4]; t = 0 → cos 1, sin 0.
+        assert_eq!(e[0], vec![1.0, 1.0, 0.0, 0.0]);
+        assert_eq!(e[1][0], 2f64.cos() as f32);
+        assert_eq!(e[1][3], (2e-4f64).sin() as f32);
+    }
+}

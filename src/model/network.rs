@@ -165,3 +165,68 @@ impl UniPose9DNet {
         })
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::model::golden_init::golden_network;
+    use crate::model::ops::set_fast_kernels;
+    use candle_core::Device;
+
+    #[test]
+    fn fast_kernels_agree_with_candle_ops_on_the_small_network() {
+        let cfg = ModelConfig::small();
+        let net = golden_network(&cfg, 5).unwrap();
+        let dev = Device::Cpu;
+        let n = 64;
+        let crop = Tensor::randn(0f32, 1.0, (1, 3, 112, 112), &dev).unwrap();
+        let points = (Tensor::rand(0f32, 0.1, (n, 3), &dev).unwrap() + 0.5).unwrap();
+        let uv = Tensor::rand(100f32, 200.0, (n, 2), &dev).unwrap();
+        let pairs: Vec<i64> = (0..32).flat_map(|i| [i, (i + 7) % n as i64]).collect();
+        let inputs = NetworkInputs {
+            crop,
+            points,
+            uv,
+            window: CropWindow::square(90.0, 95.0, 120.0),
+            pairs: Tensor::from_vec(pairs, (32, 2), &dev).unwrap(),
+        };
+        let x_t = Tensor::randn(0f32, 1.0, (32, 6), &dev).unwrap();
+        let t = vec![250.0f32; 32];
+        let fast = net
+            .forward_stages(&inputs, &x_t, &t)
+            .unwrap()
+            .named()
+            .unwrap();
+        set_fast_kernels(false);
+        let slow = net
+            .forward_stages(&inputs, &x_t, &t)
+            .unwrap()
+            .named()
+            .unwrap();
+        set_fast_kernels(true);
+        for ((name, a), (_, b)) in fast.iter().zip(&slow) {
+            let a = a.to_dtype(candle_core::DType::F32).unwrap();
+            let b = b.to_dtype(candle_core::DType::F32).unwrap();
+            let d: f32 = (&a - &b)
+                .unwrap()
+                .abs()
+                .unwrap()
+                .flatten_all()
+                .unwrap()
+                .max(0)
+                .unwrap()
+                .to_scalar()
+                .unwrap();
+            let m: f32 = b
+                .abs()
+                .unwrap()
+                .flatten_all()
+                .unwrap()
+                .max(0)
+                .unwrap()
+                .to_scalar()
+                .unwrap();
+            assert!(d <= 1e-5 * m.max(1e-3), "{name}: {d} vs max {m}");
+        }
+    }
+}

@@ -1,14 +1,31 @@
 //! Primitive tensor operations of the network, each behind one small function.
 //!
-//! Every module of the network calls these instead of candle's ops directly, so the fast CPU kernels
-//! (`model::kernels`) can replace candle's implementations in one place. Semantics are fixed by SPEC
-//! §3: LayerNorm with the configured epsilon (1e-6), exact erf GELU, softmax over the last dim, and a
-//! 3×3 convolution with padding 1 and bias.
+//! Every module of the network calls these instead of candle's ops directly. By default they run
+//! the fast CPU kernels of [`super::kernels`] (vectorized LayerNorm, erf GELU, softmax, fused
+//! attention, im2col convolution, fused Linear + ReLU); [`set_fast_kernels`]`(false)` switches the
+//! process back to candle's own ops (same math, for side-by-side benchmarks and cross-checks).
+//! Semantics are fixed by SPEC §3: LayerNorm with the configured epsilon (1e-6), exact erf GELU,
+//! softmax over the last dim, and a 3×3 convolution with padding 1 and bias.
+
+use std::sync::atomic::{AtomicBool, Ordering};
 
 use candle_core::{D, Result, Tensor};
 
-/// `x · wᵀ + b` for `x` of shape `[..., in]`, `w` `[out, in]` (PyTorch layout), `b` `[out]`.
-pub fn linear(x: &Tensor, w: &Tensor, b: Option<&Tensor>) -> Result<Tensor> {
+use super::kernels;
+
+static FAST: AtomicBool = AtomicBool::new(true);
+
+/// Chooses the fast kernels (`true`, the default) or candle's own ops for the whole process.
+pub fn set_fast_kernels(on: bool) {
+    FAST.store(on, Ordering::Relaxed);
+}
+
+/// Whether the fast kernels are in use.
+pub fn fast_kernels() -> bool {
+    FAST.load(Ordering::Relaxed)
+}
+
+fn candle_linear(x: &Tensor, w: &Tensor, b: Option<&Tensor>) -> Result<Tensor> {
     let dims = x.dims();
     let k = dims[dims.len() - 1];
     let rows = x.elem_count() / k.max(1);
@@ -24,19 +41,68 @@ pub fn linear(x: &Tensor, w: &Tensor, b: Option<&Tensor>) -> Result<Tensor> {
     y.reshape(out_dims)
 }
 
+/// `x · wᵀ + b` for `x` of shape `[..., in]`, `w` `[out, in]` (PyTorch layout), `b` `[out]`.
+pub fn linear(x: &Tensor, w: &Tensor, b: Option<&Tensor>) -> Result<Tensor> {
+    if fast_kernels() {
+        kernels::linear(x, w, b, false)
+    } else {
+        candle_linear(x, w, b)
+    }
+}
+
+/// `relu(x · wᵀ + b)` (fused in the fast path).
+pub fn linear_relu(x: &Tensor, w: &Tensor, b: Option<&Tensor>) -> Result<Tensor> {
+    if fast_kernels() {
+        kernels::linear(x, w, b, true)
+    } else {
+        candle_linear(x, w, b)?.relu()
+    }
+}
+
 /// LayerNorm over the last dimension (biased variance, like `torch.nn.LayerNorm`).
 pub fn layer_norm(x: &Tensor, weight: &Tensor, bias: &Tensor, eps: f64) -> Result<Tensor> {
-    candle_nn::ops::layer_norm(&x.contiguous()?, weight, bias, eps as f32)
+    if fast_kernels() {
+        kernels::layer_norm(x, weight, bias, eps as f32)
+    } else {
+        candle_nn::ops::layer_norm(&x.contiguous()?, weight, bias, eps as f32)
+    }
 }
 
 /// Exact GELU: `0.5 x (1 + erf(x / √2))` (`torch.nn.GELU()` default).
 pub fn gelu_erf(x: &Tensor) -> Result<Tensor> {
-    x.gelu_erf()
+    if fast_kernels() {
+        kernels::gelu_erf(x)
+    } else {
+        x.gelu_erf()
+    }
 }
 
 /// Softmax over the last dimension.
 pub fn softmax_last_dim(x: &Tensor) -> Result<Tensor> {
-    candle_nn::ops::softmax_last_dim(&x.contiguous()?)
+    if fast_kernels() {
+        kernels::softmax_last_dim(x)
+    } else {
+        candle_nn::ops::softmax_last_dim(&x.contiguous()?)
+    }
+}
+
+/// Multi-head self-attention core from the fused qkv projection `[B, L, 3D]` (rows q, k, v,
+/// heads contiguous): `softmax(q kᵀ/√(D/H)) v`, heads concatenated, `[B, L, D]`.
+pub fn attention(qkv: &Tensor, num_heads: usize) -> Result<Tensor> {
+    if fast_kernels() {
+        return kernels::attention(qkv, num_heads);
+    }
+    let (b, n, c3) = qkv.dims3()?;
+    let c = c3 / 3;
+    let h = num_heads;
+    let hd = c / h;
+    let qkv = qkv.reshape((b, n, 3, h, hd))?.permute((2, 0, 3, 1, 4))?;
+    let scale = 1.0 / (hd as f64).sqrt();
+    let q = (qkv.get(0)?.contiguous()? * scale)?;
+    let k = qkv.get(1)?.contiguous()?;
+    let v = qkv.get(2)?.contiguous()?;
+    let attn = softmax_last_dim(&q.matmul(&k.t()?)?)?;
+    attn.matmul(&v)?.transpose(1, 2)?.reshape((b, n, c))
 }
 
 /// ReLU.
@@ -47,6 +113,9 @@ pub fn relu(x: &Tensor) -> Result<Tensor> {
 /// 2-D convolution, stride 1, the given zero padding, plus bias: `x` `[B, Cin, H, W]`, `w`
 /// `[Cout, Cin, kh, kw]`, `b` `[Cout]`.
 pub fn conv2d(x: &Tensor, w: &Tensor, b: &Tensor, padding: usize) -> Result<Tensor> {
+    if fast_kernels() {
+        return kernels::conv2d(x, w, Some(b), padding);
+    }
     let y = x.conv2d(w, padding, 1, 1, 1)?;
     let c = b.dim(0)?;
     y.broadcast_add(&b.reshape((1, c, 1, 1))?)

@@ -63,17 +63,22 @@ impl ResLayer {
     /// Finishes the layer from precomputed pre-activations: `h1 = fc1(x)` and `skip` = `fc0(x)`
     /// (or `x` itself when the widths match). Used by the split first layer of the NOCS head.
     pub fn finish(&self, h1: &Tensor, skip: &Tensor) -> Result<Tensor> {
-        let h = self.fc2.forward(&ops::relu(h1)?)?;
+        self.finish_activated(&ops::relu(h1)?, skip)
+    }
+
+    /// As [`ResLayer::finish`] from `relu(fc1(x))`.
+    fn finish_activated(&self, a1: &Tensor, skip: &Tensor) -> Result<Tensor> {
+        let h = self.fc2.forward(a1)?;
         h + skip
     }
 }
 
 impl Module for ResLayer {
     fn forward(&self, x: &Tensor) -> Result<Tensor> {
-        let h1 = self.fc1.forward(x)?;
+        let a1 = ops::linear_relu(x, &self.fc1.weight, Some(&self.fc1.bias))?;
         match &self.fc0 {
-            Some(fc0) => self.finish(&h1, &fc0.forward(x)?),
-            None => self.finish(&h1, x),
+            Some(fc0) => self.finish_activated(&a1, &fc0.forward(x)?),
+            None => self.finish_activated(&a1, x),
         }
     }
 }
