@@ -18,16 +18,31 @@ fn full_size_weights_file_reproduces_vits14_case_within_memory_budget() {
     let size = std::fs::metadata(&path).unwrap().len();
     let case = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("conformance/cases/vits14_224");
     let o = Command::new(env!("CARGO_BIN_EXE_unipose9d"))
-        .args(["golden", case.to_str().unwrap(), "--weights", path.to_str().unwrap()])
+        .args([
+            "golden",
+            case.to_str().unwrap(),
+            "--weights",
+            path.to_str().unwrap(),
+        ])
         .env("RUST_BACKTRACE", "0")
         .output()
         .unwrap();
     let out = String::from_utf8_lossy(&o.stdout);
     println!("{out}");
-    assert!(o.status.success(), "{out}\n{}", String::from_utf8_lossy(&o.stderr));
-    let line = out.lines().find(|l| l.starts_with("peak RSS")).expect("peak RSS line");
+    assert!(
+        o.status.success(),
+        "{out}\n{}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+    let line = out
+        .lines()
+        .find(|l| l.starts_with("peak RSS"))
+        .expect("peak RSS line");
     let mb: f64 = line.split_whitespace().nth(2).unwrap().parse().unwrap();
     let budget = size as f64 / 1e6 + 300.0;
-    println!("weights {:.1} MB, peak RSS {mb:.1} MB, budget {budget:.1} MB", size as f64 / 1e6);
+    println!(
+        "weights {:.1} MB, peak RSS {mb:.1} MB, budget {budget:.1} MB",
+        size as f64 / 1e6
+    );
     assert!(mb < budget, "peak RSS {mb} MB over {budget} MB");
 }
