@@ -481,3 +481,26 @@ fn reads_synthetic_bop_output() {
         }
     }
 }
+
+#[test]
+fn extreme_boxes_and_rle_sizes_are_errors_or_clipped() {
+    let t = tempfile::tempdir().unwrap();
+    let p = t.path().join("d.jsonl");
+    write(
+        &p,
+        concat!(
+            r#"{"scene_id": 1, "im_id": 0, "bbox": [1e300, -5, -3, 1e18]}"#,
+            "\n",
+            r#"{"scene_id": 1, "im_id": 0, "bbox": [-1e30, 1, 1e31, 2]}"#,
+            "\n",
+            r#"{"scene_id": 1, "im_id": 0, "segmentation": {"size": [65536, 65536], "counts": [4294967295, 1]}}"#,
+            "\n"
+        ),
+    );
+    let d = load_detections(&p).unwrap();
+    assert_eq!(d[0].mask.load(8, 6).unwrap().count(), 0);
+    assert_eq!(d[1].mask.load(8, 6).unwrap().count(), 16);
+    let e = d[2].mask.load(8, 6).unwrap_err();
+    assert!(matches!(e, Error::ShapeMismatch { .. }), "{e:?}");
+    assert!(rle_to_mask(65536, 65536, &[u32::MAX, 1]).is_err());
+}

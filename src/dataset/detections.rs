@@ -66,7 +66,11 @@ pub fn decode_coco_rle_string(s: &str) -> std::result::Result<Vec<u32>, String> 
 /// A mask from COCO RLE run lengths (column-major, alternating background/foreground, starting
 /// with background). The runs must cover exactly `width × height` pixels.
 pub fn rle_to_mask(width: usize, height: usize, counts: &[u32]) -> Result<Mask> {
-    let n = width * height;
+    const MAX_PIXELS: usize = 1 << 28;
+    let n = width
+        .checked_mul(height)
+        .filter(|&n| n <= MAX_PIXELS)
+        .ok_or_else(|| Error::invalid("RLE mask", format!("size {width}x{height} is too large")))?;
     let total: u64 = counts.iter().map(|&c| c as u64).sum();
     if total != n as u64 {
         return Err(Error::invalid(

@@ -88,10 +88,19 @@ impl MaskSource {
                 height: h,
                 width: w,
                 counts,
-            } => detections::rle_to_mask(*w, *h, counts),
+            } => {
+                if (*w, *h) != (width, height) {
+                    return Err(Error::ShapeMismatch {
+                        message: format!("RLE mask is {w}x{h} but the frame is {width}x{height}"),
+                    });
+                }
+                detections::rle_to_mask(*w, *h, counts)
+            }
             MaskSource::Bbox([x, y, w, h]) => {
-                let (x0, y0) = (x.floor() as i64, y.floor() as i64);
-                let (x1, y1) = ((x + w).ceil() as i64, (y + h).ceil() as i64);
+                // Clip in f64 first, so extreme values cannot overflow.
+                let clip = |a: f64, n: usize| a.clamp(0.0, n as f64) as i64;
+                let (x0, y0) = (clip(x.floor(), width), clip(y.floor(), height));
+                let (x1, y1) = (clip((x + w).ceil(), width), clip((y + h).ceil(), height));
                 Ok(Mask::from_bbox(width, height, x0, y0, x1 - x0, y1 - y0)
                     .with_source(format!("<bbox {x} {y} {w} {h}>")))
             }

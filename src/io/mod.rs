@@ -139,7 +139,7 @@ impl Mask {
         let mut data = vec![false; width * height];
         let x1 = (x.saturating_add(w)).clamp(0, width as i64) as usize;
         let y1 = (y.saturating_add(h)).clamp(0, height as i64) as usize;
-        let x0 = x.clamp(0, width as i64) as usize;
+        let x0 = (x.clamp(0, width as i64) as usize).min(x1);
         let y0 = y.clamp(0, height as i64) as usize;
         for v in y0..y1 {
             data[v * width + x0..v * width + x1].fill(true);
