@@ -803,7 +803,8 @@ fn build_mug<R: RngExt + ?Sized>(b: &mut Builder, rng: &mut R) {
     // Handle: a half ring of capsules in the x–y plane on the +x side.
     let a = h * rng.uniform(0.25, 0.35);
     let rh = h * rng.uniform(0.05, 0.08);
-    let c = DVec3::new(ro - rh, h * 0.5, 0.0);
+    // The end spheres sit in the wall without poking into the cup: x_end − rh ≥ ri.
+    let c = DVec3::new((ri + rh).max(ro - 0.5 * rh), h * 0.5, 0.0);
     const SEG: usize = 6;
     let pt = |i: usize| {
         let ang = -std::f64::consts::FRAC_PI_2 + std::f64::consts::PI * i as f64 / SEG as f64;
