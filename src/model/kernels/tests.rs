@@ -410,3 +410,99 @@ fn linear_matches_candle() {
     assert!(max_rel(&got, &want) < 1e-6);
     assert!(linear(&x, &rng.tensor(&[2, 3], 0.0, 1.0), None, false).is_err());
 }
+
+// ------------------------------------------------------------------------------ AVX2-only CPUs
+
+#[test]
+fn small_shapes_all_kernels() {
+    let mut rng = Rng(10);
+    let x = rng.tensor(&[5, 37], -3.0, 3.0);
+    let w = rng.tensor(&[37], -1.0, 1.0);
+    let b = rng.tensor(&[37], -1.0, 1.0);
+    let got = flat(&layer_norm(&x, &w, &b, 1e-6).unwrap());
+    let want = flat(&candle_nn::ops::layer_norm(&x, &w, &b, 1e-6).unwrap());
+    assert!(max_rel(&got, &want) < 1e-5);
+    assert!(max_rel(&flat(&gelu_erf(&x).unwrap()), &flat(&x.gelu_erf().unwrap())) < 1e-6);
+    let got = flat(&softmax_last_dim(&x).unwrap());
+    let want = flat(&candle_nn::ops::softmax_last_dim(&x).unwrap());
+    assert!(max_rel(&got, &want) < 1e-6);
+    let qkv = rng.tensor(&[2, 9, 72], -2.0, 2.0);
+    let got = flat(&attention(&qkv, 3).unwrap());
+    let want = flat(&attention_reference(&qkv, 3).unwrap());
+    assert!(max_rel(&got, &want) < 1e-5);
+    let img = rng.tensor(&[1, 5, 7, 7], -1.0, 1.0);
+    let cw = rng.tensor(&[6, 5, 3, 3], -0.3, 0.3);
+    let cb = rng.tensor(&[6], -0.3, 0.3);
+    let got = flat(&conv2d(&img, &cw, Some(&cb), 1).unwrap());
+    let want = img.conv2d(&cw, 1, 1, 1, 1).unwrap();
+    let want = flat(
+        &want
+            .broadcast_add(&cb.reshape((1, 6, 1, 1)).unwrap())
+            .unwrap(),
+    );
+    assert!(max_rel(&got, &want) < 1e-5);
+    let lx = rng.tensor(&[19, 37], -1.0, 1.0);
+    let lw = rng.tensor(&[21, 37], -0.3, 0.3);
+    let lb = rng.tensor(&[21], -0.3, 0.3);
+    let got = flat(&linear(&lx, &lw, Some(&lb), true).unwrap());
+    let want = lx.matmul(&lw.t().unwrap()).unwrap();
+    let want = flat(&want.broadcast_add(&lb).unwrap().relu().unwrap());
+    assert!(max_rel(&got, &want) < 1e-5);
+}
+
+/// Inside the emulated Haswell run below: AVX-512 is not reported, so neither our kernels nor
+/// gemm (which checks `avx512f` at run time) may pick AVX-512 code.
+#[test]
+fn isa_detection_matches_the_cpu() {
+    if std::env::var("UNIPOSE9D_EMULATED_CPU").as_deref() == Ok("Haswell") {
+        #[cfg(target_arch = "x86_64")]
+        assert!(!is_x86_feature_detected!("avx512f"));
+        assert!(Isa::Avx2.supported());
+        assert!(!Isa::Avx512.supported());
+        assert_eq!(best_isa(), Isa::Avx2);
+    }
+    let best = best_isa();
+    assert!(best.supported());
+    assert!(Isa::all_supported().contains(&best));
+}
+
+/// The AVX-512 build must still run on AVX2-only machines. When `qemu-x86_64` is installed this
+/// re-runs the small kernel tests (including gemm through `linear`, `conv2d`, `attention`) in
+/// this very test binary on an emulated Haswell CPU (AVX2 + FMA, no AVX-512); otherwise it says
+/// it was skipped.
+#[test]
+fn kernels_run_on_an_emulated_avx2_only_cpu() {
+    if std::env::var_os("UNIPOSE9D_EMULATED_CPU").is_some() || !cfg!(target_arch = "x86_64") {
+        return;
+    }
+    let qemu = std::env::var_os("PATH").and_then(|paths| {
+        std::env::split_paths(&paths)
+            .map(|p| p.join("qemu-x86_64"))
+            .find(|p| p.is_file())
+    });
+    let Some(qemu) = qemu else {
+        eprintln!("skipped: qemu-x86_64 not installed (apt-get install qemu-user)");
+        return;
+    };
+    let exe = std::env::current_exe().unwrap();
+    let out = std::process::Command::new(qemu)
+        .args(["-cpu", "Haswell"])
+        .arg(exe)
+        .args([
+            "--exact",
+            "--test-threads=1",
+            "model::kernels::tests::small_shapes_all_kernels",
+            "model::kernels::tests::isa_detection_matches_the_cpu",
+            "model::kernels::tests::every_isa_variant_gives_identical_bits",
+        ])
+        .env("UNIPOSE9D_EMULATED_CPU", "Haswell")
+        .env("RAYON_NUM_THREADS", "2")
+        .output()
+        .unwrap();
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        out.status.success() && stdout.contains("3 passed"),
+        "emulated Haswell run failed:\n{stdout}\n{stderr}"
+    );
+}
