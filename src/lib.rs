@@ -16,6 +16,7 @@
 //! Conventions: OpenCV camera frame, metres, radians; poses map object to camera and are named
 //! `camera_from_object`.
 
+pub mod batch;
 pub mod conformance;
 pub mod dataset;
 pub mod error;

@@ -31,6 +31,10 @@ enum Command {
     Solve(cli::solve::SolveArgs),
     /// Estimate the 9D pose of each masked object in an RGB-D frame.
     Estimate(cli::estimate::EstimateArgs),
+    /// Estimate every object of a dataset (or one shard) into a resumable results JSONL.
+    Batch(cli::batch::BatchArgs),
+    /// Join batch results files (shards) into one, sorted by key; the last duplicate wins.
+    Merge(cli::batch::MergeArgs),
 }
 
 fn main() -> anyhow::Result<()> {
@@ -43,5 +47,7 @@ fn main() -> anyhow::Result<()> {
         Command::Convert(args) => cli::convert::run(args),
         Command::Solve(args) => cli::solve::run(args),
         Command::Estimate(args) => cli::estimate::run(args),
+        Command::Batch(args) => cli::batch::run(args),
+        Command::Merge(args) => cli::batch::merge(args),
     }
 }

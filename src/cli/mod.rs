@@ -1,5 +1,6 @@
 //! Subcommands of the `unipose9d` binary, one module each.
 
+pub mod batch;
 pub mod convert;
 pub mod estimate;
 pub mod eval;

@@ -1,0 +1,151 @@
+//! `unipose9d batch`: estimate every object of a dataset (or of one shard of it) into a results
+//! JSONL, resumable; `unipose9d merge`: join shard outputs sorted by key (`docs/BATCH.md`).
+
+use std::path::PathBuf;
+use std::time::Duration;
+
+use anyhow::{Context, bail};
+use indicatif::{ProgressBar, ProgressStyle};
+use unipose9d::batch::{self, BatchOptions, ResultsFile, Shard};
+use unipose9d::dataset::{Dataset, DatasetOptions, Format};
+use unipose9d::estimator::{Estimator, EstimatorConfig};
+
+#[derive(clap::Args, Debug)]
+pub struct BatchArgs {
+    /// Dataset folder (BOP split or scene folder; NOCS folder of scenes or one scene).
+    #[arg(long)]
+    pub dataset: PathBuf,
+    /// Dataset layout: bop or nocs.
+    #[arg(long, default_value = "bop")]
+    pub format: String,
+    /// Results JSONL (appended to; objects already in it are skipped).
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Weights (safetensors, docs/WEIGHTS.md).
+    #[arg(long, default_value = "unipose9d.safetensors")]
+    pub weights: PathBuf,
+    /// Detections file (JSONL or JSON array) giving the masks instead of the dataset's ground truth.
+    #[arg(long)]
+    pub detections: Option<PathBuf>,
+    /// This run's shard `K/N` (0-based). Default: from SLURM_ARRAY_TASK_ID/SLURM_ARRAY_TASK_COUNT,
+    /// or JOB_COMPLETION_INDEX with UNIPOSE9D_SHARD_COUNT, else 0/1.
+    #[arg(long)]
+    pub shard: Option<String>,
+    /// Base seed of the per-object seeds.
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// Estimator preset: paper or fast.
+    #[arg(long, default_value = "paper")]
+    pub preset: String,
+    /// Pairs per object (overrides the preset).
+    #[arg(long)]
+    pub pairs: Option<usize>,
+    /// Dataset name written in the records (default: the dataset folder's name).
+    #[arg(long)]
+    pub name: Option<String>,
+    /// Worker threads (default: all cores, or RAYON_NUM_THREADS).
+    #[arg(long)]
+    pub threads: Option<usize>,
+    /// No progress bar.
+    #[arg(long)]
+    pub quiet: bool,
+}
+
+#[derive(clap::Args, Debug)]
+pub struct MergeArgs {
+    /// Merged output JSONL (sorted by scene, image, instance).
+    pub out: PathBuf,
+    /// Shard results files; on duplicate keys the last record wins.
+    #[arg(required = true)]
+    pub inputs: Vec<PathBuf>,
+}
+
+pub fn run(args: BatchArgs) -> anyhow::Result<()> {
+    if let Some(n) = args.threads {
+        rayon::ThreadPoolBuilder::new()
+            .num_threads(n)
+            .build_global()
+            .context("thread pool")?;
+    }
+    let format: Format = args.format.parse()?;
+    let shard = match &args.shard {
+        Some(s) => Shard::parse(s)?,
+        None => Shard::from_env(None)?.unwrap_or_default(),
+    };
+    let mut cfg = EstimatorConfig::preset(&args.preset)?;
+    if let Some(p) = args.pairs {
+        cfg.num_pairs = p;
+    }
+    cfg.seed = args.seed;
+    let ds = Dataset::open(&args.dataset, format, &DatasetOptions::default())?;
+    let name = args.name.clone().unwrap_or_else(|| {
+        args.dataset
+            .canonicalize()
+            .ok()
+            .and_then(|p| p.file_name().map(|n| n.to_string_lossy().into_owned()))
+            .unwrap_or_default()
+    });
+    let opts = BatchOptions {
+        dataset_name: name,
+        seed: args.seed,
+        shard,
+        detections: args.detections.clone(),
+    };
+    let plan = batch::plan(&ds, &opts)?;
+    for p in &plan.problems {
+        eprintln!("warning: {p}");
+    }
+    let est = Estimator::load(&args.weights, cfg)
+        .with_context(|| format!("loading weights {}", args.weights.display()))?;
+    let out = ResultsFile::open(&args.out)?;
+    let pending = plan.num_pending(&out.done());
+    eprintln!(
+        "shard {shard}: {} frames, {} objects, {} already in {}, {pending} to do",
+        plan.jobs.len(),
+        plan.num_objects(),
+        plan.num_objects() - pending,
+        args.out.display()
+    );
+    let pb = if args.quiet {
+        ProgressBar::hidden()
+    } else {
+        ProgressBar::new(pending as u64)
+    };
+    pb.set_style(
+        ProgressStyle::with_template("{bar:40} {pos}/{len} objects  {per_sec}  ETA {eta}  {msg}")
+            .context("progress template")?,
+    );
+    pb.enable_steady_tick(Duration::from_millis(500));
+    let summary = batch::run(&est, &plan, &out, &|r| {
+        pb.inc(1);
+        if let Some(e) = &r.error {
+            pb.println(format!(
+                "error: scene {} image {} inst {:?}: {e}",
+                r.scene_id, r.im_id, r.inst_id
+            ));
+        }
+    })?;
+    pb.finish_and_clear();
+    eprintln!(
+        "wrote {} records ({} errors), skipped {} already done → {}",
+        summary.written,
+        summary.failed,
+        summary.skipped,
+        args.out.display()
+    );
+    Ok(())
+}
+
+pub fn merge(args: MergeArgs) -> anyhow::Result<()> {
+    if args.inputs.iter().any(|p| p == &args.out) {
+        bail!("{}: the output is also an input", args.out.display());
+    }
+    let n = batch::merge(&args.out, &args.inputs)?;
+    eprintln!(
+        "merged {} files → {} records in {}",
+        args.inputs.len(),
+        n,
+        args.out.display()
+    );
+    Ok(())
+}

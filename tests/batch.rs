@@ -1,0 +1,274 @@
+//! `unipose9d batch` / `merge` end to end on a small synthetic BOP dataset with golden weights of
+//! the `small` network: a run killed with SIGKILL and restarted equals an uninterrupted run,
+//! three shards merged equal one unsharded run, and malformed files give error records or
+//! warnings naming the file while the other frames still come out.
+
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output, Stdio};
+use std::time::{Duration, Instant};
+
+use unipose9d::batch::{RecordKey, read_results};
+use unipose9d::dataset::{Dataset, DatasetOptions, Format};
+use unipose9d::eval::record::PredictionRecord;
+use unipose9d::model::ModelConfig;
+use unipose9d::model::golden_init::golden_tensors;
+use unipose9d::model::loader::save_weights;
+use unipose9d::synth::{SynthConfig, generate};
+
+const BIN: &str = env!("CARGO_BIN_EXE_unipose9d");
+
+/// 3 scenes × 2 views of 2–3 objects at 160×120, and golden `small` weights.
+fn fixture(dir: &Path) -> (PathBuf, PathBuf) {
+    let data = dir.join("data");
+    let cfg = SynthConfig {
+        width: 160,
+        height: 120,
+        views_per_scene: 2,
+        objects_min: 2,
+        objects_max: 3,
+        ..SynthConfig::default()
+    };
+    generate(&data, 3, 21, &cfg).unwrap();
+    let weights = dir.join("small.safetensors");
+    let mc = ModelConfig::small();
+    save_weights(&weights, &golden_tensors(&mc, 11).unwrap(), &mc, &[]).unwrap();
+    (data, weights)
+}
+
+fn batch_cmd(data: &Path, weights: &Path, out: &Path) -> Command {
+    let mut c = Command::new(BIN);
+    c.args([
+        "batch", "--format", "bop", "--preset", "fast", "--pairs", "128",
+    ])
+    .args(["--seed", "5", "--quiet", "--name", "synth"])
+    .arg("--dataset")
+    .arg(data)
+    .arg("--weights")
+    .arg(weights)
+    .arg("--out")
+    .arg(out);
+    for v in [
+        "SLURM_ARRAY_TASK_ID",
+        "SLURM_ARRAY_TASK_MIN",
+        "SLURM_ARRAY_TASK_COUNT",
+        "JOB_COMPLETION_INDEX",
+        "UNIPOSE9D_SHARD_COUNT",
+    ] {
+        c.env_remove(v);
+    }
+    c
+}
+
+fn ok(o: Output) -> Output {
+    assert!(
+        o.status.success(),
+        "status {:?}\nstdout: {}\nstderr: {}",
+        o.status,
+        String::from_utf8_lossy(&o.stdout),
+        String::from_utf8_lossy(&o.stderr)
+    );
+    o
+}
+
+/// Records by key, timings dropped; asserts there are no duplicate keys.
+fn by_key(path: &Path) -> BTreeMap<RecordKey, PredictionRecord> {
+    let recs = read_results(path).unwrap();
+    let n = recs.len();
+    let m: BTreeMap<_, _> = recs
+        .into_iter()
+        .map(|mut r| {
+            r.timings_ms = None;
+            (r.key(), r)
+        })
+        .collect();
+    assert_eq!(m.len(), n, "duplicate keys in {}", path.display());
+    m
+}
+
+fn line_count(path: &Path) -> usize {
+    std::fs::read(path)
+        .map(|b| b.iter().filter(|&&c| c == b'\n').count())
+        .unwrap_or(0)
+}
+
+#[test]
+fn sigkill_resume_and_shards_match_one_run() {
+    let t = tempfile::tempdir().unwrap();
+    let (data, weights) = fixture(t.path());
+    let ds = Dataset::open(&data, Format::Bop, &DatasetOptions::default()).unwrap();
+    let total = ds.num_objects();
+    assert!(total >= 8, "{total} objects");
+
+    // Reference: one uninterrupted run.
+    let full = t.path().join("full.jsonl");
+    ok(batch_cmd(&data, &weights, &full).output().unwrap());
+    let reference = by_key(&full);
+    assert_eq!(reference.len(), total);
+    let estimated = reference.values().filter(|r| r.error.is_none()).count();
+    assert!(estimated * 2 > total, "{estimated} of {total} estimated");
+    for r in reference.values() {
+        assert_eq!(r.dataset, "synth");
+        assert!(r.inst_id.is_some() && r.obj_id.is_some());
+        if r.error.is_none() {
+            // Golden (random) weights: the pose is arbitrary but finite.
+            assert!(r.oriented_box().is_some(), "{r:?}");
+        }
+    }
+    // A rerun on the finished file writes nothing.
+    ok(batch_cmd(&data, &weights, &full).output().unwrap());
+    assert_eq!(line_count(&full), total);
+
+    // (a) SIGKILL once the first record is on disk, then resume.
+    let part = t.path().join("part.jsonl");
+    let mut child = batch_cmd(&data, &weights, &part)
+        .env("RAYON_NUM_THREADS", "1")
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    let start = Instant::now();
+    let mut exited = false;
+    while line_count(&part) == 0 {
+        if child.try_wait().unwrap().is_some() {
+            exited = true;
+            break;
+        }
+        assert!(start.elapsed() < Duration::from_secs(300), "no record");
+        std::thread::sleep(Duration::from_millis(2));
+    }
+    child.kill().unwrap(); // SIGKILL
+    child.wait().unwrap();
+    assert!(!exited, "the run finished before it could be killed");
+    let after_kill = line_count(&part);
+    assert!(
+        (1..total).contains(&after_kill),
+        "{after_kill} of {total} lines after the kill"
+    );
+    // Also simulate a torn write: an unterminated partial line at the end.
+    let mut bytes = std::fs::read(&part).unwrap();
+    bytes.extend_from_slice(b"{\"schema_version\":1,\"scene_id\":\"0\",\"im_");
+    std::fs::write(&part, bytes).unwrap();
+    let o = ok(batch_cmd(&data, &weights, &part).output().unwrap());
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        err.contains(&format!("{after_kill} already in")),
+        "stderr: {err}"
+    );
+    assert_eq!(by_key(&part), reference);
+
+    // (b) Three shards, by flag and by the Slurm and Kubernetes variables, merged.
+    let shard = |k: usize| t.path().join(format!("shard{k}.jsonl"));
+    ok(batch_cmd(&data, &weights, &shard(0))
+        .args(["--shard", "0/3"])
+        .output()
+        .unwrap());
+    ok(batch_cmd(&data, &weights, &shard(1))
+        .env("SLURM_ARRAY_TASK_ID", "2")
+        .env("SLURM_ARRAY_TASK_MIN", "1")
+        .env("SLURM_ARRAY_TASK_COUNT", "3")
+        .output()
+        .unwrap());
+    ok(batch_cmd(&data, &weights, &shard(2))
+        .env("JOB_COMPLETION_INDEX", "2")
+        .env("UNIPOSE9D_SHARD_COUNT", "3")
+        .output()
+        .unwrap());
+    let sizes: Vec<usize> = (0..3).map(|k| line_count(&shard(k))).collect();
+    assert_eq!(sizes.iter().sum::<usize>(), total, "{sizes:?}");
+    let merged = t.path().join("merged.jsonl");
+    let o = ok(Command::new(BIN)
+        .arg("merge")
+        .arg(&merged)
+        .args((0..3).map(shard))
+        .output()
+        .unwrap());
+    assert!(String::from_utf8_lossy(&o.stderr).contains(&format!("{total} records")));
+    assert_eq!(by_key(&merged), reference);
+    let keys: Vec<RecordKey> = read_results(&merged)
+        .unwrap()
+        .iter()
+        .map(PredictionRecord::key)
+        .collect();
+    assert!(
+        keys.windows(2).all(|w| w[0] < w[1]),
+        "merge output not sorted"
+    );
+
+    // Merge: the last record of a duplicate key wins.
+    let first = reference.values().next().unwrap();
+    let mut dup = first.clone();
+    dup.error = Some("replaced".into());
+    let extra = t.path().join("extra.jsonl");
+    unipose9d::eval::record::write_jsonl(&extra, &[dup.clone()]).unwrap();
+    let merged2 = t.path().join("merged2.jsonl");
+    ok(Command::new(BIN)
+        .arg("merge")
+        .arg(&merged2)
+        .arg(&merged)
+        .arg(&extra)
+        .output()
+        .unwrap());
+    let m2 = by_key(&merged2);
+    assert_eq!(m2.len(), total);
+    assert_eq!(m2[&first.key()].error.as_deref(), Some("replaced"));
+}
+
+#[test]
+fn malformed_files_are_named_and_other_frames_come_out() {
+    let t = tempfile::tempdir().unwrap();
+    let (data, weights) = fixture(t.path());
+    let ds = Dataset::open(&data, Format::Bop, &DatasetOptions::default()).unwrap();
+    let scenes: Vec<String> = {
+        let mut s: Vec<String> = ds.frames.iter().map(|f| f.scene.clone()).collect();
+        s.dedup();
+        s
+    };
+    assert_eq!(scenes.len(), 3);
+    // Scene 0: broken scene_gt.json (the whole scene is unreadable).
+    std::fs::write(data.join(&scenes[0]).join("scene_gt.json"), "{\"0\": [").unwrap();
+    // Scene 1, first image: missing RGB.
+    let f1 = ds.frames.iter().find(|f| f.scene == scenes[1]).unwrap();
+    std::fs::remove_file(&f1.rgb_path).unwrap();
+    // Scene 2, first image: a non-positive depth scale.
+    let cam_path = data.join(&scenes[2]).join("scene_camera.json");
+    let mut cam: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(&cam_path).unwrap()).unwrap();
+    let f2 = ds.frames.iter().find(|f| f.scene == scenes[2]).unwrap();
+    cam[f2.im_id.to_string()]["depth_scale"] = serde_json::json!(-1.0);
+    std::fs::write(&cam_path, cam.to_string()).unwrap();
+
+    let out = t.path().join("r.jsonl");
+    let o = ok(batch_cmd(&data, &weights, &out).output().unwrap());
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(err.contains("scene_gt.json"), "stderr: {err}");
+    let recs = by_key(&out);
+
+    let rgb_name = f1.rgb_path.display().to_string();
+    let mut other_frames_ok = 0;
+    for f in &ds.frames {
+        let of_frame: Vec<&PredictionRecord> = recs
+            .values()
+            .filter(|r| r.scene_id == f.scene_id.to_string() && r.im_id == f.im_id)
+            .collect();
+        if f.scene == scenes[0] {
+            assert!(of_frame.is_empty());
+        } else if std::ptr::eq(f, f1) {
+            assert_eq!(of_frame.len(), f.objects.len());
+            for r in of_frame {
+                let e = r.error.as_deref().unwrap();
+                assert!(e.contains(&rgb_name), "{e}");
+            }
+        } else if std::ptr::eq(f, f2) {
+            assert!(!of_frame.is_empty());
+            for r in of_frame {
+                let e = r.error.as_deref().unwrap();
+                assert!(e.contains("scene_camera.json"), "{e}");
+            }
+        } else {
+            assert_eq!(of_frame.len(), f.objects.len());
+            other_frames_ok += of_frame.iter().filter(|r| r.error.is_none()).count();
+        }
+    }
+    assert!(other_frames_ok > 0);
+}
