@@ -3,7 +3,8 @@
 //! points, 2% point noise, 30% outlier pairs, seed 7.
 //!
 //! ```sh
-//! cargo run --example make_pairs -- samples
+//! cargo run --example make_pairs -- samples          # the shipped sample
+//! cargo run --example make_pairs -- DIR 2048         # the benchmark's data (benches/ransac.rs)
 //! ```
 
 use std::path::PathBuf;
@@ -12,16 +13,21 @@ use unipose9d::geometry::synthetic::{SyntheticSpec, generate};
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
     let dir = PathBuf::from(std::env::args().nth(1).unwrap_or_else(|| "samples".into()));
+    let pairs: usize = std::env::args()
+        .nth(2)
+        .and_then(|a| a.parse().ok())
+        .unwrap_or(512);
     let seed = 7;
     let spec = SyntheticSpec {
-        pairs: 512,
+        pairs,
         ..SyntheticSpec::default()
     };
     let mut rng = unipose9d::rng::seeded(seed);
     let s = generate(&mut rng, &spec);
     let comment = format!(
-        "synthetic sample from `cargo run --example make_pairs -- samples` (seed {seed}): {} pairs, \
+        "synthetic sample from `cargo run --example make_pairs -- DIR {}` (seed {seed}): {} pairs, \
          {:.0}% outlier pairs, point noise {:.0}% of the longest side; truth in pairs_truth.json",
+        spec.pairs,
         spec.pairs,
         spec.outlier_ratio * 100.0,
         spec.noise * 100.0

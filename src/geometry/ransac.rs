@@ -103,10 +103,10 @@ impl RansacConfig {
                 return bad(format!("ransac.{name} must be finite and > 0, got {v}"));
             }
         }
-        if let Some(t) = self.tau0
-            && !(t.is_finite() && t > 0.0)
-        {
-            return bad(format!("ransac.tau0 must be finite and > 0 m, got {t}"));
+        if let Some(t) = self.tau0 {
+            if !(t.is_finite() && t > 0.0) {
+                return bad(format!("ransac.tau0 must be finite and > 0 m, got {t}"));
+            }
         }
         for (name, v) in [
             ("min_inlier_ratio", self.min_inlier_ratio),
@@ -239,8 +239,34 @@ fn residuals2(h: &ScoringTransform, x: [f32; 3], p: [f32; 3]) -> f32 {
 }
 
 /// Number of pairs whose two residuals are both `< τ` (compared as squares in f32). This is
-/// the vectorized hot loop: branch-free, fixed-length slices, integer count.
+/// the vectorized hot loop: branch-free, fixed-length slices, integer count. On x86-64 it runs
+/// the same code compiled for AVX2 when the CPU has it (chosen at run time); Rust
+/// never contracts `a * b + c` into an FMA, so every width gives bit-identical residuals.
+#[inline(never)]
 pub fn count_inliers(soa: &PairSoA, h: &ScoringTransform, tau2: f32) -> u32 {
+    #[cfg(target_arch = "x86_64")]
+    {
+        if std::arch::is_x86_feature_detected!("avx2") {
+            // SAFETY: the CPU supports AVX2 (checked just above).
+            return unsafe { count_inliers_avx2(soa, h, tau2) };
+        }
+    }
+    count_inliers_portable(soa, h, tau2)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+unsafe fn count_inliers_avx2(soa: &PairSoA, h: &ScoringTransform, tau2: f32) -> u32 {
+    count_inliers_body(soa, h, tau2)
+}
+
+/// The scoring loop compiled for the baseline target (SSE2 on x86-64).
+pub fn count_inliers_portable(soa: &PairSoA, h: &ScoringTransform, tau2: f32) -> u32 {
+    count_inliers_body(soa, h, tau2)
+}
+
+#[inline(always)]
+fn count_inliers_body(soa: &PairSoA, h: &ScoringTransform, tau2: f32) -> u32 {
     let n = soa.len();
     let (x1x, x1y, x1z) = (&soa.x1[0][..n], &soa.x1[1][..n], &soa.x1[2][..n]);
     let (p1x, p1y, p1z) = (&soa.p1[0][..n], &soa.p1[1][..n], &soa.p1[2][..n]);

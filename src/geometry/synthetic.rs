@@ -2,8 +2,11 @@
 //! the shipped `samples/pairs.json` (not part of the paper; it exercises SPEC §8).
 //!
 //! Model ([`SyntheticSpec`]): rotation uniform on SO(3) (normalized Gaussian quaternion),
-//! translation uniform in a ball of radius `max_translation` (3 m), box extents log-uniform in
-//! `[min_size, max_size]` (2 cm – 2 m) per axis; `points` points uniform on the box surface;
+//! translation uniform in a ball of radius `max_translation` (3 m), longest box side
+//! log-uniform in `[min_size, max_size]` (2 cm – 2 m) and the two other sides that times a
+//! uniform factor in `[min_aspect, 1]` (0.2, so aspect ratios up to 5:1), the longest axis chosen
+//! at random (`min_aspect = 0` instead draws each side log-uniform on its own, aspect up to
+//! 100:1); `points` points uniform on the box surface;
 //! `pairs` pairs of distinct points; NOCS `x = p_obj / max(s)` (SPEC §1); observed points
 //! `R p_obj + t` plus i.i.d. Gaussian noise of standard deviation `noise · max(s)` per axis;
 //! exactly `round(outlier_ratio · pairs)` pairs (chosen at random) get both NOCS replaced by
@@ -33,10 +36,13 @@ pub struct SyntheticSpec {
     pub min_size: f64,
     /// Largest box extent, metres.
     pub max_size: f64,
+    /// Smallest ratio of a box side to the longest side; 0 draws the sides independently.
+    pub min_aspect: f64,
 }
 
 impl Default for SyntheticSpec {
-    /// 2048 pairs from 1024 points, 30% outliers, 2% noise, |t| ≤ 3 m, sizes 2 cm – 2 m.
+    /// 2048 pairs from 1024 points, 30% outliers, 2% noise, |t| ≤ 3 m, longest side 2 cm – 2 m,
+    /// aspect ratios up to 5:1.
     fn default() -> Self {
         Self {
             pairs: 2048,
@@ -46,6 +52,7 @@ impl Default for SyntheticSpec {
             max_translation: 3.0,
             min_size: 0.02,
             max_size: 2.0,
+            min_aspect: 0.2,
         }
     }
 }
@@ -124,11 +131,24 @@ pub fn generate<R: Rng + ?Sized>(rng: &mut R, spec: &SyntheticSpec) -> Synthetic
     };
     let translation = dir * spec.max_translation * uniform(rng).cbrt();
     let (lo, hi) = (spec.min_size.ln(), spec.max_size.ln());
-    let size = DVec3::new(
-        (lo + (hi - lo) * uniform(rng)).exp(),
-        (lo + (hi - lo) * uniform(rng)).exp(),
-        (lo + (hi - lo) * uniform(rng)).exp(),
-    );
+    let size = if spec.min_aspect > 0.0 {
+        let longest = (lo + (hi - lo) * uniform(rng)).exp();
+        let a = spec.min_aspect.min(1.0);
+        let mut s = DVec3::splat(longest);
+        let axis = below(rng, 3) as usize;
+        for d in 0..3 {
+            if d != axis {
+                s[d] = longest * (a + (1.0 - a) * uniform(rng));
+            }
+        }
+        s
+    } else {
+        DVec3::new(
+            (lo + (hi - lo) * uniform(rng)).exp(),
+            (lo + (hi - lo) * uniform(rng)).exp(),
+            (lo + (hi - lo) * uniform(rng)).exp(),
+        )
+    };
     let gamma = size.max_element();
     let truth = Pose9D::new(rotation, translation, size);
 
@@ -188,4 +208,98 @@ pub fn generate<R: Rng + ?Sized>(rng: &mut R, spec: &SyntheticSpec) -> Synthetic
         out.nocs_2[k] = uniform_box(rng).to_array();
     }
     out
+}
+
+/// Errors of one seeded accuracy trial ([`accuracy_trial`]).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct TrialErrors {
+    /// Geodesic rotation error, degrees.
+    pub rotation_deg: f64,
+    /// Translation error as a fraction of the longest true box side.
+    pub translation_frac: f64,
+    /// The solver flagged the result weak (or failed: then both errors are infinite).
+    pub weak: bool,
+}
+
+impl TrialErrors {
+    /// The accuracy criterion of the geometry property tests: rotation < 2°, translation < 2%
+    /// of the size.
+    pub fn ok(&self) -> bool {
+        self.rotation_deg < 2.0 && self.translation_frac < 0.02
+    }
+}
+
+/// One accuracy trial: generates a problem from `seeded(seed)` and solves it with the same
+/// generator continuing (SPEC §9: one generator per estimate).
+pub fn accuracy_trial(
+    seed: u64,
+    spec: &SyntheticSpec,
+    config: &super::RansacConfig,
+) -> TrialErrors {
+    let mut rng = crate::rng::seeded(seed);
+    let s = generate(&mut rng, spec);
+    match super::solve_pairs(&s.input(), config, &mut rng) {
+        Ok(sol) => TrialErrors {
+            rotation_deg: sol.camera_from_object.rotation_error(&s.truth).to_degrees(),
+            translation_frac: sol.camera_from_object.translation_error(&s.truth)
+                / s.truth.size.max_element(),
+            weak: sol.weak,
+        },
+        Err(_) => TrialErrors {
+            rotation_deg: f64::INFINITY,
+            translation_frac: f64::INFINITY,
+            weak: true,
+        },
+    }
+}
+
+/// Median / p99 / failures over a setting's trials (for the accuracy table).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct AccuracySummary {
+    /// Outlier ratio of the setting.
+    pub outlier_ratio: f64,
+    /// Number of trials.
+    pub trials: usize,
+    /// Median rotation error, degrees.
+    pub rot_median_deg: f64,
+    /// 99th-percentile rotation error, degrees.
+    pub rot_p99_deg: f64,
+    /// Median translation error / longest side.
+    pub trans_median_frac: f64,
+    /// 99th-percentile translation error / longest side.
+    pub trans_p99_frac: f64,
+    /// Trials failing [`TrialErrors::ok`].
+    pub failures: usize,
+    /// Trials flagged weak.
+    pub weak: usize,
+}
+
+/// Runs `trials` seeded trials (seeds `seed0..seed0 + trials`) and summarizes them
+/// (percentiles: sorted element `⌈q·n⌉ − 1`).
+pub fn accuracy_summary(
+    seed0: u64,
+    trials: usize,
+    spec: &SyntheticSpec,
+    config: &super::RansacConfig,
+) -> AccuracySummary {
+    let errs: Vec<TrialErrors> = (0..trials as u64)
+        .map(|i| accuracy_trial(seed0 + i, spec, config))
+        .collect();
+    let pct = |mut v: Vec<f64>, q: f64| {
+        v.sort_by(f64::total_cmp);
+        let i = ((q * v.len() as f64).ceil() as usize).clamp(1, v.len().max(1)) - 1;
+        v.get(i).copied().unwrap_or(f64::NAN)
+    };
+    let rot: Vec<f64> = errs.iter().map(|e| e.rotation_deg).collect();
+    let tr: Vec<f64> = errs.iter().map(|e| e.translation_frac).collect();
+    AccuracySummary {
+        outlier_ratio: spec.outlier_ratio,
+        trials,
+        rot_median_deg: pct(rot.clone(), 0.5),
+        rot_p99_deg: pct(rot, 0.99),
+        trans_median_frac: pct(tr.clone(), 0.5),
+        trans_p99_frac: pct(tr, 0.99),
+        failures: errs.iter().filter(|e| !e.ok()).count(),
+        weak: errs.iter().filter(|e| e.weak).count(),
+    }
 }
