@@ -3,9 +3,9 @@
 //! The file's header is read first and every tensor name and shape is checked against the list the
 //! config implies ([`expected_tensors`]); all missing, unexpected and mis-shaped tensors are
 //! reported at once as [`Error::IncompatibleWeights`]. The tensors are then read through a
-//! memory map (`VarBuilder::from_mmaped_safetensors`): each is copied once out of the mapping into
-//! the network, and the mapping is released as soon as the network is built, so the process holds
-//! one copy of the weights.
+//! memory map (a `VarBuilder` backend like `from_mmaped_safetensors`): each is copied once out of
+//! the mapping into the network and its pages are released right after (`MADV_DONTNEED`), so the
+//! process holds one copy of the weights, not two.
 
 use std::collections::{BTreeMap, HashMap};
 use std::io::Read;
@@ -257,18 +257,123 @@ pub fn load_network(path: &Path, cfg: Option<&ModelConfig>) -> Result<(UniPose9D
             problems,
         });
     }
-    // SAFETY: the file is mapped read-only for the duration of this call; each tensor is copied
-    // out of the mapping before the mapping is dropped at the end of this scope.
-    let vb = unsafe { VarBuilder::from_mmaped_safetensors(&[path], DType::F32, &Device::Cpu) }
-        .map_err(|e| Error::BadWeights {
-            path: path.to_path_buf(),
-            message: e.to_string(),
-        })?;
+    let vb = VarBuilder::from_backend(Box::new(MmapWeights::open(path)?), DType::F32, Device::Cpu);
     let net = UniPose9DNet::new(vb, &cfg).map_err(|e| Error::BadWeights {
         path: path.to_path_buf(),
         message: e.to_string(),
     })?;
     Ok((net, cfg))
+}
+
+/// A memory-mapped safetensors file as a VarBuilder backend that releases each tensor's pages
+/// (`madvise(MADV_DONTNEED)`) as soon as the tensor has been copied out, so the process never
+/// holds the mapped file and the network's copy of the weights at the same time.
+struct MmapWeights {
+    mmap: memmap2::Mmap,
+    data_start: usize,
+    meta: safetensors::tensor::Metadata,
+    path: std::path::PathBuf,
+}
+
+impl MmapWeights {
+    fn open(path: &Path) -> Result<Self> {
+        let f = std::fs::File::open(path).map_err(|e| Error::io(path, e))?;
+        // SAFETY: the mapping is read-only and only read while the file is not being modified
+        // (the same contract as candle's `from_mmaped_safetensors`).
+        let mmap = unsafe { memmap2::Mmap::map(&f) }.map_err(|e| Error::io(path, e))?;
+        let (n, meta) =
+            safetensors::SafeTensors::read_metadata(&mmap).map_err(|e| Error::BadWeights {
+                path: path.to_path_buf(),
+                message: e.to_string(),
+            })?;
+        Ok(MmapWeights {
+            mmap,
+            data_start: 8 + n,
+            meta,
+            path: path.to_path_buf(),
+        })
+    }
+
+    fn load(&self, name: &str) -> candle_core::Result<candle_core::Tensor> {
+        let info = self
+            .meta
+            .info(name)
+            .ok_or_else(|| candle_core::Error::CannotFindTensor {
+                path: name.to_string(),
+            })?;
+        let (b, e) = info.data_offsets;
+        let (b, e) = (self.data_start + b, self.data_start + e);
+        let bytes = self.mmap.get(b..e).ok_or_else(|| {
+            candle_core::Error::Msg(format!(
+                "{}: tensor {name} lies outside the file",
+                self.path.display()
+            ))
+        })?;
+        use safetensors::Dtype as S;
+        let v: Vec<f32> = match info.dtype {
+            S::F32 => bytes
+                .chunks_exact(4)
+                .map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]]))
+                .collect(),
+            S::F16 => bytes
+                .chunks_exact(2)
+                .map(|c| half::f16::from_le_bytes([c[0], c[1]]).to_f32())
+                .collect(),
+            S::BF16 => bytes
+                .chunks_exact(2)
+                .map(|c| half::bf16::from_le_bytes([c[0], c[1]]).to_f32())
+                .collect(),
+            S::F64 => bytes
+                .chunks_exact(8)
+                .map(|c| {
+                    f64::from_le_bytes([c[0], c[1], c[2], c[3], c[4], c[5], c[6], c[7]]) as f32
+                })
+                .collect(),
+            d => candle_core::bail!("{}: tensor {name} has dtype {d:?}", self.path.display()),
+        };
+        // SAFETY: DONTNEED on a read-only file mapping only drops clean pages; a later read of the
+        // same range (a neighbouring tensor sharing a page) faults them back in from the file.
+        let _ = unsafe {
+            self.mmap
+                .unchecked_advise_range(memmap2::UncheckedAdvice::DontNeed, b, e - b)
+        };
+        candle_core::Tensor::from_vec(v, info.shape.as_slice(), &Device::Cpu)
+    }
+}
+
+impl candle_nn::var_builder::SimpleBackend for MmapWeights {
+    fn get(
+        &self,
+        s: candle_core::Shape,
+        name: &str,
+        _: candle_nn::Init,
+        dtype: DType,
+        dev: &Device,
+    ) -> candle_core::Result<candle_core::Tensor> {
+        let t = self.load(name)?;
+        if t.shape() != &s {
+            candle_core::bail!(
+                "{}: tensor {name} has shape {:?}, expected {:?}",
+                self.path.display(),
+                t.dims(),
+                s.dims()
+            );
+        }
+        t.to_dtype(dtype)?.to_device(dev)
+    }
+
+    fn get_unchecked(
+        &self,
+        name: &str,
+        dtype: DType,
+        dev: &Device,
+    ) -> candle_core::Result<candle_core::Tensor> {
+        self.load(name)?.to_dtype(dtype)?.to_device(dev)
+    }
+
+    fn contains_tensor(&self, name: &str) -> bool {
+        self.meta.info(name).is_some()
+    }
 }
 
 /// Writes tensors as a safetensors file with the config (and any extra metadata) in its header.
