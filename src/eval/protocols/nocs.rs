@@ -189,6 +189,16 @@ pub(crate) fn accumulate(
     acc
 }
 
+/// The per-class AP tables of an accumulator, restricted to the classes that have ground truth
+/// (mAP averages over those).
+pub(crate) fn gt_class_tables(acc: ApAccumulator, gts: &[GtRecord]) -> BTreeMap<String, ClassAp> {
+    let classes = gt_classes(gts);
+    acc.finish()
+        .into_iter()
+        .filter(|(k, _)| classes.contains(k))
+        .collect()
+}
+
 /// Classes that have ground truth.
 pub(crate) fn gt_classes(gts: &[GtRecord]) -> Vec<String> {
     let mut v: Vec<String> = gts.iter().map(|g| g.class().to_string()).collect();
@@ -240,12 +250,7 @@ pub fn evaluate(cfg: &EvalConfig, gts: &[GtRecord], preds: &[PredictionRecord]) 
         };
         (v, (deg, 100.0 * translation_error_m(pb.center, gb.center)))
     });
-    let classes = gt_classes(gts);
-    let tables: BTreeMap<String, ClassAp> = acc
-        .finish()
-        .into_iter()
-        .filter(|(k, _)| classes.contains(k))
-        .collect();
+    let tables = gt_class_tables(acc, gts);
     let per_class: BTreeMap<String, NocsRow> = tables
         .iter()
         .map(|(k, t)| (k.clone(), row(&grid, t)))

@@ -16,7 +16,7 @@ use std::collections::BTreeMap;
 
 use serde::{Deserialize, Serialize};
 
-use super::nocs::{ApCurves, accumulate, gt_classes};
+use super::nocs::{ApCurves, accumulate, gt_class_tables};
 use super::{EvalConfig, InputStats, assemble, pct};
 use crate::eval::ap::{ApGrid, ClassAp, mean};
 use crate::eval::iou::{IouMode, iou};
@@ -105,12 +105,7 @@ pub fn evaluate(cfg: &EvalConfig, gts: &[GtRecord], preds: &[PredictionRecord]) 
         let deg = sym.rotation_error_deg(&pb.rotation, &gb.rotation);
         (v, (deg, 100.0 * translation_error_m(pb.center, gb.center)))
     });
-    let classes = gt_classes(gts);
-    let tables: BTreeMap<String, ClassAp> = acc
-        .finish()
-        .into_iter()
-        .filter(|(k, _)| classes.contains(k))
-        .collect();
+    let tables = gt_class_tables(acc, gts);
     let per_class: BTreeMap<String, PaceRow> = tables
         .iter()
         .map(|(k, t)| (k.clone(), row(&grid, t)))

@@ -1,5 +1,6 @@
 //! Kernel tests: each kernel against candle's op and against f64 math, on realistic and odd
 //! shapes, non-contiguous inputs, NaN, and on every instruction-set variant this CPU runs.
+//! Test-only: declared as `#[cfg(test)] mod tests;` in `kernels/mod.rs`.
 
 use super::*;
 use candle_core::{D, IndexOp};
