@@ -293,6 +293,7 @@ def main():
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument("--max-images", type=int, default=0)
+    ap.add_argument("--init", type=Path, default=None, help="start from this state_dict (.pth), e.g. to continue a run")
     args = ap.parse_args()
 
     torch.set_num_threads(args.threads)
@@ -303,6 +304,9 @@ def main():
     bank = ObjectBank(args.data, max_images=args.max_images or None)
     print(f"loaded {len(bank.items)} object views in {time.time() - t0:.1f} s", flush=True)
     model = UniPose9D(cfg)
+    if args.init is not None:
+        model.load_state_dict(torch.load(str(args.init), map_location="cpu"))
+        print(f"initialized from {args.init}", flush=True)
     opt = torch.optim.AdamW(model.parameters(), lr=args.lr, weight_decay=args.weight_decay)
 
     def lr_at(step):

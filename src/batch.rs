@@ -5,7 +5,7 @@
 //! one [`PredictionRecord`] JSON line per object (`docs/EVAL.md` schema).
 //!
 //! - **Durability**: each line is written with one `write_all`, flushed and `sync_data`-ed before
-//!   the next object starts, so a crash or `kill -9` loses at most the objects in flight.
+//!   the next line, so a crash or `kill -9` loses at most the frames in flight.
 //! - **Resume**: [`ResultsFile::open`] reads the existing lines; an unterminated last line (a write
 //!   cut short) is truncated away; objects whose [`PredictionRecord::key`] is present are skipped.
 //! - **Errors**: a frame that cannot be loaded (broken metadata entry, missing image, …) gives one
@@ -13,9 +13,13 @@
 //!   Scenes that could not be read at all are returned in [`Plan::problems`].
 //! - **Sharding**: frame `(scene_id, im_id)` belongs to shard `shard_hash(scene_id, im_id) % N`
 //!   ([`Shard`]); the split depends on nothing else, so shards never overlap.
-//! - **Determinism**: object `(scene, im, inst)` is estimated alone with the seed
-//!   [`object_seed`]`(seed, key)` (SPEC §9: stream 0 of that seed), so its result does not depend
-//!   on the order, the thread count, the shard or on what was already done. Frames run in parallel
+//! - **Determinism**: object `(scene, im, inst)` draws from the seed [`object_seed`]`(seed, key)`
+//!   (SPEC §9: stream 0 of that seed), so its result does not depend on the order, the thread
+//!   count, the shard or on what was already done. All objects of a frame go through the
+//!   estimator in one call ([`Estimator::estimate_with_seeds`]), so the sampler batches their
+//!   pairs; a resumed frame is estimated whole again and only its missing objects are written,
+//!   so the batch composition — which moves results at the 1e-9 level through the gemm blocking —
+//!   is always the same. Frames run in parallel
 //!   (rayon); line order in the file is therefore arbitrary — [`merge`] sorts by key.
 
 use std::collections::{BTreeMap, BTreeSet};
@@ -430,22 +434,14 @@ fn base_record(
     r
 }
 
-fn estimate_record(
-    est: &Estimator,
+/// The record of one estimated (or failed) object.
+fn result_record(
     plan: &Plan,
     job: &FrameJob,
-    frame: &crate::io::Frame,
     o: &ObjectJob,
+    result: Result<Estimate>,
+    total_ms: f64,
 ) -> PredictionRecord {
-    let t0 = Instant::now();
-    let seed = object_seed(plan.seed, &job.key(o));
-    let result: Result<Estimate> = o.mask.load(frame.width(), frame.height()).and_then(|m| {
-        frame.check_mask(&m)?;
-        est.estimate_with_seed(frame, std::slice::from_ref(&m), seed)
-            .pop()
-            .unwrap_or_else(|| Err(Error::invalid("estimate", "no result for the mask")))
-    });
-    let total_ms = t0.elapsed().as_secs_f64() * 1e3;
     match result {
         Ok(e) => {
             let p = &e.camera_from_object;
@@ -473,6 +469,58 @@ fn estimate_record(
         }
         Err(err) => base_record(plan, job, Some(o), Some(err.to_string())),
     }
+}
+
+/// Estimates the pending objects of one frame in one estimator call (so the sampler batches
+/// their pairs), object `o` with the seed [`object_seed`]`(seed, key)`: the same result as
+/// estimating it alone. Objects whose mask cannot be loaded or does not fit the frame get their
+/// error record; the others still run. `total` in the timings is the frame's wall time divided
+/// by its number of objects.
+fn estimate_frame(
+    est: &Estimator,
+    plan: &Plan,
+    job: &FrameJob,
+    frame: &crate::io::Frame,
+    todo: &[&ObjectJob],
+) -> Vec<PredictionRecord> {
+    let t0 = Instant::now();
+    let mut masks = Vec::with_capacity(todo.len());
+    let mut seeds = Vec::with_capacity(todo.len());
+    let mut slots: Vec<std::result::Result<usize, Error>> = Vec::with_capacity(todo.len());
+    for o in todo {
+        match o
+            .mask
+            .load(frame.width(), frame.height())
+            .and_then(|m| frame.check_mask(&m).map(|()| m))
+        {
+            Ok(m) => {
+                slots.push(Ok(masks.len()));
+                masks.push(m);
+                seeds.push(object_seed(plan.seed, &job.key(o)));
+            }
+            Err(e) => slots.push(Err(e)),
+        }
+    }
+    let mut results: Vec<Option<Result<Estimate>>> =
+        match est.estimate_with_seeds(frame, &masks, &seeds) {
+            Ok(r) => r.into_iter().map(Some).collect(),
+            Err(e) => (0..masks.len())
+                .map(|_| Some(Err(Error::invalid("estimate", e.to_string()))))
+                .collect(),
+        };
+    let per_object_ms = t0.elapsed().as_secs_f64() * 1e3 / todo.len().max(1) as f64;
+    todo.iter()
+        .zip(slots)
+        .map(|(o, slot)| {
+            let result = match slot {
+                Ok(i) => results[i]
+                    .take()
+                    .unwrap_or_else(|| Err(Error::invalid("estimate", "no result for the mask"))),
+                Err(e) => Err(e),
+            };
+            result_record(plan, job, o, result, per_object_ms)
+        })
+        .collect()
 }
 
 /// Estimates every object of `plan` not yet in `out`, appending one record per object. Frames run
@@ -516,8 +564,13 @@ pub fn run(
                 }
             }
             Ok(frame) => {
-                for o in todo {
-                    emit(estimate_record(est, plan, job, &frame, o))?;
+                // Always the whole frame in one call, so an object's result does not depend on
+                // which of its neighbours were already done (resume); only pending ones are written.
+                let all: Vec<&ObjectJob> = job.objects.iter().collect();
+                for (o, r) in all.iter().zip(estimate_frame(est, plan, job, &frame, &all)) {
+                    if !done.contains(&job.key(o)) {
+                        emit(r)?;
+                    }
                 }
             }
         }

@@ -97,6 +97,15 @@ impl EstimatorConfig {
             }),
         }
     }
+    /// Reads a JSON config file (fields left out take the defaults); errors name the file.
+    pub fn from_json_file(path: impl AsRef<Path>) -> Result<Self> {
+        let path = path.as_ref();
+        let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
+        let cfg: Self = serde_json::from_str(&text)
+            .map_err(|e| Error::bad_file(path, format!("not a valid estimator config: {e}")))?;
+        cfg.validate()?;
+        Ok(cfg)
+    }
     /// Checks every part.
     pub fn validate(&self) -> Result<()> {
         self.preprocess.validate()?;
@@ -246,15 +255,37 @@ impl Estimator {
     ) -> Vec<Result<Estimate>> {
         let sources = masks.iter().map(|m| Source::Frame(frame, m)).collect();
         let draws = vec![None; masks.len()];
-        strip(self.run(sources, draws, seed, false))
+        strip(self.run(sources, draws, &streams(seed, masks.len()), false))
+    }
+
+    /// As [`Estimator::estimate`], object `k` drawing from `ChaCha8Rng::seed_from_u64(seeds[k])`
+    /// on stream 0, i.e. exactly what `estimate_with_seed(frame, &[masks[k]], seeds[k])` gives
+    /// for that object alone — but with all objects batched through the sampler. The batch
+    /// runner uses it to keep per-object determinism ([`crate::batch::object_seed`]).
+    pub fn estimate_with_seeds(
+        &self,
+        frame: &Frame,
+        masks: &[Mask],
+        seeds: &[u64],
+    ) -> Result<Vec<Result<Estimate>>> {
+        if seeds.len() != masks.len() {
+            return Err(Error::ShapeMismatch {
+                message: format!("{} masks but {} seeds", masks.len(), seeds.len()),
+            });
+        }
+        let sources = masks.iter().map(|m| Source::Frame(frame, m)).collect();
+        let draws = vec![None; masks.len()];
+        let seeds: Vec<(u64, u64)> = seeds.iter().map(|&s| (s, 0)).collect();
+        Ok(strip(self.run(sources, draws, &seeds, false)))
     }
 
     /// As [`Estimator::estimate`], also returning every draw and intermediate result (the draws
     /// replay to the same result through [`Estimator::estimate_replay`]).
     pub fn estimate_traced(&self, frame: &Frame, masks: &[Mask]) -> Vec<Result<(Estimate, Trace)>> {
+        let n = masks.len();
         let sources = masks.iter().map(|m| Source::Frame(frame, m)).collect();
         let draws = vec![None; masks.len()];
-        traced(self.run(sources, draws, self.config.seed, true))
+        traced(self.run(sources, draws, &streams(self.config.seed, n), true))
     }
 
     /// Replay (SPEC §9): one pose per mask from the given draws, with traces. Empty
@@ -270,9 +301,15 @@ impl Estimator {
                 message: format!("{} masks but {} draw sets", masks.len(), draws.len()),
             });
         }
+        let n = masks.len();
         let sources = masks.iter().map(|m| Source::Frame(frame, m)).collect();
         let draws = draws.iter().cloned().map(Some).collect();
-        Ok(traced(self.run(sources, draws, self.config.seed, true)))
+        Ok(traced(self.run(
+            sources,
+            draws,
+            &streams(self.config.seed, n),
+            true,
+        )))
     }
 
     /// Replay from already preprocessed objects (the golden cases carry the network inputs);
@@ -287,16 +324,22 @@ impl Estimator {
                 message: format!("{} objects but {} draw sets", prepared.len(), draws.len()),
             });
         }
+        let n = prepared.len();
         let sources = prepared.into_iter().map(Source::Prepared).collect();
         let draws = draws.iter().cloned().map(Some).collect();
-        Ok(traced(self.run(sources, draws, self.config.seed, true)))
+        Ok(traced(self.run(
+            sources,
+            draws,
+            &streams(self.config.seed, n),
+            true,
+        )))
     }
 
     fn run(
         &self,
         sources: Vec<Source<'_>>,
         draws: Vec<Option<Draws>>,
-        seed: u64,
+        seeds: &[(u64, u64)],
         record: bool,
     ) -> Vec<Result<(Estimate, Option<Trace>)>> {
         // Stages 1–2 per object: preprocess, draws, encode.
@@ -304,7 +347,7 @@ impl Estimator {
             .into_iter()
             .zip(draws)
             .enumerate()
-            .map(|(k, (src, d))| self.stage1(k, src, d, seed))
+            .map(|(k, (src, d))| self.stage1(seeds[k], src, d))
             .collect();
         // Stage 3: the sampler over every pair of every object that got this far.
         let ok: Vec<&Stage1> = stage1.iter().filter_map(|s| s.as_ref().ok()).collect();
@@ -355,14 +398,13 @@ impl Estimator {
 
     fn stage1(
         &self,
-        k: usize,
+        (seed, stream): (u64, u64),
         src: Source<'_>,
         replay: Option<Draws>,
-        seed: u64,
     ) -> Result<Stage1> {
         let cfg = &self.config;
         let mut rng = ChaCha8Rng::seed_from_u64(seed);
-        rng.set_stream(k as u64);
+        rng.set_stream(stream);
         let t0 = Instant::now();
         let mut draws = replay.clone().unwrap_or_default();
         let prep = match src {
@@ -600,6 +642,11 @@ impl GmHead for NetHead<'_> {
         let logstd: Vec<f32> = out.logstd.flatten_all()?.to_vec1()?;
         GmOutput::from_raw(&raw, &logstd, b, self.components, self.channels)
     }
+}
+
+/// `(seed, k)` for objects `k = 0..n`: one seed, one stream per object (module docs).
+fn streams(seed: u64, n: usize) -> Vec<(u64, u64)> {
+    (0..n as u64).map(|k| (seed, k)).collect()
 }
 
 #[cfg(test)]

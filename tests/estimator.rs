@@ -140,3 +140,50 @@ fn load_rejects_missing_weights() {
         "{err}"
     );
 }
+
+#[test]
+fn per_object_seeds_batch_like_single_calls() {
+    let est = estimator();
+    let f = frame();
+    let m = masks();
+    let seeds = [7u64, 123, 9, 5];
+    let batched = est.estimate_with_seeds(&f, &m, &seeds).unwrap();
+    assert_eq!(batched.len(), m.len());
+    for (k, r) in batched.iter().enumerate() {
+        let alone = est
+            .estimate_with_seed(&f, std::slice::from_ref(&m[k]), seeds[k])
+            .pop()
+            .unwrap();
+        match (r, &alone) {
+            (Ok(a), Ok(b)) => {
+                // Same draws; the batched sampler's gemm blocking moves the result by rounding only.
+                let (pa, pb) = (&a.camera_from_object, &b.camera_from_object);
+                let dr = (pa.rotation - pb.rotation)
+                    .to_cols_array()
+                    .iter()
+                    .map(|v| v.abs())
+                    .fold(0.0, f64::max);
+                assert!(dr < 1e-6, "object {k}: rotation differs by {dr}");
+                assert!(
+                    (pa.translation - pb.translation).length() < 1e-7,
+                    "object {k}"
+                );
+                assert!((pa.size - pb.size).length() < 1e-7, "object {k}");
+            }
+            (Err(a), Err(b)) => assert_eq!(a.to_string(), b.to_string()),
+            _ => panic!("object {k}: batched {r:?} but alone {alone:?}"),
+        }
+    }
+    assert!(batched[0].is_ok() && batched[2].is_ok());
+    // The same batch is bit-identical.
+    let again = est.estimate_with_seeds(&f, &m, &seeds).unwrap();
+    for (a, b) in batched.iter().zip(&again) {
+        if let (Ok(a), Ok(b)) = (a, b) {
+            assert_eq!(a.camera_from_object, b.camera_from_object);
+        }
+    }
+    assert!(matches!(
+        est.estimate_with_seeds(&f, &m, &seeds[..2]),
+        Err(Error::ShapeMismatch { .. })
+    ));
+}

@@ -37,9 +37,12 @@ pub struct BatchArgs {
     /// Estimator preset: paper or fast.
     #[arg(long, default_value = "paper")]
     pub preset: String,
-    /// Pairs per object (overrides the preset).
+    /// Pairs per object (overrides the preset and --config).
     #[arg(long)]
     pub pairs: Option<usize>,
+    /// EstimatorConfig JSON (missing fields take the defaults); overrides --preset.
+    #[arg(long)]
+    pub config: Option<PathBuf>,
     /// Dataset name written in the records (default: the dataset folder's name).
     #[arg(long)]
     pub name: Option<String>,
@@ -72,7 +75,10 @@ pub fn run(args: BatchArgs) -> anyhow::Result<()> {
         Some(s) => Shard::parse(s)?,
         None => Shard::from_env(None)?.unwrap_or_default(),
     };
-    let mut cfg = EstimatorConfig::preset(&args.preset)?;
+    let mut cfg = match &args.config {
+        Some(p) => EstimatorConfig::from_json_file(p)?,
+        None => EstimatorConfig::preset(&args.preset)?,
+    };
     if let Some(p) = args.pairs {
         cfg.num_pairs = p;
     }

@@ -63,6 +63,19 @@ pub struct EstimateArgs {
     /// Also write the RGB image with each object's box and axes (red x, green y, blue z).
     #[arg(long)]
     pub overlay: Option<PathBuf>,
+    /// Ground truth to compare with: a BOP dataset folder (scene folders + models_info.json, as
+    /// written by `unipose9d synth`). Prints each estimate next to its ground truth with the
+    /// symmetry-aware rotation error, the translation error and the box IoU, and adds them to the
+    /// JSON (`truth`).
+    #[arg(long)]
+    pub truth: Option<PathBuf>,
+    /// Scene of --truth (default: its only/first scene).
+    #[arg(long, requires = "truth")]
+    pub truth_scene: Option<u64>,
+    /// Ground-truth instance (index in scene_gt.json) of each object, in --mask order, comma
+    /// separated (default: 0, 1, 2, …).
+    #[arg(long, value_delimiter = ',', requires = "truth")]
+    pub truth_inst: Vec<u64>,
 }
 
 #[derive(Serialize)]
@@ -104,6 +117,135 @@ struct ObjectOut {
     quaternion_wxyz: Option<[f64; 4]>,
     #[serde(skip_serializing_if = "Option::is_none")]
     estimate: Option<Estimate>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    truth: Option<TruthOut>,
+}
+
+/// The ground truth of one object and the estimate's errors against it.
+#[derive(Serialize, Clone)]
+struct TruthOut {
+    scene_id: String,
+    im_id: u64,
+    inst_id: u64,
+    class_name: String,
+    rotation: [[f64; 3]; 3],
+    translation: [f64; 3],
+    size: [f64; 3],
+    /// Symmetry-aware rotation error, degrees.
+    rotation_error_deg: Option<f64>,
+    /// Box-centre distance, cm.
+    translation_error_cm: Option<f64>,
+    /// Largest per-axis size error, cm.
+    size_error_cm: Option<f64>,
+    /// Oriented-box IoU after symmetry calibration.
+    iou: Option<f64>,
+}
+
+/// Ground-truth records for the masks, in mask order.
+fn load_truth(
+    args: &EstimateArgs,
+    n: usize,
+) -> anyhow::Result<Option<Vec<unipose9d::eval::GtRecord>>> {
+    use unipose9d::dataset::{Dataset, DatasetOptions, Format};
+    let Some(dir) = &args.truth else {
+        return Ok(None);
+    };
+    let ds = Dataset::open(dir, Format::Bop, &DatasetOptions::default())?;
+    let (gts, _) = unipose9d::eval::dataset_gt::gt_records(&ds, "truth", None);
+    let scene = match args.truth_scene {
+        Some(s) => s.to_string(),
+        None => gts
+            .first()
+            .map(|g| g.scene_id.clone())
+            .with_context(|| format!("{}: no ground-truth objects", dir.display()))?,
+    };
+    let im = args.image_id.unwrap_or(0);
+    let insts: Vec<u64> = if args.truth_inst.is_empty() {
+        (0..n as u64).collect()
+    } else if args.truth_inst.len() == n {
+        args.truth_inst.clone()
+    } else {
+        bail!(
+            "--truth-inst has {} entries for {n} objects",
+            args.truth_inst.len()
+        );
+    };
+    let canon = |s: &str| unipose9d::eval::record::canonical_scene_id(s);
+    insts
+        .iter()
+        .map(|&i| {
+            gts.iter()
+                .find(|g| canon(&g.scene_id) == canon(&scene) && g.im_id == im && g.inst_id == i)
+                .cloned()
+                .with_context(|| {
+                    format!(
+                        "{}: no ground truth for scene {scene}, image {im}, instance {i}",
+                        dir.display()
+                    )
+                })
+        })
+        .collect::<anyhow::Result<Vec<_>>>()
+        .map(Some)
+}
+
+fn truth_out(g: &unipose9d::eval::GtRecord, est: Option<&Pose9D>) -> TruthOut {
+    use unipose9d::eval::protocols::EvalConfig;
+    use unipose9d::eval::protocols::omni6d::score_object;
+    let score = est.map(|p| {
+        let pb = unipose9d::eval::OrientedBox::new(p.rotation, p.translation, p.size);
+        let sc = score_object(&EvalConfig::default(), g, &pb, true);
+        let ds = (p.size - glam::DVec3::from_array(g.size))
+            .abs()
+            .max_element();
+        (sc, 100.0 * ds)
+    });
+    TruthOut {
+        scene_id: g.scene_id.clone(),
+        im_id: g.im_id,
+        inst_id: g.inst_id,
+        class_name: g.class().to_string(),
+        rotation: g.rotation,
+        translation: g.translation,
+        size: g.size,
+        rotation_error_deg: score.map(|s| s.0.rotation_deg),
+        translation_error_cm: score.map(|s| s.0.translation_cm),
+        size_error_cm: score.map(|s| s.1),
+        iou: score.map(|s| s.0.iou),
+    }
+}
+
+fn print_comparison(objects: &[ObjectOut]) {
+    let v3 = |v: [f64; 3], k: f64| format!("({:7.3} {:7.3} {:7.3})", v[0] * k, v[1] * k, v[2] * k);
+    for o in objects {
+        let Some(t) = &o.truth else { continue };
+        println!("object {} ({}, {}):", o.index, t.class_name, o.mask);
+        match &o.camera_from_object {
+            Some(p) => {
+                println!(
+                    "  estimate      t = {} m  size = {} cm",
+                    v3(p.translation.to_array(), 1.0),
+                    v3(p.size.to_array(), 100.0)
+                );
+                println!(
+                    "  ground truth  t = {} m  size = {} cm",
+                    v3(t.translation, 1.0),
+                    v3(t.size, 100.0)
+                );
+                println!(
+                    "  errors: rotation {:.1}° (symmetry-aware), translation {:.2} cm, size {:.2} cm, IoU {:.2}",
+                    t.rotation_error_deg.unwrap_or(f64::NAN),
+                    t.translation_error_cm.unwrap_or(f64::NAN),
+                    t.size_error_cm.unwrap_or(f64::NAN),
+                    t.iou.unwrap_or(f64::NAN)
+                );
+            }
+            None => println!(
+                "  no estimate; ground truth t = {} m  size = {} cm",
+                v3(t.translation, 1.0),
+                v3(t.size, 100.0)
+            ),
+        }
+    }
 }
 
 fn load_masks(args: &EstimateArgs) -> anyhow::Result<Vec<Mask>> {
@@ -124,12 +266,7 @@ fn load_masks(args: &EstimateArgs) -> anyhow::Result<Vec<Mask>> {
 
 fn config(args: &EstimateArgs) -> anyhow::Result<EstimatorConfig> {
     let mut cfg = match &args.config {
-        Some(p) => {
-            let text = std::fs::read_to_string(p)
-                .with_context(|| format!("cannot read estimator config {}", p.display()))?;
-            serde_json::from_str(&text)
-                .with_context(|| format!("{}: not a valid estimator config", p.display()))?
-        }
+        Some(p) => EstimatorConfig::from_json_file(p)?,
         None => EstimatorConfig::preset(&args.preset)?,
     };
     if let Some(s) = args.seed {
@@ -157,6 +294,7 @@ pub fn run(args: EstimateArgs) -> anyhow::Result<()> {
     )?
     .with_depth_predicted(args.depth_predicted);
     let masks = load_masks(&args)?;
+    let truth = load_truth(&args, masks.len())?;
     let t0 = Instant::now();
     let est = Estimator::load(&args.weights, cfg)?;
     let load_s = t0.elapsed().as_secs_f64();
@@ -166,7 +304,13 @@ pub fn run(args: EstimateArgs) -> anyhow::Result<()> {
 
     let mut poses = Vec::new();
     let mut failures = Vec::new();
-    let objects = results
+    let gt_of = |i: usize, p: Option<&Pose9D>| {
+        truth
+            .as_ref()
+            .and_then(|t| t.get(i))
+            .map(|g| truth_out(g, p))
+    };
+    let objects: Vec<ObjectOut> = results
         .into_iter()
         .zip(&masks)
         .enumerate()
@@ -175,6 +319,7 @@ pub fn run(args: EstimateArgs) -> anyhow::Result<()> {
                 let p = e.camera_from_object;
                 poses.push(p);
                 ObjectOut {
+                    truth: gt_of(index, Some(&p)),
                     index,
                     mask: m.source.clone(),
                     ok: true,
@@ -188,6 +333,7 @@ pub fn run(args: EstimateArgs) -> anyhow::Result<()> {
             Err(e) => {
                 failures.push(format!("object {index} (mask {}): {e}", m.source));
                 ObjectOut {
+                    truth: gt_of(index, None),
                     index,
                     mask: m.source.clone(),
                     ok: false,
@@ -219,6 +365,7 @@ pub fn run(args: EstimateArgs) -> anyhow::Result<()> {
         load_s,
         estimate_s,
     };
+    print_comparison(&out.objects);
     let json = serde_json::to_string_pretty(&out)?;
     std::fs::write(&args.out, json + "\n")
         .with_context(|| format!("cannot write {}", args.out.display()))?;

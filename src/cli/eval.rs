@@ -20,6 +20,8 @@ pub enum ProtocolArg {
     Omni6d,
     /// YCB-Video / HOPE: median rotation error, Acc@5°, Acc@2 cm.
     Xdomain,
+    /// Per-object accuracy per class: median rotation/translation error, IoU25/50, 5°2cm, 10°5cm.
+    Accuracy,
 }
 
 #[derive(clap::ValueEnum, Clone, Copy, Debug)]
@@ -130,6 +132,7 @@ pub fn run(args: EvalArgs) -> anyhow::Result<()> {
         ProtocolArg::Pace => Protocol::Pace,
         ProtocolArg::Omni6d => Protocol::Omni6d,
         ProtocolArg::Xdomain => Protocol::Xdomain,
+        ProtocolArg::Accuracy => Protocol::Accuracy,
     };
     let mut report = evaluate(protocol, &cfg, &gts, &preds);
     report.input_mut().gt_problems = gt_problems;

@@ -10,7 +10,10 @@
 //!   per-object symmetries.
 //! - [`omni6d`]: Omni6DPose — AUC@IoU25/50/75 and VUS at 5°2 cm, 5°5 cm, 10°2 cm, 10°5 cm.
 //! - [`xdomain`]: YCB-Video / HOPE — median rotation error, Acc@5°, Acc@2 cm.
+//! - [`accuracy`]: per-object medians and success rates (IoU25/50, 5°2 cm, 10°5 cm) per class —
+//!   the acceptance table of our trained model on synthetic data (`weights/README.md`).
 
+pub mod accuracy;
 pub mod nocs;
 pub mod omni6d;
 pub mod pace;
@@ -32,6 +35,7 @@ pub enum Protocol {
     Pace,
     Omni6d,
     Xdomain,
+    Accuracy,
 }
 
 impl Protocol {
@@ -41,6 +45,7 @@ impl Protocol {
             Protocol::Pace => "pace",
             Protocol::Omni6d => "omni6d",
             Protocol::Xdomain => "xdomain",
+            Protocol::Accuracy => "accuracy",
         }
     }
 }
@@ -213,6 +218,7 @@ pub enum Report {
     Pace(pace::PaceReport),
     Omni6d(omni6d::Omni6dReport),
     Xdomain(xdomain::XdomainReport),
+    Accuracy(accuracy::AccuracyReport),
 }
 
 impl Report {
@@ -223,6 +229,7 @@ impl Report {
             Report::Pace(r) => &mut r.input,
             Report::Omni6d(r) => &mut r.input,
             Report::Xdomain(r) => &mut r.input,
+            Report::Accuracy(r) => &mut r.input,
         }
     }
 
@@ -233,6 +240,7 @@ impl Report {
             Report::Pace(r) => r.markdown(),
             Report::Omni6d(r) => r.markdown(),
             Report::Xdomain(r) => r.markdown(),
+            Report::Accuracy(r) => r.markdown(),
         };
         let plots = self.plots();
         if !plots.is_empty() {
@@ -258,6 +266,7 @@ impl Report {
             Report::Pace(r) => r.plots(),
             Report::Omni6d(r) => r.plots(),
             Report::Xdomain(r) => r.plots(),
+            Report::Accuracy(_) => Vec::new(),
         }
     }
 }
@@ -274,6 +283,16 @@ pub fn evaluate(
         Protocol::Pace => Report::Pace(pace::evaluate(cfg, gts, preds)),
         Protocol::Omni6d => Report::Omni6d(omni6d::evaluate(cfg, gts, preds)),
         Protocol::Xdomain => Report::Xdomain(xdomain::evaluate(cfg, gts, preds)),
+        Protocol::Accuracy => Report::Accuracy(accuracy::evaluate(cfg, gts, preds)),
+    }
+}
+
+/// `" — name"` for a report title (empty when the dataset has no name).
+pub(crate) fn dataset_suffix(name: &str) -> String {
+    if name.is_empty() {
+        String::new()
+    } else {
+        format!(" — {name}")
     }
 }
 

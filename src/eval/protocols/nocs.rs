@@ -285,11 +285,7 @@ impl NocsReport {
     pub fn markdown(&self) -> String {
         let mut s = format!(
             "# NOCS protocol{} (IoU: {:?})\n\nmAP (%) over {} classes; {} ground-truth objects, {} predictions.\n\n",
-            if self.dataset.is_empty() {
-                String::new()
-            } else {
-                format!(" — {}", self.dataset)
-            },
+            super::dataset_suffix(&self.dataset),
             self.iou_mode,
             self.per_class.len(),
             self.input.gt_objects,

@@ -19,7 +19,7 @@ use serde::{Deserialize, Serialize};
 
 use super::{EvalConfig, InputStats, assemble, mean_curve, num, pct};
 use crate::eval::ap::{auc_midpoint, fraction, mean, vus_midpoint};
-use crate::eval::iou::{IouMode, iou};
+use crate::eval::iou::{IouMode, OrientedBox, iou};
 use crate::eval::plot::{PlotSpec, Series};
 use crate::eval::record::{GtRecord, PredictionRecord};
 use crate::eval::rotation::translation_error_m;
@@ -195,21 +195,49 @@ pub fn object_errors(
                 e.missing += 1;
                 continue;
             };
-            let gb = g.oriented_box();
-            let (deg, r_eq) = g.symmetry.closest(&pb.rotation, &gb.rotation);
-            // Calibrated prediction: R_p · S⁻¹ with R_g·S = r_eq the closest equivalent.
-            let s = gb.rotation.transpose() * r_eq;
-            let calibrated = pb.with_rotation(pb.rotation * s.transpose());
-            e.iou.push(if with_iou {
-                iou(&calibrated, &gb, cfg.iou_mode)
-            } else {
-                f64::NAN
-            });
-            e.deg.push(deg);
-            e.cm.push(100.0 * translation_error_m(pb.center, gb.center));
+            let sc = score_object(cfg, g, &pb, with_iou);
+            e.iou.push(sc.iou);
+            e.deg.push(sc.rotation_deg);
+            e.cm.push(sc.translation_cm);
         }
     }
     (out, input)
+}
+
+/// The errors of one prediction against its ground truth.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct ObjectScore {
+    /// Oriented-box IoU after symmetry calibration (NaN when not computed).
+    pub iou: f64,
+    /// Symmetry-aware rotation error, degrees.
+    pub rotation_deg: f64,
+    /// Box-centre distance, cm.
+    pub translation_cm: f64,
+}
+
+/// Scores one predicted box against a ground truth: the rotation error under the ground truth's
+/// symmetry, the centre distance, and (if `with_iou`) the IoU of the prediction rotated to the
+/// closest symmetry-equivalent of the ground truth.
+pub fn score_object(
+    cfg: &EvalConfig,
+    g: &GtRecord,
+    pb: &OrientedBox,
+    with_iou: bool,
+) -> ObjectScore {
+    let gb = g.oriented_box();
+    let (deg, r_eq) = g.symmetry.closest(&pb.rotation, &gb.rotation);
+    // Calibrated prediction: R_p · S⁻¹ with R_g·S = r_eq the closest equivalent.
+    let s = gb.rotation.transpose() * r_eq;
+    let calibrated = pb.with_rotation(pb.rotation * s.transpose());
+    ObjectScore {
+        iou: if with_iou {
+            iou(&calibrated, &gb, cfg.iou_mode)
+        } else {
+            f64::NAN
+        },
+        rotation_deg: deg,
+        translation_cm: 100.0 * translation_error_m(pb.center, gb.center),
+    }
 }
 
 fn row(e: &ObjectErrors) -> Omni6dRow {
@@ -277,11 +305,7 @@ impl Omni6dReport {
     pub fn markdown(&self) -> String {
         let mut s = format!(
             "# Omni6DPose protocol{} (IoU: {:?})\n\nAUC / VUS (%) averaged over {} classes.\n\n",
-            if self.dataset.is_empty() {
-                String::new()
-            } else {
-                format!(" — {}", self.dataset)
-            },
+            super::dataset_suffix(&self.dataset),
             self.iou_mode,
             self.per_class.len()
         );

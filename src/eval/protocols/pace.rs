@@ -139,11 +139,7 @@ impl PaceReport {
     pub fn markdown(&self) -> String {
         let mut s = format!(
             "# PACE protocol{} (IoU: {:?})\n\nAP (%) averaged over {} classes.\n\n",
-            if self.dataset.is_empty() {
-                String::new()
-            } else {
-                format!(" — {}", self.dataset)
-            },
+            super::dataset_suffix(&self.dataset),
             self.iou_mode,
             self.per_class.len()
         );

@@ -89,11 +89,7 @@ impl XdomainReport {
     pub fn markdown(&self) -> String {
         let mut s = format!(
             "# Cross-domain protocol{}\n\nMedian rotation error (°), Acc@5° and Acc@2 cm (%) over {} objects.\n\n",
-            if self.dataset.is_empty() {
-                String::new()
-            } else {
-                format!(" — {}", self.dataset)
-            },
+            super::dataset_suffix(&self.dataset),
             self.all.n_gt
         );
         let head =
