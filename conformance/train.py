@@ -29,6 +29,7 @@ import sys
 import time
 from pathlib import Path
 
+import cv2
 import numpy as np
 import torch
 import torch.nn.functional as F
@@ -75,7 +76,10 @@ class ObjectBank:
                 ds = float(cam.get("depth_scale", 1.0))
                 rgb = load_png(sd / "rgb" / f"{im:06d}.png")[..., :3]
                 depth = load_png(sd / "depth" / f"{im:06d}.png").astype(np.float32) * (ds / 1000.0)
-                nocs_raw = load_png(sd / "nocs" / f"{im:06d}.png")
+                # 16-bit RGB PNG: PIL would truncate it to 8 bits, so OpenCV (BGR → RGB).
+                nocs_raw = cv2.imread(str(sd / "nocs" / f"{im:06d}.png"), cv2.IMREAD_UNCHANGED)[..., ::-1]
+                if nocs_raw.dtype != np.uint16:
+                    raise ValueError(f"{sd}/nocs/{im:06d}.png: expected a 16-bit RGB PNG, got {nocs_raw.dtype}")
                 nocs = nocs_raw.astype(np.float32) / 65535.0 - 0.5
                 for k, (obj, inf) in enumerate(zip(gt9[im_key], info[im_key])):
                     if inf.get("visib_fract", 1.0) < min_visib:
@@ -287,7 +291,6 @@ def main():
     ap.add_argument("--lr", type=float, default=1e-3)
     ap.add_argument("--weight-decay", type=float, default=0.05)
     ap.add_argument("--warmup", type=int, default=200)
-    ap.add_argument("--est-steps", type=int, default=3000, help="cosine schedule length (steps)")
     ap.add_argument("--trans-ratio", type=float, default=0.5)
     ap.add_argument("--lambda-scale", type=float, default=1.0)
     ap.add_argument("--seed", type=int, default=0)
@@ -312,7 +315,11 @@ def main():
     def lr_at(step):
         if step < args.warmup:
             return args.lr * (step + 1) / args.warmup
-        p = min(1.0, (step - args.warmup) / max(1, args.est_steps - args.warmup))
+        if args.steps:
+            p = (step - args.warmup) / max(1, args.steps - args.warmup)
+        else:  # wall-clock budget: the cosine follows the elapsed fraction of the budget
+            p = (time.time() - start) / (args.minutes * 60)
+        p = min(1.0, max(0.0, p))
         return args.lr * (0.02 + 0.98 * 0.5 * (1 + math.cos(math.pi * p)))
 
     log = []

@@ -24,13 +24,16 @@ pub fn open(root: &Path, options: &DatasetOptions) -> Result<Dataset> {
             std::io::Error::new(std::io::ErrorKind::NotFound, "dataset folder not found"),
         ));
     }
-    let scenes: Vec<PathBuf> = if root.join("scene_camera.json").is_file() {
+    // Scene subfolders if there are any (a split folder may also carry a loose
+    // scene_camera.json, like samples/synth), else the folder itself as one scene.
+    let sub: Vec<PathBuf> = subdirs(root)?
+        .into_iter()
+        .filter(|d| d.join("scene_camera.json").is_file())
+        .collect();
+    let scenes: Vec<PathBuf> = if sub.is_empty() && root.join("scene_camera.json").is_file() {
         vec![root.to_path_buf()]
     } else {
-        subdirs(root)?
-            .into_iter()
-            .filter(|d| d.join("scene_camera.json").is_file())
-            .collect()
+        sub
     };
     if scenes.is_empty() {
         return Err(Error::bad_file(
@@ -53,6 +56,7 @@ pub fn open(root: &Path, options: &DatasetOptions) -> Result<Dataset> {
     let candidates = [
         root.join("models_info.json"),
         root.join("models").join("models_info.json"),
+        root.join("../models_info.json"),
         root.join("../models/models_info.json"),
         root.join("../../models/models_info.json"),
     ];
