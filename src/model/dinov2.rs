@@ -131,37 +131,64 @@ impl Module for Mlp {
 }
 
 /// Transformer block: `x += ls1(attn(norm1(x)))`, `x += ls2(mlp(norm2(x)))`.
+///
+/// LayerScale is folded into the layer before it at load time (`attn.proj` and `mlp.fc2` rows
+/// and biases multiplied by γ, which is the same function up to rounding), and the residual sum
+/// is accumulated by that layer's gemm ([`ops::linear_residual`]): no elementwise passes.
 #[derive(Clone, Debug)]
 pub struct Block {
     pub norm1: LayerNorm,
     pub attn: Attention,
+    /// `ls1.gamma` as loaded (already folded into `attn.proj`).
     pub ls1: Tensor,
     pub norm2: LayerNorm,
     pub mlp: Mlp,
+    /// `ls2.gamma` as loaded (already folded into `mlp.fc2`).
     pub ls2: Tensor,
+}
+
+/// `diag(γ)·W`, `γ ⊙ b`: a Linear followed by a per-channel scale, as one Linear.
+fn fold_scale(lin: &Lin, gamma: &Tensor) -> Result<Lin> {
+    let d = gamma.dim(0)?;
+    Ok(Lin {
+        weight: lin.weight.broadcast_mul(&gamma.reshape((d, 1))?)?,
+        bias: (&lin.bias * gamma)?,
+    })
 }
 
 impl Block {
     pub fn new(vb: VarBuilder, cfg: &VitConfig) -> Result<Self> {
         let d = cfg.embed_dim;
         let eps = cfg.layer_norm_eps;
+        let ls1 = vb.pp("ls1").get(d, "gamma")?;
+        let ls2 = vb.pp("ls2").get(d, "gamma")?;
+        let mut attn = Attention::new(vb.pp("attn"), cfg)?;
+        attn.proj = fold_scale(&attn.proj, &ls1)?;
+        let mut mlp = Mlp::new(vb.pp("mlp"), cfg)?;
+        mlp.fc2 = fold_scale(&mlp.fc2, &ls2)?;
         Ok(Block {
             norm1: LayerNorm::new(vb.pp("norm1"), d, eps)?,
-            attn: Attention::new(vb.pp("attn"), cfg)?,
-            ls1: vb.pp("ls1").get(d, "gamma")?,
+            attn,
+            ls1,
             norm2: LayerNorm::new(vb.pp("norm2"), d, eps)?,
-            mlp: Mlp::new(vb.pp("mlp"), cfg)?,
-            ls2: vb.pp("ls2").get(d, "gamma")?,
+            mlp,
+            ls2,
         })
     }
 }
 
 impl Module for Block {
     fn forward(&self, x: &Tensor) -> Result<Tensor> {
-        let a = self.attn.forward(&self.norm1.forward(x)?)?;
-        let x = (x + a.broadcast_mul(&self.ls1)?)?;
-        let m = self.mlp.forward(&self.norm2.forward(&x)?)?;
-        x + m.broadcast_mul(&self.ls2)?
+        let h = self.norm1.forward(x)?;
+        let qkv = self.attn.qkv.forward(&h)?;
+        let a = ops::attention(&qkv, self.attn.num_heads)?;
+        let p = &self.attn.proj;
+        let x = ops::linear_residual(&a, &p.weight, Some(&p.bias), x)?;
+        let h = self.norm2.forward(&x)?;
+        let f1 = &self.mlp.fc1;
+        let f = ops::linear_gelu(&h, &f1.weight, Some(&f1.bias))?;
+        let f2 = &self.mlp.fc2;
+        ops::linear_residual(&f, &f2.weight, Some(&f2.bias), &x)
     }
 }
 

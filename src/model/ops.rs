@@ -50,6 +50,29 @@ pub fn linear(x: &Tensor, w: &Tensor, b: Option<&Tensor>) -> Result<Tensor> {
     }
 }
 
+/// `residual + x · wᵀ + b` (fused into the gemm in the fast path).
+pub fn linear_residual(
+    x: &Tensor,
+    w: &Tensor,
+    b: Option<&Tensor>,
+    residual: &Tensor,
+) -> Result<Tensor> {
+    if fast_kernels() {
+        kernels::linear_residual(x, w, b, residual)
+    } else {
+        residual + candle_linear(x, w, b)?
+    }
+}
+
+/// `gelu_erf(x · wᵀ + b)` (fused in the fast path).
+pub fn linear_gelu(x: &Tensor, w: &Tensor, b: Option<&Tensor>) -> Result<Tensor> {
+    if fast_kernels() {
+        kernels::linear_gelu(x, w, b)
+    } else {
+        candle_linear(x, w, b)?.gelu_erf()
+    }
+}
+
 /// `relu(x · wᵀ + b)` (fused in the fast path).
 pub fn linear_relu(x: &Tensor, w: &Tensor, b: Option<&Tensor>) -> Result<Tensor> {
     if fast_kernels() {

@@ -14,6 +14,9 @@ use super::config::PointNetConfig;
 use super::ops;
 use super::reslayer::{Lin, ResLayer, forward_chain, res_chain};
 
+/// Neighbourhood rows per chunk of the per-radius chain (see [`PointNet::forward_stages`]).
+const CHUNK_ROWS: usize = 4096;
+
 /// Indices `[N·K]` of the first `k` points within `radius` of each point, in index order, padded
 /// with the first one found (SPEC §4). The squared distance is compared with `radius²` in f32.
 pub fn ball_query(points: &[[f32; 3]], radius: f32, k: usize) -> Vec<usize> {
@@ -133,11 +136,26 @@ impl PointNet {
             let idx = ball_query(&pts, r, k);
             let idx64: Vec<i64> = idx.iter().map(|&i| i as i64).collect();
             ball.push(Tensor::from_vec(idx64, (n, k), points.device())?);
-            let local =
-                Tensor::from_vec(grouped_local(&pts, &idx, k, r), (n * k, 3), points.device())?;
-            let h = forward_chain(layers, &local)?;
-            let c = h.dim(1)?;
-            radius.push(ops::max_over(&h.reshape((n, k, c))?, 1)?);
+            let local = grouped_local(&pts, &idx, k, r);
+            // The N·K neighbourhood rows go through the chain in chunks of whole points, so the
+            // intermediate activations (rows × 128) stay in cache instead of streaming N·K × 128
+            // floats through memory per layer; rows are independent, so this is the same function.
+            let per_chunk = (CHUNK_ROWS / k.max(1)).max(1);
+            let mut parts = Vec::with_capacity(n.div_ceil(per_chunk));
+            for c0 in (0..n).step_by(per_chunk) {
+                let c1 = (c0 + per_chunk).min(n);
+                let rows = (c1 - c0) * k;
+                let chunk =
+                    Tensor::from_slice(&local[c0 * k * 3..c1 * k * 3], (rows, 3), points.device())?;
+                let h = forward_chain(layers, &chunk)?;
+                let c = h.dim(1)?;
+                parts.push(ops::max_over(&h.reshape((c1 - c0, k, c))?, 1)?);
+            }
+            radius.push(if parts.len() == 1 {
+                parts.remove(0)
+            } else {
+                Tensor::cat(&parts, 0)?
+            });
         }
         let cat = Tensor::cat(&radius, 1)?;
         let fuse = forward_chain(&self.fuse, &cat)?;

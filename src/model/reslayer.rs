@@ -68,8 +68,7 @@ impl ResLayer {
 
     /// As [`ResLayer::finish`] from `relu(fc1(x))`.
     fn finish_activated(&self, a1: &Tensor, skip: &Tensor) -> Result<Tensor> {
-        let h = self.fc2.forward(a1)?;
-        h + skip
+        ops::linear_residual(a1, &self.fc2.weight, Some(&self.fc2.bias), skip)
     }
 }
 

@@ -398,6 +398,43 @@ fn im2col_row(
 /// Fused Linear: `y = x · weightᵀ + bias`, then ReLU if `relu` (torch's `F.linear` [+ `relu`]).
 /// `x`: `[…, K]`, `weight`: `[N, K]` (torch layout), `bias`: `[N]`; returns `[…, N]`.
 pub fn linear(x: &Tensor, weight: &Tensor, bias: Option<&Tensor>, relu: bool) -> CResult<Tensor> {
+    let act = if relu { Act::Relu } else { Act::None };
+    linear_impl(x, weight, bias, None, act)
+}
+
+/// Fused Linear + exact GELU: `gelu_erf(x · weightᵀ + bias)` (the ViT MLP's first layer), in
+/// place on the product's buffer (no second tensor).
+pub fn linear_gelu(x: &Tensor, weight: &Tensor, bias: Option<&Tensor>) -> CResult<Tensor> {
+    linear_impl(x, weight, bias, None, Act::Gelu)
+}
+
+/// The activation applied after a fused Linear.
+#[derive(Clone, Copy, PartialEq, Eq, Debug)]
+enum Act {
+    None,
+    Relu,
+    Gelu,
+}
+
+/// Fused residual Linear: `y = residual + x · weightᵀ + bias` (`residual` with the output's
+/// shape). The output buffer starts as `residual + bias` and the product is accumulated into it
+/// by the gemm, so the sum costs no extra pass (ViT blocks, ResLayers' second layer).
+pub fn linear_residual(
+    x: &Tensor,
+    weight: &Tensor,
+    bias: Option<&Tensor>,
+    residual: &Tensor,
+) -> CResult<Tensor> {
+    linear_impl(x, weight, bias, Some(residual), Act::None)
+}
+
+fn linear_impl(
+    x: &Tensor,
+    weight: &Tensor,
+    bias: Option<&Tensor>,
+    residual: Option<&Tensor>,
+    act: Act,
+) -> CResult<Tensor> {
     let k = x.dim(candle_core::D::Minus1)?;
     let (n, kw) = weight.dims2()?;
     if kw != k {
@@ -412,7 +449,15 @@ pub fn linear(x: &Tensor, weight: &Tensor, bias: Option<&Tensor>, relu: bool) ->
     if let Some(last) = out_dims.last_mut() {
         *last = n;
     }
-    let all_fast = fast(x) && fast(weight) && bias.is_none_or(fast);
+    if let Some(r) = residual {
+        if r.dims() != out_dims.as_slice() {
+            candle_core::bail!(
+                "linear: residual {:?} does not match the output {out_dims:?}",
+                r.shape()
+            )
+        }
+    }
+    let all_fast = fast(x) && fast(weight) && bias.is_none_or(fast) && residual.is_none_or(fast);
     if !all_fast {
         let m = x.elem_count() / k.max(1);
         let y = x.reshape((m, k))?.matmul(&weight.t()?)?;
@@ -420,21 +465,41 @@ pub fn linear(x: &Tensor, weight: &Tensor, bias: Option<&Tensor>, relu: bool) ->
             Some(bias) => y.broadcast_add(bias)?,
             None => y,
         };
-        let y = if relu { y.relu()? } else { y };
-        return y.reshape(out_dims);
+        let y = match act {
+            Act::None => y,
+            Act::Relu => y.relu()?,
+            Act::Gelu => y.gelu_erf()?,
+        };
+        let y = y.reshape(out_dims)?;
+        return match residual {
+            Some(r) => r + y,
+            None => Ok(y),
+        };
     }
     let m = x.elem_count() / k.max(1);
     let x = x.contiguous()?;
     let weight = weight.contiguous()?;
-    let mut out = vec![0f32; m * n];
+    let mut out = match residual {
+        Some(r) => with_slice(&r.contiguous()?, |rv| rv.to_vec())?,
+        None => vec![0f32; m * n],
+    };
     if let Some(bias) = bias {
         let bias = bias.contiguous()?;
         with_slice(&bias, |bv| {
-            for row in out.chunks_exact_mut(n.max(1)) {
-                row.copy_from_slice(bv);
+            if residual.is_some() {
+                for row in out.chunks_exact_mut(n.max(1)) {
+                    for (o, b) in row.iter_mut().zip(bv) {
+                        *o += *b;
+                    }
+                }
+            } else {
+                for row in out.chunks_exact_mut(n.max(1)) {
+                    row.copy_from_slice(bv);
+                }
             }
         })?;
     }
+    let accumulate = bias.is_some() || residual.is_some();
     if m > 0 && n > 0 && k > 0 {
         with_slice(&x, |xs| {
             with_slice(&weight, |wv| {
@@ -447,7 +512,7 @@ pub fn linear(x: &Tensor, weight: &Tensor, bias: Option<&Tensor>, relu: bool) ->
                         n,
                         (xs.as_ptr(), k, 1),
                         (wv.as_ptr(), 1, k),
-                        bias.is_some(),
+                        accumulate,
                         1.0,
                         gemm_par(),
                     );
@@ -455,10 +520,15 @@ pub fn linear(x: &Tensor, weight: &Tensor, bias: Option<&Tensor>, relu: bool) ->
             })
         })??;
     }
-    if relu {
-        let isa = best_isa();
-        out.par_chunks_mut(rows::ELEMS_PER_TASK)
-            .for_each(|c| rows::relu_inplace(isa, c));
+    let isa = best_isa();
+    match act {
+        Act::None => {}
+        Act::Relu => out
+            .par_chunks_mut(rows::ELEMS_PER_TASK)
+            .for_each(|c| rows::relu_inplace(isa, c)),
+        Act::Gelu => out
+            .par_chunks_mut(rows::ELEMS_PER_TASK)
+            .for_each(|c| rows::gelu_inplace(isa, c)),
     }
     Tensor::from_vec(out, out_dims, &Device::Cpu)
 }
