@@ -10,6 +10,7 @@ use std::time::Instant;
 use anyhow::{Context, bail};
 use serde::Serialize;
 use unipose9d::estimator::{Estimate, Estimator, EstimatorConfig};
+use unipose9d::eval::GtRecord;
 use unipose9d::geometry::Pose9D;
 use unipose9d::io::{self, Frame, Intrinsics, Mask};
 
@@ -18,12 +19,20 @@ pub const SCHEMA_VERSION: u32 = 1;
 
 #[derive(clap::Args, Debug)]
 pub struct EstimateArgs {
+    /// A frame of a BOP dataset instead of separate files: a scene folder (or a split folder with
+    /// --scene-id); the frame is --image-id (default: the first). RGB, depth, intrinsics and every
+    /// object's mask come from the dataset, and the poses are compared with its ground truth.
+    #[arg(long, conflicts_with_all = ["rgb", "depth", "intrinsics", "mask", "mask_ids", "truth"])]
+    pub frame: Option<PathBuf>,
+    /// Scene of --frame (when it is a split folder; default: the first scene).
+    #[arg(long, requires = "frame")]
+    pub scene_id: Option<u64>,
     /// RGB image (PNG or JPEG, 8-bit).
-    #[arg(long)]
-    pub rgb: PathBuf,
+    #[arg(long, required_unless_present = "frame")]
+    pub rgb: Option<PathBuf>,
     /// Depth map: 16-bit PNG (× --depth-scale mm) or float32 .npy in metres.
-    #[arg(long)]
-    pub depth: PathBuf,
+    #[arg(long, required_unless_present = "frame")]
+    pub depth: Option<PathBuf>,
     /// Millimetres per depth PNG unit (BOP `depth_scale`).
     #[arg(long, default_value_t = 1.0)]
     pub depth_scale: f64,
@@ -37,8 +46,8 @@ pub struct EstimateArgs {
     #[arg(long, value_delimiter = ',', requires = "mask_ids")]
     pub ids: Vec<u16>,
     /// Intrinsics JSON: fx, fy, cx, cy; a 3×3 K; or a BOP scene_camera.json (with --image-id).
-    #[arg(long)]
-    pub intrinsics: PathBuf,
+    #[arg(long, required_unless_present = "frame")]
+    pub intrinsics: Option<PathBuf>,
     /// Image id selecting the entry of a BOP scene_camera.json.
     #[arg(long)]
     pub image_id: Option<u64>,
@@ -142,10 +151,7 @@ struct TruthOut {
 }
 
 /// Ground-truth records for the masks, in mask order.
-fn load_truth(
-    args: &EstimateArgs,
-    n: usize,
-) -> anyhow::Result<Option<Vec<unipose9d::eval::GtRecord>>> {
+fn load_truth(args: &EstimateArgs, n: usize) -> anyhow::Result<Option<Vec<GtRecord>>> {
     use unipose9d::dataset::{Dataset, DatasetOptions, Format};
     let Some(dir) = &args.truth else {
         return Ok(None);
@@ -188,7 +194,7 @@ fn load_truth(
         .map(Some)
 }
 
-fn truth_out(g: &unipose9d::eval::GtRecord, est: Option<&Pose9D>) -> TruthOut {
+fn truth_out(g: &GtRecord, est: Option<&Pose9D>) -> TruthOut {
     use unipose9d::eval::protocols::EvalConfig;
     use unipose9d::eval::protocols::omni6d::score_object;
     let score = est.map(|p| {
@@ -283,18 +289,112 @@ fn write_overlay(path: &Path, frame: &Frame, poses: &[Pose9D]) -> anyhow::Result
         .with_context(|| format!("cannot write overlay {}", path.display()))
 }
 
+/// What one run estimates: the frame, its masks, the ground truth to compare with (if any), and
+/// the file names for the output.
+struct Job {
+    frame: Frame,
+    masks: Vec<Mask>,
+    truth: Option<Vec<GtRecord>>,
+    rgb: PathBuf,
+    depth: PathBuf,
+    depth_scale: f64,
+}
+
+/// `--frame`: one frame of a BOP dataset, all its objects, its ground truth.
+fn bop_job(args: &EstimateArgs, dir: &Path) -> anyhow::Result<Job> {
+    use unipose9d::dataset::{Dataset, DatasetOptions, Format};
+    let ds = Dataset::open(dir, Format::Bop, &DatasetOptions::default())?;
+    let rec = ds
+        .frames
+        .iter()
+        .find(|f| {
+            args.scene_id.is_none_or(|s| f.scene_id == s)
+                && args.image_id.is_none_or(|i| f.im_id == i)
+        })
+        .with_context(|| {
+            format!(
+                "{}: no frame{}{}",
+                dir.display(),
+                args.scene_id
+                    .map(|s| format!(" in scene {s}"))
+                    .unwrap_or_default(),
+                args.image_id
+                    .map(|i| format!(" with image id {i}"))
+                    .unwrap_or_default()
+            )
+        })?;
+    let frame = rec.load()?.with_depth_predicted(args.depth_predicted);
+    if rec.objects.is_empty() {
+        bail!(
+            "{}: scene {} image {} has no objects",
+            dir.display(),
+            rec.scene_id,
+            rec.im_id
+        );
+    }
+    let masks = (0..rec.objects.len())
+        .map(|i| rec.load_mask(i, frame.width(), frame.height()))
+        .collect::<Result<Vec<_>, _>>()?;
+    let (gts, _) = unipose9d::eval::dataset_gt::gt_records(&ds, "frame", None);
+    let truth: Vec<GtRecord> = rec
+        .objects
+        .iter()
+        .filter_map(|o| {
+            let inst = unipose9d::eval::dataset_gt::instance_id(o);
+            gts.iter()
+                .find(|g| {
+                    g.scene_id == rec.scene_id.to_string()
+                        && g.im_id == rec.im_id
+                        && g.inst_id == inst
+                })
+                .cloned()
+        })
+        .collect();
+    let truth = (truth.len() == masks.len()).then_some(truth);
+    Ok(Job {
+        frame,
+        masks,
+        truth,
+        rgb: rec.rgb_path.clone(),
+        depth: rec.depth_path.clone(),
+        depth_scale: rec.camera.map_or(1.0, |c| c.depth_scale),
+    })
+}
+
+/// Separate files (--rgb, --depth, --intrinsics, --mask…, optional --truth).
+fn file_job(args: &EstimateArgs) -> anyhow::Result<Job> {
+    let (Some(rgb), Some(depth), Some(intrinsics)) = (&args.rgb, &args.depth, &args.intrinsics)
+    else {
+        bail!("give --rgb, --depth and --intrinsics, or --frame");
+    };
+    let frame = Frame::load(rgb, depth, args.depth_scale, intrinsics, args.image_id)?
+        .with_depth_predicted(args.depth_predicted);
+    let masks = load_masks(args)?;
+    let truth = load_truth(args, masks.len())?;
+    Ok(Job {
+        frame,
+        masks,
+        truth,
+        rgb: rgb.clone(),
+        depth: depth.clone(),
+        depth_scale: args.depth_scale,
+    })
+}
+
 pub fn run(args: EstimateArgs) -> anyhow::Result<()> {
     let cfg = config(&args)?;
-    let frame = Frame::load(
-        &args.rgb,
-        &args.depth,
-        args.depth_scale,
-        &args.intrinsics,
-        args.image_id,
-    )?
-    .with_depth_predicted(args.depth_predicted);
-    let masks = load_masks(&args)?;
-    let truth = load_truth(&args, masks.len())?;
+    let job = match &args.frame {
+        Some(dir) => bop_job(&args, dir)?,
+        None => file_job(&args)?,
+    };
+    let Job {
+        frame,
+        masks,
+        truth,
+        rgb,
+        depth,
+        depth_scale,
+    } = job;
     let t0 = Instant::now();
     let est = Estimator::load(&args.weights, cfg)?;
     let load_s = t0.elapsed().as_secs_f64();
@@ -351,9 +451,9 @@ pub fn run(args: EstimateArgs) -> anyhow::Result<()> {
         schema_version: SCHEMA_VERSION,
         unipose9d_version: env!("CARGO_PKG_VERSION"),
         inputs: Inputs {
-            rgb: args.rgb.display().to_string(),
-            depth: args.depth.display().to_string(),
-            depth_scale: args.depth_scale,
+            rgb: rgb.display().to_string(),
+            depth: depth.display().to_string(),
+            depth_scale,
             depth_predicted: frame.depth_predicted,
             intrinsics: frame.intrinsics,
             weights: args.weights.display().to_string(),

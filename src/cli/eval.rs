@@ -7,7 +7,9 @@ use anyhow::{Context, bail};
 use unipose9d::dataset::{Dataset, DatasetOptions, Format};
 use unipose9d::eval::dataset_gt::{gt_records, load_class_map};
 use unipose9d::eval::protocols::{EvalConfig, Protocol, evaluate};
-use unipose9d::eval::record::{GtRecord, PredictionRecord, SCHEMA_VERSION, read_jsonl};
+use unipose9d::eval::record::{
+    GtRecord, PredictionRecord, SCHEMA_VERSION, canonical_scene_id, read_jsonl,
+};
 use unipose9d::eval::{IouMode, plot};
 
 #[derive(clap::ValueEnum, Clone, Copy, Debug)]
@@ -70,10 +72,14 @@ pub struct EvalArgs {
     /// Skip the PNG plots.
     #[arg(long)]
     pub no_plots: bool,
+    /// Drop ground truths whose visible fraction (BOP scene_gt_info `visib_fract`) is below this
+    /// (BOP's targets use 0.1); their predictions are ignored. Default: keep all.
+    #[arg(long)]
+    pub min_visib: Option<f64>,
 }
 
 pub fn run(args: EvalArgs) -> anyhow::Result<()> {
-    let preds: Vec<PredictionRecord> = read_jsonl(&args.results)?;
+    let mut preds: Vec<PredictionRecord> = read_jsonl(&args.results)?;
     if let Some(p) = preds.iter().find(|p| p.schema_version > SCHEMA_VERSION) {
         bail!(
             "{}: schema_version {} is newer than this build understands ({SCHEMA_VERSION})",
@@ -104,6 +110,28 @@ pub fn run(args: EvalArgs) -> anyhow::Result<()> {
         gt_problems = problems;
         gts
     };
+    let mut gts = gts;
+    let mut dropped_gt = Vec::new();
+    if let Some(t) = args.min_visib {
+        let before = gts.len();
+        gts.retain(|g| g.visib_fract.is_none_or(|v| v >= t));
+        let dropped = before - gts.len();
+        dropped_gt.push(format!(
+            "{dropped} of {before} ground-truth objects dropped by --min-visib {t}"
+        ));
+        eprintln!("{}", dropped_gt[0]);
+        // Their predictions must not count as false positives either.
+        let keep: std::collections::HashSet<(String, u64, u64)> = gts
+            .iter()
+            .map(|g| (canonical_scene_id(&g.scene_id), g.im_id, g.inst_id))
+            .collect();
+        let frames: std::collections::HashSet<(String, u64)> =
+            keep.iter().map(|(s, i, _)| (s.clone(), *i)).collect();
+        preds.retain(|p| match p.inst_id {
+            Some(i) => keep.contains(&(canonical_scene_id(&p.scene_id), p.im_id, i)),
+            None => frames.contains(&(canonical_scene_id(&p.scene_id), p.im_id)),
+        });
+    }
     if gts.is_empty() {
         bail!(
             "{}: no usable ground-truth objects{}",
@@ -135,7 +163,7 @@ pub fn run(args: EvalArgs) -> anyhow::Result<()> {
         ProtocolArg::Accuracy => Protocol::Accuracy,
     };
     let mut report = evaluate(protocol, &cfg, &gts, &preds);
-    report.input_mut().gt_problems = gt_problems;
+    report.input_mut().gt_problems = gt_problems.into_iter().chain(dropped_gt).collect();
     std::fs::create_dir_all(&args.out)
         .with_context(|| format!("cannot create {}", args.out.display()))?;
     let json_path = args.out.join("report.json");
