@@ -174,13 +174,22 @@ def collate(samples):
 
 # ----------------------------------------------------------------------------- batched network
 @torch.no_grad()
-def ball_query_batched(points: torch.Tensor, radius: float, k: int) -> torch.Tensor:
-    """SPEC §4 ball query for a batch [B, N, 3] -> [B, N, k]: the same indices as
-    ``unipose9d_ref.model.ball_query`` (first k in index order with d2 < r², missing slots repeat the
-    first one found), with a cumulative count instead of a sort."""
+def pairwise_d2(points: torch.Tensor) -> torch.Tensor:
+    """[B, N, 3] -> [B, i, j] squared distances ``Σ_c (p_j − p_i)_c²`` in f32, the engine's formula."""
     p = points.float()
     diff = p[:, None, :, :] - p[:, :, None, :]
-    d2 = diff[..., 0] * diff[..., 0] + diff[..., 1] * diff[..., 1] + diff[..., 2] * diff[..., 2]
+    return diff[..., 0] * diff[..., 0] + diff[..., 1] * diff[..., 1] + diff[..., 2] * diff[..., 2]
+
+
+@torch.no_grad()
+def ball_query_batched(points: torch.Tensor, radius: float, k: int, d2: torch.Tensor | None = None) -> torch.Tensor:
+    """SPEC §4 ball query for a batch [B, N, 3] -> [B, N, k]: the same indices as
+    ``unipose9d_ref.model.ball_query`` (first k in index order with d2 < r², missing slots repeat the
+    first one found), with a cumulative count instead of a sort. ``d2`` (``pairwise_d2``) can be
+    shared between radii."""
+    p = points.float()
+    if d2 is None:
+        d2 = pairwise_d2(p)
     r32 = torch.tensor(np.float32(radius), dtype=torch.float32)
     within = d2 < r32 * r32  # [B, i, j]
     pos = within.to(torch.int32).cumsum(-1) - 1
@@ -211,8 +220,9 @@ def forward_features(model: UniPose9D, b: dict) -> tuple[torch.Tensor, torch.Ten
     pts = b["points"]
     pn = model.pointnet
     feats = []
+    d2 = pairwise_d2(pts)
     for k, (r, kn) in enumerate(zip(pn.radii_m, pn.neighbours)):
-        idx = ball_query_batched(pts, r, kn)  # [B, N, K]
+        idx = ball_query_batched(pts, r, kn, d2)  # [B, N, K]
         nb = pts[torch.arange(B)[:, None, None], idx]  # [B, N, K, 3]
         local = (nb - pts[:, :, None, :]) / np.float32(r)
         feats.append(run_stack(pn.radii[k], local).max(dim=2).values)

@@ -168,3 +168,67 @@ fn estimate_reports_bad_inputs() {
     assert!(!o.status.success());
     assert!(String::from_utf8_lossy(&o.stderr).contains("/nonexistent/w.safetensors"));
 }
+
+#[test]
+fn estimate_frame_of_a_bop_scene_compares_with_ground_truth() {
+    let dir = tempfile::tempdir().unwrap();
+    let w = weights(dir.path());
+    let out = dir.path().join("pose.json");
+    let s = |p: &Path| p.to_str().unwrap().to_string();
+    let o = estimate(&[
+        "--frame",
+        &s(&sample("000000")),
+        "--image-id",
+        "0",
+        "--weights",
+        &s(&w),
+        "--preset",
+        "fast",
+        "--out",
+        &s(&out),
+    ]);
+    let stdout = String::from_utf8_lossy(&o.stdout);
+    assert!(
+        o.status.success(),
+        "{stdout}\n{}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+    // Four objects in the committed scene, each printed next to its ground truth.
+    assert_eq!(stdout.matches("ground truth  t = ").count(), 4, "{stdout}");
+    assert_eq!(stdout.matches("errors: rotation ").count(), 4, "{stdout}");
+    let v: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&out).unwrap()).unwrap();
+    let objs = v["objects"].as_array().unwrap();
+    assert_eq!(objs.len(), 4);
+    let classes: Vec<&str> = objs
+        .iter()
+        .map(|o| o["truth"]["class_name"].as_str().unwrap())
+        .collect();
+    assert_eq!(classes, ["chair", "mug", "brick", "cone"]);
+    for o in objs {
+        let t = &o["truth"];
+        let deg = t["rotation_error_deg"].as_f64().unwrap();
+        assert!((0.0..=180.0).contains(&deg));
+        assert!(t["translation_error_cm"].as_f64().unwrap().is_finite());
+        let iou = t["iou"].as_f64().unwrap();
+        assert!((0.0..=1.0).contains(&iou));
+    }
+    assert!(v["inputs"]["rgb"].as_str().unwrap().ends_with("000000.jpg"));
+    // A frame id that is not there names the folder.
+    let o = estimate(&[
+        "--frame",
+        &s(&sample("000000")),
+        "--image-id",
+        "7",
+        "--weights",
+        &s(&w),
+        "--out",
+        &s(&out),
+    ]);
+    assert!(!o.status.success());
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        err.contains("000000") && err.contains("image id 7"),
+        "{err}"
+    );
+}
