@@ -36,7 +36,7 @@ def set_path(cfg: dict, dotted: str, value):
     d[keys[-1]] = value
 
 
-def run(binary: str, dataset: Path, weights: Path, out: Path, cfg: dict, threads: int) -> dict:
+def run(binary: str, dataset: Path, weights: Path, out: Path, cfg: dict, threads: int, min_visib: float) -> dict:
     out.mkdir(parents=True, exist_ok=True)
     (out / "config.json").write_text(json.dumps(cfg, indent=1))
     res = out / "results.jsonl"
@@ -47,7 +47,8 @@ def run(binary: str, dataset: Path, weights: Path, out: Path, cfg: dict, threads
                     "--config", str(out / "config.json"), "--threads", str(threads), "--quiet"], check=True)
     wall = time.time() - t0
     subprocess.run([binary, "eval", "--results", str(res), "--dataset", str(dataset), "--protocol", "accuracy",
-                    "--out", str(out / "eval"), "--no-plots"], check=True, stdout=subprocess.DEVNULL)
+                    "--out", str(out / "eval"), "--no-plots", "--min-visib", str(min_visib)], check=True,
+                   stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     rep = json.loads((out / "eval" / "report.json").read_text())
     n = rep["all"]["n_gt"]
     recs = [json.loads(l) for l in res.read_text().splitlines() if l.strip()]
@@ -76,6 +77,7 @@ def main():
     ap.add_argument("--out", type=Path, required=True)
     ap.add_argument("--binary", default="target/release/unipose9d")
     ap.add_argument("--threads", type=int, default=2)
+    ap.add_argument("--min-visib", type=float, default=0.15, help="eval --min-visib (as in weights/README.md)")
     ap.add_argument("--only", choices=list(SWEEPS), action="append", help="run only these sweeps")
     args = ap.parse_args()
     base: dict = {}  # EstimatorConfig fields left out take the engine's defaults (the paper preset)
@@ -87,7 +89,7 @@ def main():
             cfg = json.loads(json.dumps(base))
             set_path(cfg, path, v)
             name = f"{sweep}={v}"
-            rep = run(args.binary, args.dataset, args.weights, args.out / name.replace("=", "_"), cfg, args.threads)
+            rep = run(args.binary, args.dataset, args.weights, args.out / name.replace("=", "_"), cfg, args.threads, args.min_visib)
             print(row(name, rep), flush=True)
 
 

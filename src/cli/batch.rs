@@ -22,7 +22,7 @@ pub struct BatchArgs {
     #[arg(long)]
     pub out: PathBuf,
     /// Weights (safetensors, docs/WEIGHTS.md).
-    #[arg(long, default_value = "unipose9d.safetensors")]
+    #[arg(long, default_value = "weights/unipose9d.safetensors")]
     pub weights: PathBuf,
     /// Detections file (JSONL or JSON array) giving the masks instead of the dataset's ground truth.
     #[arg(long)]
