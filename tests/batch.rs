@@ -1,7 +1,8 @@
 //! `unipose9d batch` / `merge` end to end on a small synthetic BOP dataset with golden weights of
 //! the `small` network: a run killed with SIGKILL and restarted equals an uninterrupted run,
-//! three shards merged equal one unsharded run, and malformed files give error records or
-//! warnings naming the file while the other frames still come out.
+//! three shards merged equal one unsharded run, malformed files give error records or
+//! warnings naming the file while the other frames still come out, and a NOCS-layout (REAL275
+//! naming) folder runs through `--format nocs`.
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -271,4 +272,76 @@ fn malformed_files_are_named_and_other_frames_come_out() {
         }
     }
     assert!(other_frames_ok > 0);
+}
+
+/// A NOCS-layout scene (REAL275 naming): 2 frames × 2 instances, intrinsics.json in the folder.
+fn nocs_scene(dir: &Path) {
+    use image::{ImageBuffer, Luma, Rgb};
+    std::fs::create_dir_all(dir).unwrap();
+    for id in ["0000", "0001"] {
+        ImageBuffer::<Rgb<u8>, _>::from_fn(48, 32, |x, y| Rgb([(x * 5) as u8, (y * 7) as u8, 9]))
+            .save(dir.join(format!("{id}_color.png")))
+            .unwrap();
+        ImageBuffer::<Luma<u16>, _>::from_fn(48, 32, |x, y| Luma([600 + (x * 3 + y) as u16]))
+            .save(dir.join(format!("{id}_depth.png")))
+            .unwrap();
+        ImageBuffer::<Luma<u8>, _>::from_fn(48, 32, |x, _| {
+            Luma([match x {
+                4..=19 => 1,
+                26..=43 => 2,
+                _ => 255,
+            }])
+        })
+        .save(dir.join(format!("{id}_mask.png")))
+        .unwrap();
+        std::fs::write(
+            dir.join(format!("{id}_meta.txt")),
+            "1 1 bottle_red_stanford_norm\n2 6 02876657 1a7ba1f4c892e2da30711cdbdbc73924\n",
+        )
+        .unwrap();
+    }
+    std::fs::write(
+        dir.join("intrinsics.json"),
+        r#"{"fx": 60, "fy": 60, "cx": 23.5, "cy": 15.5}"#,
+    )
+    .unwrap();
+}
+
+#[test]
+fn nocs_layout_batch_run() {
+    let t = tempfile::tempdir().unwrap();
+    let (_, weights) = fixture(t.path());
+    let data = t.path().join("nocs");
+    nocs_scene(&data.join("scene_4"));
+    let out = t.path().join("nocs.jsonl");
+    let o = Command::new(BIN)
+        .args([
+            "batch", "--format", "nocs", "--preset", "fast", "--pairs", "128",
+        ])
+        .args(["--seed", "5", "--quiet", "--name", "nocs"])
+        .arg("--dataset")
+        .arg(&data)
+        .arg("--weights")
+        .arg(&weights)
+        .arg("--out")
+        .arg(&out)
+        .output()
+        .unwrap();
+    ok(o);
+    let recs = by_key(&out);
+    assert_eq!(recs.len(), 4, "{recs:?}");
+    for ((scene, im, inst), r) in &recs {
+        assert_eq!(scene, "4");
+        assert!(*im <= 1);
+        assert!(matches!(inst, Some(1) | Some(2)));
+        assert!(r.error.is_none(), "{r:?}");
+        let tr = r.translation.unwrap();
+        assert!(tr.iter().all(|v| v.is_finite()));
+        // The points are 0.6–0.8 m away; the box centre lies near them.
+        assert!(tr[2] > 0.3 && tr[2] < 1.5, "{tr:?}");
+    }
+    assert_eq!(
+        recs[&("4".to_string(), 0, Some(1))].class_name.as_deref(),
+        Some("bottle")
+    );
 }
