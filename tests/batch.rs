@@ -345,3 +345,44 @@ fn nocs_layout_batch_run() {
         Some("bottle")
     );
 }
+
+#[test]
+fn detections_file_gives_the_masks_and_scores() {
+    let t = tempfile::tempdir().unwrap();
+    let (data, weights) = fixture(t.path());
+    let dets = t.path().join("dets.jsonl");
+    std::fs::write(
+        &dets,
+        concat!(
+            r#"{"scene_id": 0, "im_id": 0, "bbox": [30, 25, 60, 50], "score": 0.7}"#,
+            "\n",
+            r#"{"scene_id": 0, "im_id": 0, "bbox": [80, 40, 50, 50], "score": 0.4}"#,
+            "\n"
+        ),
+    )
+    .unwrap();
+    let out = t.path().join("dets_out.jsonl");
+    ok(batch_cmd(&data, &weights, &out)
+        .arg("--detections")
+        .arg(&dets)
+        .output()
+        .unwrap());
+    let recs = read_results(&out).unwrap();
+    let ours: Vec<&PredictionRecord> = recs
+        .iter()
+        .filter(|r| r.im_id == 0 && r.scene_id.trim_start_matches('0').is_empty())
+        .collect();
+    assert_eq!(ours.len(), 2, "{recs:?}");
+    let mut scores: Vec<f64> = ours.iter().map(|r| r.score.unwrap()).collect();
+    scores.sort_by(f64::total_cmp);
+    assert_eq!(scores, [0.4, 0.7]);
+    for r in &ours {
+        assert!(r.error.is_none(), "{r:?}");
+        assert!(r.translation.unwrap().iter().all(|v| v.is_finite()));
+    }
+    // Frames without detections produce no pose records.
+    assert!(
+        recs.iter().all(|r| r.error.is_some() || r.im_id == 0),
+        "{recs:?}"
+    );
+}
