@@ -176,22 +176,25 @@ fn load_truth(args: &EstimateArgs, n: usize) -> anyhow::Result<Option<Vec<GtReco
             args.truth_inst.len()
         );
     };
-    let canon = |s: &str| unipose9d::eval::record::canonical_scene_id(s);
     insts
         .iter()
         .map(|&i| {
-            gts.iter()
-                .find(|g| canon(&g.scene_id) == canon(&scene) && g.im_id == im && g.inst_id == i)
-                .cloned()
-                .with_context(|| {
-                    format!(
-                        "{}: no ground truth for scene {scene}, image {im}, instance {i}",
-                        dir.display()
-                    )
-                })
+            find_gt(&gts, &scene, im, i).cloned().with_context(|| {
+                format!(
+                    "{}: no ground truth for scene {scene}, image {im}, instance {i}",
+                    dir.display()
+                )
+            })
         })
         .collect::<anyhow::Result<Vec<_>>>()
         .map(Some)
+}
+
+/// The ground truth of instance `inst` in image `im` of scene `scene`.
+fn find_gt<'a>(gts: &'a [GtRecord], scene: &str, im: u64, inst: u64) -> Option<&'a GtRecord> {
+    let canon = unipose9d::eval::record::canonical_scene_id;
+    gts.iter()
+        .find(|g| canon(&g.scene_id) == canon(scene) && g.im_id == im && g.inst_id == inst)
 }
 
 fn truth_out(g: &GtRecord, est: Option<&Pose9D>) -> TruthOut {
@@ -341,13 +344,7 @@ fn bop_job(args: &EstimateArgs, dir: &Path) -> anyhow::Result<Job> {
         .iter()
         .filter_map(|o| {
             let inst = unipose9d::eval::dataset_gt::instance_id(o);
-            gts.iter()
-                .find(|g| {
-                    g.scene_id == rec.scene_id.to_string()
-                        && g.im_id == rec.im_id
-                        && g.inst_id == inst
-                })
-                .cloned()
+            find_gt(&gts, &rec.scene_id.to_string(), rec.im_id, inst).cloned()
         })
         .collect();
     let truth = (truth.len() == masks.len()).then_some(truth);

@@ -138,13 +138,11 @@ impl Module for Mlp {
 #[derive(Clone, Debug)]
 pub struct Block {
     pub norm1: LayerNorm,
+    /// `proj` already scaled by `ls1.gamma`.
     pub attn: Attention,
-    /// `ls1.gamma` as loaded (already folded into `attn.proj`).
-    pub ls1: Tensor,
     pub norm2: LayerNorm,
+    /// `fc2` already scaled by `ls2.gamma`.
     pub mlp: Mlp,
-    /// `ls2.gamma` as loaded (already folded into `mlp.fc2`).
-    pub ls2: Tensor,
 }
 
 /// `diag(γ)·W`, `γ ⊙ b`: a Linear followed by a per-channel scale, as one Linear.
@@ -169,10 +167,8 @@ impl Block {
         Ok(Block {
             norm1: LayerNorm::new(vb.pp("norm1"), d, eps)?,
             attn,
-            ls1,
             norm2: LayerNorm::new(vb.pp("norm2"), d, eps)?,
             mlp,
-            ls2,
         })
     }
 }

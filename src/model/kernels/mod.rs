@@ -479,26 +479,20 @@ fn linear_impl(
     let m = x.elem_count() / k.max(1);
     let x = x.contiguous()?;
     let weight = weight.contiguous()?;
-    let mut out = match residual {
-        Some(r) => with_slice(&r.contiguous()?, |rv| rv.to_vec())?,
-        None => vec![0f32; m * n],
+    // The gemm accumulates onto `residual + bias` (one pass to build it), or onto `bias`.
+    let bias = bias.map(|b| b.contiguous()).transpose()?;
+    let mut out = match (residual, &bias) {
+        (Some(r), Some(b)) => with_slice(&r.contiguous()?, |rv| {
+            with_slice(b, |bv| {
+                rv.chunks_exact(n.max(1))
+                    .flat_map(|row| row.iter().zip(bv).map(|(x, b)| x + b))
+                    .collect::<Vec<f32>>()
+            })
+        })??,
+        (Some(r), None) => with_slice(&r.contiguous()?, |rv| rv.to_vec())?,
+        (None, Some(b)) => with_slice(b, |bv| bv.repeat(m))?,
+        (None, None) => vec![0f32; m * n],
     };
-    if let Some(bias) = bias {
-        let bias = bias.contiguous()?;
-        with_slice(&bias, |bv| {
-            if residual.is_some() {
-                for row in out.chunks_exact_mut(n.max(1)) {
-                    for (o, b) in row.iter_mut().zip(bv) {
-                        *o += *b;
-                    }
-                }
-            } else {
-                for row in out.chunks_exact_mut(n.max(1)) {
-                    row.copy_from_slice(bv);
-                }
-            }
-        })?;
-    }
     let accumulate = bias.is_some() || residual.is_some();
     if m > 0 && n > 0 && k > 0 {
         with_slice(&x, |xs| {
