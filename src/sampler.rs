@@ -307,7 +307,7 @@ pub fn sample<H: GmHead + ?Sized>(
     record: bool,
 ) -> Result<SampleOutput> {
     cfg.validate()?;
-    if channels == 0 || x_init.len() % channels != 0 {
+    if channels == 0 || !x_init.len().is_multiple_of(channels) {
         return Err(Error::ShapeMismatch {
             message: format!(
                 "sampler: initial noise has {} values, not a multiple of {} channels",

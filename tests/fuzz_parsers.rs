@@ -152,10 +152,10 @@ fn detections_never_panic() {
                 }
             }
         }
-        if let Ok(s) = std::str::from_utf8(b) {
-            if let Ok(c) = decode_coco_rle_string(s) {
-                let _ = rle_to_mask(8, 8, &c);
-            }
+        if let Ok(s) = std::str::from_utf8(b)
+            && let Ok(c) = decode_coco_rle_string(s)
+        {
+            let _ = rle_to_mask(8, 8, &c);
         }
     });
 }

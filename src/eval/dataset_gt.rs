@@ -54,13 +54,13 @@ pub fn gt_records(
             let mut t = DVec3::from_array(pose.translation);
             let model = ds.models.get(&o.obj_id);
             let mut symmetry = Symmetry::none();
-            if f.format == Format::Bop {
-                if let Some(m) = model {
-                    if let (Some(min), Some(s)) = (m.min, m.size) {
-                        t += r * (DVec3::from_array(min) + DVec3::from_array(s) * 0.5);
-                    }
-                    symmetry = m.symmetry();
+            if f.format == Format::Bop
+                && let Some(m) = model
+            {
+                if let (Some(min), Some(s)) = (m.min, m.size) {
+                    t += r * (DVec3::from_array(min) + DVec3::from_array(s) * 0.5);
                 }
+                symmetry = m.symmetry();
             }
             let class_name = classes
                 .and_then(|c| c.get(&o.obj_id).cloned())

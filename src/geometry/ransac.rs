@@ -103,10 +103,10 @@ impl RansacConfig {
                 return bad(format!("ransac.{name} must be finite and > 0, got {v}"));
             }
         }
-        if let Some(t) = self.tau0 {
-            if !(t.is_finite() && t > 0.0) {
-                return bad(format!("ransac.tau0 must be finite and > 0 m, got {t}"));
-            }
+        if let Some(t) = self.tau0
+            && !(t.is_finite() && t > 0.0)
+        {
+            return bad(format!("ransac.tau0 must be finite and > 0 m, got {t}"));
         }
         for (name, v) in [
             ("min_inlier_ratio", self.min_inlier_ratio),

@@ -168,7 +168,7 @@ pub fn convert_checkpoints(paths: &[&Path], depth: usize) -> Result<Converted> {
             path: path.clone(),
             message: m,
         };
-        if n % 2 != 0 || lora_a.len() != lora_b.len() || n / 2 > depth {
+        if !n.is_multiple_of(2) || lora_a.len() != lora_b.len() || n / 2 > depth {
             return Err(bad(format!(
                 "LoRA factors do not pair up: {} w_a, {} w_b for a {depth}-block ViT",
                 lora_a.len(),

@@ -14,7 +14,7 @@ use candle_nn::VarBuilder;
 
 use super::config::VitConfig;
 use super::interpolate::{Resize, bicubic_hwc};
-use super::ops;
+use super::ops::{self, LinearWeight};
 use super::reslayer::Lin;
 
 /// `torch.nn.LayerNorm` with weight and bias.
@@ -45,7 +45,7 @@ impl Module for LayerNorm {
 #[derive(Clone, Debug)]
 pub struct PatchEmbed {
     /// `[D, 3·P·P]`.
-    pub weight: Tensor,
+    pub weight: LinearWeight,
     pub bias: Tensor,
     pub patch: usize,
 }
@@ -56,7 +56,7 @@ impl PatchEmbed {
         let vb = vb.pp("proj");
         let w = vb.get((cfg.embed_dim, 3, p, p), "weight")?;
         Ok(PatchEmbed {
-            weight: w.reshape((cfg.embed_dim, 3 * p * p))?,
+            weight: LinearWeight::new(w.reshape((cfg.embed_dim, 3 * p * p))?)?,
             bias: vb.get(cfg.embed_dim, "bias")?,
             patch: p,
         })
@@ -90,10 +90,15 @@ pub struct Attention {
 
 impl Attention {
     pub fn new(vb: VarBuilder, cfg: &VitConfig) -> Result<Self> {
+        Self::new_scaled(vb, cfg, None)
+    }
+
+    /// With `proj` scaled by `gamma` (LayerScale folded in at load).
+    pub fn new_scaled(vb: VarBuilder, cfg: &VitConfig, gamma: Option<&Tensor>) -> Result<Self> {
         let d = cfg.embed_dim;
         Ok(Attention {
             qkv: Lin::new(vb.pp("qkv"), d, 3 * d)?,
-            proj: Lin::new(vb.pp("proj"), d, d)?,
+            proj: Lin::new_scaled(vb.pp("proj"), d, d, gamma)?,
             num_heads: cfg.num_heads,
         })
     }
@@ -115,11 +120,16 @@ pub struct Mlp {
 
 impl Mlp {
     pub fn new(vb: VarBuilder, cfg: &VitConfig) -> Result<Self> {
+        Self::new_scaled(vb, cfg, None)
+    }
+
+    /// With `fc2` scaled by `gamma` (LayerScale folded in at load).
+    pub fn new_scaled(vb: VarBuilder, cfg: &VitConfig, gamma: Option<&Tensor>) -> Result<Self> {
         let d = cfg.embed_dim;
         let hidden = d * cfg.mlp_ratio;
         Ok(Mlp {
             fc1: Lin::new(vb.pp("fc1"), d, hidden)?,
-            fc2: Lin::new(vb.pp("fc2"), hidden, d)?,
+            fc2: Lin::new_scaled(vb.pp("fc2"), hidden, d, gamma)?,
         })
     }
 }
@@ -145,25 +155,14 @@ pub struct Block {
     pub mlp: Mlp,
 }
 
-/// `diag(γ)·W`, `γ ⊙ b`: a Linear followed by a per-channel scale, as one Linear.
-fn fold_scale(lin: &Lin, gamma: &Tensor) -> Result<Lin> {
-    let d = gamma.dim(0)?;
-    Ok(Lin {
-        weight: lin.weight.broadcast_mul(&gamma.reshape((d, 1))?)?,
-        bias: (&lin.bias * gamma)?,
-    })
-}
-
 impl Block {
     pub fn new(vb: VarBuilder, cfg: &VitConfig) -> Result<Self> {
         let d = cfg.embed_dim;
         let eps = cfg.layer_norm_eps;
         let ls1 = vb.pp("ls1").get(d, "gamma")?;
         let ls2 = vb.pp("ls2").get(d, "gamma")?;
-        let mut attn = Attention::new(vb.pp("attn"), cfg)?;
-        attn.proj = fold_scale(&attn.proj, &ls1)?;
-        let mut mlp = Mlp::new(vb.pp("mlp"), cfg)?;
-        mlp.fc2 = fold_scale(&mlp.fc2, &ls2)?;
+        let attn = Attention::new_scaled(vb.pp("attn"), cfg, Some(&ls1))?;
+        let mlp = Mlp::new_scaled(vb.pp("mlp"), cfg, Some(&ls2))?;
         Ok(Block {
             norm1: LayerNorm::new(vb.pp("norm1"), d, eps)?,
             attn,

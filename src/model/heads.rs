@@ -16,6 +16,7 @@ use candle_core::{Device, Module, Result, Tensor};
 use candle_nn::VarBuilder;
 
 use super::config::ModelConfig;
+use super::ops::{self, LinearWeight};
 use super::reslayer::{Lin, ResLayer, forward_chain, res_chain};
 
 /// The sinusoidal time embedding of network times `t` (`t = 1000 σ`): `[T, width]`, cos first.
@@ -133,9 +134,9 @@ pub struct NocsOutput {
 /// Weight columns of one Lin split into (pair, time, x_t) blocks.
 #[derive(Clone, Debug)]
 struct Split {
-    pair: Tensor,
-    time: Tensor,
-    x: Tensor,
+    pair: LinearWeight,
+    time: LinearWeight,
+    x: LinearWeight,
     bias: Tensor,
 }
 
@@ -193,12 +194,8 @@ impl NocsHead {
     /// Pair columns of the first layer (biases included), once per pair.
     pub fn pair_part(&self, pair_feat: &Tensor) -> Result<NocsPairPart> {
         Ok(NocsPairPart {
-            h1: pair_feat
-                .matmul(&self.fc1.pair.t()?)?
-                .broadcast_add(&self.fc1.bias)?,
-            skip: pair_feat
-                .matmul(&self.fc0.pair.t()?)?
-                .broadcast_add(&self.fc0.bias)?,
+            h1: ops::linear(pair_feat, &self.fc1.pair, Some(&self.fc1.bias))?,
+            skip: ops::linear(pair_feat, &self.fc0.pair, Some(&self.fc0.bias))?,
         })
     }
 
@@ -207,8 +204,8 @@ impl NocsHead {
     pub fn time_part(&self, t: &[f32], device: &Device) -> Result<NocsTimePart> {
         let phi = time_embedding(t, self.time_dim, device)?;
         Ok(NocsTimePart {
-            h1: phi.matmul(&self.fc1.time.t()?)?,
-            skip: phi.matmul(&self.fc0.time.t()?)?,
+            h1: ops::linear(&phi, &self.fc1.time, None)?,
+            skip: ops::linear(&phi, &self.fc0.time, None)?,
         })
     }
 
@@ -222,11 +219,11 @@ impl NocsHead {
         let h1 = pair
             .h1
             .broadcast_add(&time.h1)?
-            .add(&x_t.matmul(&self.fc1.x.t()?)?)?;
-        let skip = pair
-            .skip
-            .broadcast_add(&time.skip)?
-            .add(&x_t.matmul(&self.fc0.x.t()?)?)?;
+            .add(&ops::linear(x_t, &self.fc1.x, None)?)?;
+        let skip =
+            pair.skip
+                .broadcast_add(&time.skip)?
+                .add(&ops::linear(x_t, &self.fc0.x, None)?)?;
         let h = self.mlp[0].finish(&h1, &skip)?;
         self.tail(&h)
     }

@@ -7,11 +7,12 @@
 //! Semantics are fixed by SPEC §3: LayerNorm with the configured epsilon (1e-6), exact erf GELU,
 //! softmax over the last dim, and a 3×3 convolution with padding 1 and bias.
 
+use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 
-use candle_core::{D, Result, Tensor};
+use candle_core::{D, DType, Result, Tensor};
 
-use super::kernels;
+use super::kernels::{self, Act, packed::PackedMatrix};
 
 static FAST: AtomicBool = AtomicBool::new(true);
 
@@ -41,45 +42,146 @@ fn candle_linear(x: &Tensor, w: &Tensor, b: Option<&Tensor>) -> Result<Tensor> {
     y.reshape(out_dims)
 }
 
-/// `x · wᵀ + b` for `x` of shape `[..., in]`, `w` `[out, in]` (PyTorch layout), `b` `[out]`.
-pub fn linear(x: &Tensor, w: &Tensor, b: Option<&Tensor>) -> Result<Tensor> {
-    if fast_kernels() {
-        kernels::linear(x, w, b, false)
-    } else {
-        candle_linear(x, w, b)
+/// A Linear layer's weight `[out, in]` (PyTorch layout), held once.
+///
+/// Built while the fast kernels are on ([`set_fast_kernels`], the default) from an `f32` CPU
+/// tensor, it is packed for the Linear kernel ([`PackedMatrix`], issue 3) and the tensor is
+/// dropped, so the process holds one copy of every weight. Otherwise (candle ops chosen, or
+/// another dtype or device) it keeps the tensor. Either form computes the same function in either
+/// mode: [`LinearWeight::to_tensor`] rebuilds the tensor for candle's ops when needed. Cloning
+/// shares the data.
+#[derive(Clone, Debug)]
+pub struct LinearWeight(Arc<WeightRepr>);
+
+#[derive(Debug)]
+enum WeightRepr {
+    Packed(PackedMatrix),
+    Plain(Tensor),
+}
+
+impl LinearWeight {
+    /// From `w` `[out, in]`: packed when the fast kernels are on and `w` is `f32` on the CPU.
+    pub fn new(w: Tensor) -> Result<Self> {
+        let (n, k) = w.dims2()?;
+        if fast_kernels() && w.dtype() == DType::F32 && w.device().is_cpu() {
+            let rows = w.flatten_all()?.to_vec1::<f32>()?;
+            return Ok(LinearWeight(Arc::new(WeightRepr::Packed(
+                PackedMatrix::from_rows(&rows, n, k),
+            ))));
+        }
+        Ok(Self::plain(w))
     }
+
+    /// Keeps `w` `[out, in]` as a tensor (never packed).
+    pub fn plain(w: Tensor) -> Self {
+        LinearWeight(Arc::new(WeightRepr::Plain(w)))
+    }
+
+    /// `(out, in)`.
+    pub fn dims(&self) -> (usize, usize) {
+        match &*self.0 {
+            WeightRepr::Packed(p) => (p.n(), p.k()),
+            WeightRepr::Plain(t) => {
+                let d = t.dims();
+                (d[0], d[1])
+            }
+        }
+    }
+
+    /// Whether the weight is held packed.
+    pub fn is_packed(&self) -> bool {
+        matches!(&*self.0, WeightRepr::Packed(_))
+    }
+
+    /// The weight as a tensor `[out, in]` (a copy when packed).
+    pub fn to_tensor(&self) -> Result<Tensor> {
+        match &*self.0 {
+            WeightRepr::Packed(p) => {
+                Tensor::from_vec(p.to_rows(), (p.n(), p.k()), &candle_core::Device::Cpu)
+            }
+            WeightRepr::Plain(t) => Ok(t.clone()),
+        }
+    }
+
+    /// Input columns `[start, start + len)` (the part of the layer that sees one block of the
+    /// input, SPEC §6 split first layers), in the same form as `self`.
+    pub fn columns(&self, start: usize, len: usize) -> Result<Self> {
+        let (n, k) = self.dims();
+        if start + len > k {
+            candle_core::bail!("columns {start}+{len} past the weight's {k} inputs")
+        }
+        match &*self.0 {
+            WeightRepr::Packed(p) => Ok(LinearWeight(Arc::new(WeightRepr::Packed(
+                PackedMatrix::from_rows(&p.columns_to_rows(start, len), n, len),
+            )))),
+            WeightRepr::Plain(t) => Ok(Self::plain(t.narrow(1, start, len)?.contiguous()?)),
+        }
+    }
+}
+
+fn linear_any(
+    x: &Tensor,
+    w: &LinearWeight,
+    b: Option<&Tensor>,
+    residual: Option<&Tensor>,
+    act: Act,
+) -> Result<Tensor> {
+    if fast_kernels()
+        && let WeightRepr::Packed(p) = &*w.0
+    {
+        let all_f32 = [Some(x), b, residual]
+            .into_iter()
+            .flatten()
+            .all(|t| t.dtype() == DType::F32 && t.device().is_cpu());
+        if all_f32 {
+            return kernels::linear_packed(x, p, b, residual, act);
+        }
+    }
+    let wt = w.to_tensor()?;
+    if fast_kernels() {
+        return match (residual, act) {
+            (Some(r), Act::None) => kernels::linear_residual(x, &wt, b, r),
+            (Some(_), _) => candle_core::bail!("linear: residual with activation {act:?}"),
+            (None, Act::None) => kernels::linear(x, &wt, b, false),
+            (None, Act::Relu) => kernels::linear(x, &wt, b, true),
+            (None, Act::Gelu) => kernels::linear_gelu(x, &wt, b),
+        };
+    }
+    let y = candle_linear(x, &wt, b)?;
+    let y = match act {
+        Act::None => y,
+        Act::Relu => y.relu()?,
+        Act::Gelu => y.gelu_erf()?,
+    };
+    match residual {
+        Some(r) => r + y,
+        None => Ok(y),
+    }
+}
+
+/// `x · wᵀ + b` for `x` of shape `[..., in]`, `w` `[out, in]` (PyTorch layout), `b` `[out]`.
+pub fn linear(x: &Tensor, w: &LinearWeight, b: Option<&Tensor>) -> Result<Tensor> {
+    linear_any(x, w, b, None, Act::None)
 }
 
 /// `residual + x · wᵀ + b` (fused into the gemm in the fast path).
 pub fn linear_residual(
     x: &Tensor,
-    w: &Tensor,
+    w: &LinearWeight,
     b: Option<&Tensor>,
     residual: &Tensor,
 ) -> Result<Tensor> {
-    if fast_kernels() {
-        kernels::linear_residual(x, w, b, residual)
-    } else {
-        residual + candle_linear(x, w, b)?
-    }
+    linear_any(x, w, b, Some(residual), Act::None)
 }
 
 /// `gelu_erf(x · wᵀ + b)` (fused in the fast path).
-pub fn linear_gelu(x: &Tensor, w: &Tensor, b: Option<&Tensor>) -> Result<Tensor> {
-    if fast_kernels() {
-        kernels::linear_gelu(x, w, b)
-    } else {
-        candle_linear(x, w, b)?.gelu_erf()
-    }
+pub fn linear_gelu(x: &Tensor, w: &LinearWeight, b: Option<&Tensor>) -> Result<Tensor> {
+    linear_any(x, w, b, None, Act::Gelu)
 }
 
 /// `relu(x · wᵀ + b)` (fused in the fast path).
-pub fn linear_relu(x: &Tensor, w: &Tensor, b: Option<&Tensor>) -> Result<Tensor> {
-    if fast_kernels() {
-        kernels::linear(x, w, b, true)
-    } else {
-        candle_linear(x, w, b)?.relu()
-    }
+pub fn linear_relu(x: &Tensor, w: &LinearWeight, b: Option<&Tensor>) -> Result<Tensor> {
+    linear_any(x, w, b, None, Act::Relu)
 }
 
 /// LayerNorm over the last dimension (biased variance, like `torch.nn.LayerNorm`).

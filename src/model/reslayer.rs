@@ -4,28 +4,46 @@
 use candle_core::{Module, Result, Tensor};
 use candle_nn::VarBuilder;
 
-use super::ops;
+use super::ops::{self, LinearWeight};
 
 /// A linear layer in PyTorch layout (`weight` `[out, in]`, `bias` `[out]`), applied with
-/// [`ops::linear`].
+/// [`ops::linear`]. The weight is held once, packed for the Linear kernel ([`LinearWeight`]).
 #[derive(Clone, Debug)]
 pub struct Lin {
-    pub weight: Tensor,
+    pub weight: LinearWeight,
     pub bias: Tensor,
 }
 
 impl Lin {
     /// Loads `weight` `[d_out, d_in]` and `bias` `[d_out]` under `vb`.
     pub fn new(vb: VarBuilder, d_in: usize, d_out: usize) -> Result<Self> {
+        Self::new_scaled(vb, d_in, d_out, None)
+    }
+
+    /// As [`Lin::new`], with the output rows (and bias) multiplied by `gamma` `[d_out]` before
+    /// packing when given: a Linear followed by a per-channel scale (LayerScale), as one Linear.
+    pub fn new_scaled(
+        vb: VarBuilder,
+        d_in: usize,
+        d_out: usize,
+        gamma: Option<&Tensor>,
+    ) -> Result<Self> {
+        let mut weight = vb.get((d_out, d_in), "weight")?;
+        let mut bias = vb.get(d_out, "bias")?;
+        if let Some(g) = gamma {
+            weight = weight.broadcast_mul(&g.reshape((d_out, 1))?)?;
+            bias = (&bias * g)?;
+        }
         Ok(Lin {
-            weight: vb.get((d_out, d_in), "weight")?,
-            bias: vb.get(d_out, "bias")?,
+            weight: LinearWeight::new(weight)?,
+            bias,
         })
     }
+
     /// The columns `[start, start + len)` of the weight (no bias): the part of the layer that sees
     /// one block of the input (SPEC §6, split first layers).
-    pub fn columns(&self, start: usize, len: usize) -> Result<Tensor> {
-        self.weight.narrow(1, start, len)?.contiguous()
+    pub fn columns(&self, start: usize, len: usize) -> Result<LinearWeight> {
+        self.weight.columns(start, len)
     }
     /// `x wᵀ + b`.
     pub fn forward(&self, x: &Tensor) -> Result<Tensor> {

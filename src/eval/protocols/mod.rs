@@ -114,15 +114,15 @@ impl Frame<'_> {
         if let Some(c) = &p.class_name {
             return c.clone();
         }
-        if let Some(i) = p.inst_id {
-            if let Some(g) = self.gts.iter().find(|g| g.inst_id == i) {
-                return g.class().to_string();
-            }
+        if let Some(i) = p.inst_id
+            && let Some(g) = self.gts.iter().find(|g| g.inst_id == i)
+        {
+            return g.class().to_string();
         }
-        if let Some(o) = p.obj_id {
-            if let Some(g) = self.gts.iter().find(|g| g.obj_id == Some(o)) {
-                return g.class().to_string();
-            }
+        if let Some(o) = p.obj_id
+            && let Some(g) = self.gts.iter().find(|g| g.obj_id == Some(o))
+        {
+            return g.class().to_string();
         }
         "object".into()
     }

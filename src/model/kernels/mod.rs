@@ -19,6 +19,7 @@
 //! - [`attention`], [`conv2d`], [`linear`]: f32 gemm (same summation as candle's matmul up to
 //!   blocking order).
 
+pub mod packed;
 mod rows;
 pub mod simd;
 
@@ -298,10 +299,10 @@ pub fn conv2d(
     if cw != c {
         candle_core::bail!("conv2d: input has {c} channels, weight expects {cw}")
     }
-    if let Some(bias) = bias {
-        if bias.dims1()? != o {
-            candle_core::bail!("conv2d: bias {:?} does not match {o} outputs", bias.shape())
-        }
+    if let Some(bias) = bias
+        && bias.dims1()? != o
+    {
+        candle_core::bail!("conv2d: bias {:?} does not match {o} outputs", bias.shape())
     }
     if h + 2 * padding < kh || w + 2 * padding < kw {
         candle_core::bail!("conv2d: kernel {kh}×{kw} larger than padded input {h}×{w}")
@@ -410,9 +411,12 @@ pub fn linear_gelu(x: &Tensor, weight: &Tensor, bias: Option<&Tensor>) -> CResul
 
 /// The activation applied after a fused Linear.
 #[derive(Clone, Copy, PartialEq, Eq, Debug)]
-enum Act {
+pub enum Act {
+    /// None.
     None,
+    /// `max(0, ·)`.
     Relu,
+    /// Exact erf GELU.
     Gelu,
 }
 
@@ -440,22 +444,22 @@ fn linear_impl(
     if kw != k {
         candle_core::bail!("linear: input width {k} but weight is {n}×{kw}")
     }
-    if let Some(bias) = bias {
-        if bias.dims1()? != n {
-            candle_core::bail!("linear: bias {:?} does not match {n} outputs", bias.shape())
-        }
+    if let Some(bias) = bias
+        && bias.dims1()? != n
+    {
+        candle_core::bail!("linear: bias {:?} does not match {n} outputs", bias.shape())
     }
     let mut out_dims = x.dims().to_vec();
     if let Some(last) = out_dims.last_mut() {
         *last = n;
     }
-    if let Some(r) = residual {
-        if r.dims() != out_dims.as_slice() {
-            candle_core::bail!(
-                "linear: residual {:?} does not match the output {out_dims:?}",
-                r.shape()
-            )
-        }
+    if let Some(r) = residual
+        && r.dims() != out_dims.as_slice()
+    {
+        candle_core::bail!(
+            "linear: residual {:?} does not match the output {out_dims:?}",
+            r.shape()
+        )
     }
     let all_fast = fast(x) && fast(weight) && bias.is_none_or(fast) && residual.is_none_or(fast);
     if !all_fast {
@@ -479,21 +483,7 @@ fn linear_impl(
     let m = x.elem_count() / k.max(1);
     let x = x.contiguous()?;
     let weight = weight.contiguous()?;
-    // The gemm accumulates onto `residual + bias` (one pass to build it), or onto `bias`.
-    let bias = bias.map(|b| b.contiguous()).transpose()?;
-    let mut out = match (residual, &bias) {
-        (Some(r), Some(b)) => with_slice(&r.contiguous()?, |rv| {
-            with_slice(b, |bv| {
-                rv.chunks_exact(n.max(1))
-                    .flat_map(|row| row.iter().zip(bv).map(|(x, b)| x + b))
-                    .collect::<Vec<f32>>()
-            })
-        })??,
-        (Some(r), None) => with_slice(&r.contiguous()?, |rv| rv.to_vec())?,
-        (None, Some(b)) => with_slice(b, |bv| bv.repeat(m))?,
-        (None, None) => vec![0f32; m * n],
-    };
-    let accumulate = bias.is_some() || residual.is_some();
+    let (mut out, accumulate) = initial_output(m, n, bias, residual)?;
     if m > 0 && n > 0 && k > 0 {
         with_slice(&x, |xs| {
             with_slice(&weight, |wv| {
@@ -514,6 +504,36 @@ fn linear_impl(
             })
         })??;
     }
+    activate(&mut out, act);
+    Tensor::from_vec(out, out_dims, &Device::Cpu)
+}
+
+/// The buffer a Linear's product is accumulated onto: `residual + bias` (one pass to build it),
+/// `residual`, `bias` repeated, or nothing; and whether there is anything to accumulate onto.
+fn initial_output(
+    m: usize,
+    n: usize,
+    bias: Option<&Tensor>,
+    residual: Option<&Tensor>,
+) -> CResult<(Vec<f32>, bool)> {
+    let bias = bias.map(|b| b.contiguous()).transpose()?;
+    let out = match (residual, &bias) {
+        (Some(r), Some(b)) => with_slice(&r.contiguous()?, |rv| {
+            with_slice(b, |bv| {
+                rv.chunks_exact(n.max(1))
+                    .flat_map(|row| row.iter().zip(bv).map(|(x, b)| x + b))
+                    .collect::<Vec<f32>>()
+            })
+        })??,
+        (Some(r), None) => with_slice(&r.contiguous()?, |rv| rv.to_vec())?,
+        (None, Some(b)) => with_slice(b, |bv| bv.repeat(m))?,
+        (None, None) => vec![0f32; m * n],
+    };
+    Ok((out, bias.is_some() || residual.is_some()))
+}
+
+/// Applies a fused Linear's activation in place (parallel over chunks).
+fn activate(out: &mut [f32], act: Act) {
     let isa = best_isa();
     match act {
         Act::None => {}
@@ -524,6 +544,50 @@ fn linear_impl(
             .par_chunks_mut(rows::ELEMS_PER_TASK)
             .for_each(|c| rows::gelu_inplace(isa, c)),
     }
+}
+
+/// Linear with a packed weight ([`packed::PackedMatrix`], `[N, K]`):
+/// `act(residual + x · Wᵀ + bias)` with `act` none / ReLU / GELU as in [`linear`],
+/// [`linear_gelu`] and [`linear_residual`]. `x`: `[…, K]` f32 on the CPU.
+pub fn linear_packed(
+    x: &Tensor,
+    weight: &packed::PackedMatrix,
+    bias: Option<&Tensor>,
+    residual: Option<&Tensor>,
+    act: Act,
+) -> CResult<Tensor> {
+    let k = x.dim(candle_core::D::Minus1)?;
+    let (n, kw) = (weight.n(), weight.k());
+    if kw != k {
+        candle_core::bail!("linear: input width {k} but weight is {n}×{kw}")
+    }
+    if let Some(bias) = bias
+        && bias.dims1()? != n
+    {
+        candle_core::bail!("linear: bias {:?} does not match {n} outputs", bias.shape())
+    }
+    let mut out_dims = x.dims().to_vec();
+    if let Some(last) = out_dims.last_mut() {
+        *last = n;
+    }
+    if let Some(r) = residual
+        && r.dims() != out_dims.as_slice()
+    {
+        candle_core::bail!(
+            "linear: residual {:?} does not match the output {out_dims:?}",
+            r.shape()
+        )
+    }
+    if !(fast(x) && bias.is_none_or(fast) && residual.is_none_or(fast)) {
+        candle_core::bail!("linear_packed: needs f32 CPU tensors")
+    }
+    let m = x.elem_count() / k.max(1);
+    let x = x.contiguous()?;
+    let (mut out, accumulate) = initial_output(m, n, bias, residual)?;
+    with_slice(&x, |xs| {
+        packed::matmul(best_isa(), xs, m, weight, &mut out, accumulate)
+    })?;
+    activate(&mut out, act);
     Tensor::from_vec(out, out_dims, &Device::Cpu)
 }
 

@@ -1,0 +1,575 @@
+//! Linear layers with their weights packed once at load (issue 3: the ViT's and the heads'
+//! matrix products).
+//!
+//! A Linear `y = x · Wᵀ` multiplies the same weight `W` `[n, k]` with a new activation `x`
+//! `[m, k]` at every call. A general gemm repacks `W` into its microkernel's panel layout at
+//! every call; for the network's shapes (m = 257 tokens, or T = 2048 pairs) that repacking took
+//! 22% of the ViT's time (`perf`, issue 3 note). [`PackedMatrix`] stores `W` in that layout once:
+//! panels of [`NR`] = 32 output columns, each panel `k × 32` contiguous
+//! (`panel[p][kk][j] = W[32p + j, kk]`, zero past `n`), 64-byte aligned. The kernel then streams
+//! `x` in place (row-major, no packing) and `W`'s panels.
+//!
+//! Microkernels, chosen at run time ([`Isa`]): AVX-512 — 12 rows × 32 columns in 24 `zmm`
+//! accumulators; AVX2 + FMA — 6 rows × 16 columns in 12 `ymm`; portable scalar code otherwise.
+//! Every output element is one sequential chain of fused multiply-adds over `kk = 0, 1, …, k−1`
+//! starting from its initial value (0, or the bias / residual already in `out`), so **all three
+//! variants give bitwise-identical results** (tests check it), and the result does not depend on
+//! the thread count or the blocking.
+//!
+//! Work is split into at most one task per thread (column panels first, rows when there are too
+//! few panels); inside a task the loop order is k-block (256) → panel → 12-row block, so the
+//! panel's k-block (32 KB) stays in L1 while the rows stream past it.
+
+use rayon::prelude::*;
+
+use super::simd::Isa;
+
+/// Output columns per packed panel.
+pub const NR: usize = 32;
+/// Depth of one k-block (the panel slice that stays in L1).
+const KC: usize = 256;
+/// Rows per AVX-512 microkernel call.
+const MR512: usize = 12;
+/// Rows per AVX2 microkernel call.
+const MR256: usize = 6;
+/// Rows per L2 block of `x` (a multiple of every microkernel's rows).
+const MC: usize = 192;
+/// Below this many multiply-adds a product runs on the calling thread.
+const PAR_MIN_FLOPS: usize = 1 << 18;
+
+/// A weight matrix `W` `[n, k]` (PyTorch's Linear layout) stored as 64-byte aligned panels of
+/// [`NR`] columns.
+#[derive(Clone)]
+pub struct PackedMatrix {
+    n: usize,
+    k: usize,
+    /// Backing store; the panels start at `offset` (for 64-byte alignment).
+    buf: Vec<f32>,
+    offset: usize,
+}
+
+impl std::fmt::Debug for PackedMatrix {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "PackedMatrix[{}×{}]", self.n, self.k)
+    }
+}
+
+impl PackedMatrix {
+    /// Packs `w` (row-major `[n, k]`, `w.len() == n·k`).
+    ///
+    /// # Panics
+    /// If `w.len() != n·k` (a programming error: the loader checks shapes first).
+    pub fn from_rows(w: &[f32], n: usize, k: usize) -> Self {
+        assert_eq!(
+            w.len(),
+            n * k,
+            "PackedMatrix::from_rows: {} ≠ {n}·{k}",
+            w.len()
+        );
+        let panels = n.div_ceil(NR);
+        let len = panels * k * NR;
+        let mut buf = vec![0f32; len + 16];
+        let offset = buf.as_ptr().align_offset(64).min(16);
+        {
+            let data = &mut buf[offset..offset + len];
+            for (p, panel) in data
+                .chunks_exact_mut((k * NR).max(1))
+                .enumerate()
+                .take(panels)
+            {
+                for j in 0..NR.min(n - p * NR) {
+                    let row = &w[(p * NR + j) * k..(p * NR + j + 1) * k];
+                    for (kk, v) in row.iter().enumerate() {
+                        panel[kk * NR + j] = *v;
+                    }
+                }
+            }
+        }
+        PackedMatrix { n, k, buf, offset }
+    }
+
+    /// Output width `n`.
+    pub fn n(&self) -> usize {
+        self.n
+    }
+
+    /// Input width `k`.
+    pub fn k(&self) -> usize {
+        self.k
+    }
+
+    /// Bytes held (panels padded to [`NR`] columns, plus alignment slack).
+    pub fn bytes(&self) -> usize {
+        self.buf.len() * 4
+    }
+
+    fn data(&self) -> &[f32] {
+        &self.buf[self.offset..self.offset + self.n.div_ceil(NR) * self.k * NR]
+    }
+
+    /// The matrix back in row-major `[n, k]`.
+    pub fn to_rows(&self) -> Vec<f32> {
+        self.columns_to_rows(0, self.k)
+    }
+
+    /// Columns `[start, start + len)` of `W` as row-major `[n, len]`.
+    ///
+    /// # Panics
+    /// If the range is past `k`.
+    pub fn columns_to_rows(&self, start: usize, len: usize) -> Vec<f32> {
+        assert!(
+            start + len <= self.k,
+            "columns {start}+{len} past k = {}",
+            self.k
+        );
+        let data = self.data();
+        let mut out = vec![0f32; self.n * len];
+        for i in 0..self.n {
+            let (p, j) = (i / NR, i % NR);
+            for c in 0..len {
+                out[i * len + c] = data[(p * self.k + start + c) * NR + j];
+            }
+        }
+        out
+    }
+}
+
+/// `out[i, j] = out[i, j]·[accumulate] + Σ_kk x[i, kk] · W[j, kk]` for `x` row-major `[m, k]`
+/// and `out` row-major `[m, n]`. With `accumulate == false` the old contents of `out` are
+/// ignored. Threads: rayon's pool (one task per thread at most).
+///
+/// # Panics
+/// If `x.len() != m·k` or `out.len() != m·n` (programming errors; callers check shapes).
+pub fn matmul(isa: Isa, x: &[f32], m: usize, w: &PackedMatrix, out: &mut [f32], accumulate: bool) {
+    matmul_blocked(isa, x, m, w, out, accumulate, MC)
+}
+
+/// [`matmul`] with an explicit row-block size `mc` (for tuning experiments; rounded up to a
+/// multiple of the microkernel's rows).
+#[doc(hidden)]
+pub fn matmul_blocked(
+    isa: Isa,
+    x: &[f32],
+    m: usize,
+    w: &PackedMatrix,
+    out: &mut [f32],
+    accumulate: bool,
+    mc: usize,
+) {
+    let (n, k) = (w.n, w.k);
+    assert_eq!(x.len(), m * k, "packed matmul: x has {} ≠ {m}·{k}", x.len());
+    assert_eq!(
+        out.len(),
+        m * n,
+        "packed matmul: out has {} ≠ {m}·{n}",
+        out.len()
+    );
+    if m == 0 || n == 0 {
+        return;
+    }
+    if k == 0 {
+        if !accumulate {
+            out.fill(0.0);
+        }
+        return;
+    }
+    let isa = if isa.supported() { isa } else { Isa::Scalar };
+    let panels = n.div_ceil(NR);
+    let threads = rayon::current_num_threads().max(1);
+    let (pt, rt) = if m * n * k < PAR_MIN_FLOPS || threads == 1 {
+        (1, 1)
+    } else {
+        split(threads, panels, m.div_ceil(mr(isa)))
+    };
+    let out_ptr = OutPtr(out.as_mut_ptr());
+    let run = |t: usize| {
+        let (pi, ri) = (t % pt, t / pt);
+        let p0 = panels * pi / pt;
+        let p1 = panels * (pi + 1) / pt;
+        let mrows = mr(isa);
+        let blocks = m.div_ceil(mrows);
+        let r0 = (blocks * ri / rt) * mrows;
+        let r1 = ((blocks * (ri + 1) / rt) * mrows).min(m);
+        // SAFETY: task t writes only rows r0..r1 × panel columns p0·NR..min(p1·NR, n) of
+        // `out`, disjoint from every other task's region (the (pi, ri) grid partitions it), and
+        // `out` outlives the parallel loop. x and the panels are only read.
+        unsafe { task(isa, x, k, w, out_ptr, n, (r0, r1), (p0, p1), accumulate, mc) }
+    };
+    if pt * rt == 1 {
+        run(0);
+    } else {
+        (0..pt * rt).into_par_iter().for_each(run);
+    }
+}
+
+/// The (panel groups, row groups) grid for `threads` tasks: panels when they divide well,
+/// otherwise rows, otherwise whatever is larger.
+fn split(threads: usize, panels: usize, row_blocks: usize) -> (usize, usize) {
+    if panels >= threads && (panels.is_multiple_of(threads) || panels >= 4 * threads) {
+        (threads, 1)
+    } else if row_blocks >= threads {
+        (1, threads)
+    } else {
+        (panels.min(threads).max(1), 1)
+    }
+}
+
+fn mr(isa: Isa) -> usize {
+    match isa {
+        Isa::Avx512 => MR512,
+        Isa::Avx2 => MR256,
+        Isa::Scalar => 4,
+    }
+}
+
+#[derive(Clone, Copy)]
+struct OutPtr(*mut f32);
+// SAFETY: tasks write disjoint regions through it (see `matmul`).
+unsafe impl Send for OutPtr {}
+// SAFETY: as above.
+unsafe impl Sync for OutPtr {}
+
+/// One task: rows `r0..r1`, panels `p0..p1`.
+///
+/// # Safety
+/// `out` must address an `[m, n]` row-major buffer with `m ≥ r1`, not written elsewhere in this
+/// region meanwhile; `x` is `[m, k]`.
+#[allow(clippy::too_many_arguments)]
+unsafe fn task(
+    isa: Isa,
+    x: &[f32],
+    k: usize,
+    w: &PackedMatrix,
+    out: OutPtr,
+    n: usize,
+    (r0, r1): (usize, usize),
+    (p0, p1): (usize, usize),
+    accumulate: bool,
+    mc: usize,
+) {
+    let data = w.data();
+    let mrows = mr(isa);
+    let mc = mc.max(1).div_ceil(mrows) * mrows;
+    for c0 in (r0..r1).step_by(mc) {
+        let c1 = (c0 + mc).min(r1);
+        for kb in (0..k).step_by(KC) {
+            let kc = KC.min(k - kb);
+            let load = accumulate || kb > 0;
+            for p in p0..p1 {
+                let cols = NR.min(n - p * NR);
+                let panel = &data[p * k * NR + kb * NR..p * k * NR + (kb + kc) * NR];
+                let mut r = c0;
+                while r < c1 {
+                    let rows = mrows.min(c1 - r);
+                    let a = &x[r * k + kb..];
+                    // SAFETY: rows r..r+rows, columns p·NR..p·NR+cols are inside `out` (see the
+                    // caller); `a` holds rows·k − kb ≥ (rows−1)·k + kc elements from its start and
+                    // `panel` kc·NR; the ISA was checked as supported by `matmul`.
+                    unsafe {
+                        let c = out.0.add(r * n + p * NR);
+                        match isa {
+                            #[cfg(target_arch = "x86_64")]
+                            Isa::Avx512 => {
+                                x86::tile_avx512(rows, kc, a, k, panel, c, n, cols, load)
+                            }
+                            #[cfg(target_arch = "x86_64")]
+                            Isa::Avx2 => x86::tile_avx2(rows, kc, a, k, panel, c, n, cols, load),
+                            _ => tile_scalar(rows, kc, a, k, panel, c, n, cols, load),
+                        }
+                    }
+                    r += rows;
+                }
+            }
+        }
+    }
+}
+
+/// Portable tile: `rows × cols` outputs, each a sequential FMA chain over `kc`.
+///
+/// # Safety
+/// `c` addresses `rows` rows of `cols` elements with row stride `ldc`.
+#[allow(clippy::too_many_arguments)]
+unsafe fn tile_scalar(
+    rows: usize,
+    kc: usize,
+    a: &[f32],
+    lda: usize,
+    b: &[f32],
+    c: *mut f32,
+    ldc: usize,
+    cols: usize,
+    load: bool,
+) {
+    for r in 0..rows {
+        let ar = &a[r * lda..r * lda + kc];
+        for j in 0..cols {
+            // SAFETY: (r, j) is inside the tile the caller guarantees.
+            let cp = unsafe { c.add(r * ldc + j) };
+            // SAFETY: as above.
+            let mut acc = if load { unsafe { *cp } } else { 0.0 };
+            for (kk, av) in ar.iter().enumerate() {
+                acc = av.mul_add(b[kk * NR + j], acc);
+            }
+            // SAFETY: as above.
+            unsafe { *cp = acc };
+        }
+    }
+}
+
+#[cfg(target_arch = "x86_64")]
+mod x86 {
+    use std::arch::x86_64::*;
+
+    use super::NR;
+
+    /// AVX-512 tile of up to 12 rows × 32 columns.
+    ///
+    /// # Safety
+    /// The CPU supports AVX-512F; as [`super::tile_scalar`] otherwise.
+    #[allow(clippy::too_many_arguments)]
+    pub(super) unsafe fn tile_avx512(
+        rows: usize,
+        kc: usize,
+        a: &[f32],
+        lda: usize,
+        b: &[f32],
+        c: *mut f32,
+        ldc: usize,
+        cols: usize,
+        load: bool,
+    ) {
+        // SAFETY: forwarded; each instantiation reads `rows` rows of `a` and writes `rows` rows.
+        unsafe {
+            macro_rules! go {
+                ($($r:literal),*) => {
+                    match rows {
+                        $($r => kernel512::<$r>(kc, a.as_ptr(), lda, b.as_ptr(), c, ldc, cols, load),)*
+                        _ => unreachable!("tile rows {rows}"),
+                    }
+                };
+            }
+            go!(1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12)
+        }
+    }
+
+    #[target_feature(enable = "avx512f,avx2,fma")]
+    #[allow(clippy::too_many_arguments)]
+    unsafe fn kernel512<const R: usize>(
+        kc: usize,
+        a: *const f32,
+        lda: usize,
+        b: *const f32,
+        c: *mut f32,
+        ldc: usize,
+        cols: usize,
+        load: bool,
+    ) {
+        let m0: __mmask16 = if cols >= 16 {
+            0xffff
+        } else {
+            (1u16 << cols) - 1
+        };
+        let m1: __mmask16 = if cols >= 32 {
+            0xffff
+        } else if cols > 16 {
+            (1u16 << (cols - 16)) - 1
+        } else {
+            0
+        };
+        let mut acc0 = [_mm512_setzero_ps(); R];
+        let mut acc1 = [_mm512_setzero_ps(); R];
+        // SAFETY: the caller guarantees the tile's rows/columns and kc·NR panel values.
+        unsafe {
+            if load {
+                for r in 0..R {
+                    acc0[r] = _mm512_maskz_loadu_ps(m0, c.add(r * ldc));
+                    acc1[r] = _mm512_maskz_loadu_ps(m1, c.add(r * ldc + 16));
+                }
+            }
+            for kk in 0..kc {
+                let b0 = _mm512_loadu_ps(b.add(kk * NR));
+                let b1 = _mm512_loadu_ps(b.add(kk * NR + 16));
+                for r in 0..R {
+                    let av = _mm512_set1_ps(*a.add(r * lda + kk));
+                    acc0[r] = _mm512_fmadd_ps(av, b0, acc0[r]);
+                    acc1[r] = _mm512_fmadd_ps(av, b1, acc1[r]);
+                }
+            }
+            for r in 0..R {
+                _mm512_mask_storeu_ps(c.add(r * ldc), m0, acc0[r]);
+                _mm512_mask_storeu_ps(c.add(r * ldc + 16), m1, acc1[r]);
+            }
+        }
+    }
+
+    /// AVX2 tile of up to 6 rows × 32 columns (two 16-column halves).
+    ///
+    /// # Safety
+    /// The CPU supports AVX2 + FMA; as [`super::tile_scalar`] otherwise.
+    #[allow(clippy::too_many_arguments)]
+    pub(super) unsafe fn tile_avx2(
+        rows: usize,
+        kc: usize,
+        a: &[f32],
+        lda: usize,
+        b: &[f32],
+        c: *mut f32,
+        ldc: usize,
+        cols: usize,
+        load: bool,
+    ) {
+        for half in 0..2 {
+            let hc = cols.saturating_sub(16 * half).min(16);
+            if hc == 0 {
+                break;
+            }
+            // SAFETY: forwarded, shifted to the half's columns.
+            unsafe {
+                let (bp, cp) = (b.as_ptr().add(16 * half), c.add(16 * half));
+                macro_rules! go {
+                    ($($r:literal),*) => {
+                        match rows {
+                            $($r => kernel256::<$r>(kc, a.as_ptr(), lda, bp, cp, ldc, hc, load),)*
+                            _ => unreachable!("tile rows {rows}"),
+                        }
+                    };
+                }
+                go!(1, 2, 3, 4, 5, 6)
+            }
+        }
+    }
+
+    #[target_feature(enable = "avx2,fma")]
+    #[allow(clippy::too_many_arguments)]
+    unsafe fn kernel256<const R: usize>(
+        kc: usize,
+        a: *const f32,
+        lda: usize,
+        b: *const f32,
+        c: *mut f32,
+        ldc: usize,
+        cols: usize,
+        load: bool,
+    ) {
+        let mut acc0 = [_mm256_setzero_ps(); R];
+        let mut acc1 = [_mm256_setzero_ps(); R];
+        let mut tmp = [0f32; 16];
+        // SAFETY: the caller guarantees the tile's rows/columns and kc·NR panel values; partial
+        // column tiles go through `tmp`.
+        unsafe {
+            if load {
+                for r in 0..R {
+                    if cols == 16 {
+                        acc0[r] = _mm256_loadu_ps(c.add(r * ldc));
+                        acc1[r] = _mm256_loadu_ps(c.add(r * ldc + 8));
+                    } else {
+                        tmp = [0f32; 16];
+                        std::ptr::copy_nonoverlapping(c.add(r * ldc), tmp.as_mut_ptr(), cols);
+                        acc0[r] = _mm256_loadu_ps(tmp.as_ptr());
+                        acc1[r] = _mm256_loadu_ps(tmp.as_ptr().add(8));
+                    }
+                }
+            }
+            for kk in 0..kc {
+                let b0 = _mm256_loadu_ps(b.add(kk * NR));
+                let b1 = _mm256_loadu_ps(b.add(kk * NR + 8));
+                for r in 0..R {
+                    let av = _mm256_set1_ps(*a.add(r * lda + kk));
+                    acc0[r] = _mm256_fmadd_ps(av, b0, acc0[r]);
+                    acc1[r] = _mm256_fmadd_ps(av, b1, acc1[r]);
+                }
+            }
+            for r in 0..R {
+                if cols == 16 {
+                    _mm256_storeu_ps(c.add(r * ldc), acc0[r]);
+                    _mm256_storeu_ps(c.add(r * ldc + 8), acc1[r]);
+                } else {
+                    _mm256_storeu_ps(tmp.as_mut_ptr(), acc0[r]);
+                    _mm256_storeu_ps(tmp.as_mut_ptr().add(8), acc1[r]);
+                    std::ptr::copy_nonoverlapping(tmp.as_ptr(), c.add(r * ldc), cols);
+                }
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn data(len: usize, seed: u64) -> Vec<f32> {
+        let mut s = seed;
+        (0..len)
+            .map(|_| {
+                s = s
+                    .wrapping_mul(6364136223846793005)
+                    .wrapping_add(1442695040888963407);
+                ((s >> 40) as f32 / (1u64 << 24) as f32) * 2.0 - 1.0
+            })
+            .collect()
+    }
+
+    /// Sequential FMA chains, the exact semantics every variant must reproduce.
+    fn reference(x: &[f32], m: usize, w: &[f32], n: usize, k: usize, init: &[f32]) -> Vec<f32> {
+        let mut out = init.to_vec();
+        for i in 0..m {
+            for j in 0..n {
+                let mut acc = out[i * n + j];
+                for kk in 0..k {
+                    acc = x[i * k + kk].mul_add(w[j * k + kk], acc);
+                }
+                out[i * n + j] = acc;
+            }
+        }
+        out
+    }
+
+    #[test]
+    fn pack_roundtrip_and_columns() {
+        let (n, k) = (37, 5);
+        let w = data(n * k, 1);
+        let p = PackedMatrix::from_rows(&w, n, k);
+        assert_eq!(p.to_rows(), w);
+        let cols = p.columns_to_rows(1, 3);
+        for i in 0..n {
+            assert_eq!(&cols[i * 3..i * 3 + 3], &w[i * k + 1..i * k + 4]);
+        }
+        assert_eq!(p.data().as_ptr().align_offset(64), 0);
+    }
+
+    #[test]
+    fn every_isa_is_bitwise_the_sequential_fma_chain() {
+        for &(m, n, k) in &[
+            (1, 1, 1),
+            (13, 33, 7),
+            (25, 70, 300),
+            (257, 64, 40),
+            (5, 32, 513),
+            (40, 100, 0),
+            (0, 8, 8),
+        ] {
+            let x = data(m * k, 2);
+            let w = data(n * k, 3);
+            let init = data(m * n, 4);
+            let p = PackedMatrix::from_rows(&w, n, k);
+            let want_acc = reference(&x, m, &w, n, k, &init);
+            let want = reference(&x, m, &w, n, k, &vec![0.0; m * n]);
+            for isa in Isa::all_supported() {
+                let mut out = init.clone();
+                matmul(isa, &x, m, &p, &mut out, true);
+                assert_eq!(out, want_acc, "{isa:?} accumulate m={m} n={n} k={k}");
+                let mut out = vec![f32::NAN; m * n];
+                matmul(isa, &x, m, &p, &mut out, false);
+                assert_eq!(out, want, "{isa:?} m={m} n={n} k={k}");
+            }
+        }
+    }
+
+    #[test]
+    fn split_covers_every_task_shape() {
+        assert_eq!(split(2, 12, 22), (2, 1));
+        assert_eq!(split(2, 3, 22), (1, 2));
+        assert_eq!(split(2, 1, 1), (1, 1));
+        assert_eq!(split(2, 9, 1), (2, 1));
+    }
+}
