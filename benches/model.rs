@@ -20,7 +20,6 @@ fn bench(c: &mut Criterion) {
     let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("conformance/cases/vits14_224");
     let case = unipose9d::conformance::Case::load(&dir).expect("vits14_224 case");
     let cfg = ModelConfig::vits14();
-    let net = golden_network(&cfg, 1).expect("golden network");
     let get = |n: &str| case.tensor(n).expect(n).to_dtype(DType::F32).expect(n);
     let crop = get("input.crop");
     let points = get("input.points");
@@ -58,12 +57,14 @@ fn bench(c: &mut Criterion) {
         window,
         pairs: pairs.clone(),
     };
-    let enc = net.encode(&inputs).expect("encode");
-    let (_, refined, _) = net.visual.grid(&crop).expect("grid");
     let r = roi_scale(&points).expect("r");
 
     for (group, fast) in [("kernels", true), ("candle_ops", false)] {
         unipose9d::model::ops::set_fast_kernels(fast);
+        // Built after choosing the ops: the fast kernels hold their Linear weights packed.
+        let net = golden_network(&cfg, 1).expect("golden network");
+        let enc = net.encode(&inputs).expect("encode");
+        let (_, refined, _) = net.visual.grid(&crop).expect("grid");
         let mut g = c.benchmark_group(group);
         g.sample_size(10);
         g.bench_function("dinov2_s14_224", |b| {

@@ -54,6 +54,9 @@ fn main() {
         (2048, 512, 256),
         (4096, 128, 128),
         (1024, 256, 384),
+        (2048, 512, 2051),
+        (1024, 2048, 1024),
+        (2048, 128, 512),
     ] {
         let x: Vec<f32> = (0..m * k)
             .map(|i| ((i * 7919) % 1000) as f32 * 1e-3)
@@ -66,9 +69,15 @@ fn main() {
         let mut y2 = vec![0f32; m * n];
         let fl = 2.0 * (m * n * k) as f64 / 1e9;
         // Interleaved rounds so that both see the same machine noise; best of all rounds.
-        let mcs = [96usize, 192, 384, 1 << 20];
+        let mcs = [
+            (192usize, 128usize),
+            (192, 192),
+            (192, 256),
+            (96, 128),
+            (384, 128),
+        ];
         let mut a = f64::INFINITY;
-        let mut b = [f64::INFINITY; 4];
+        let mut b = [f64::INFINITY; 5];
         for _ in 0..20 {
             a = a.min(best(2, || gemm_crate(&x, &w, &mut y, (m, n, k))));
             for (i, &mc) in mcs.iter().enumerate() {
@@ -87,7 +96,7 @@ fn main() {
             fl / a
         );
         for (i, &mc) in mcs.iter().enumerate() {
-            print!(" {mc}: {:6.1}", fl / b[i]);
+            print!(" {mc:?}: {:6.1}", fl / b[i]);
         }
         println!("  (max diff {err:.1e})");
     }

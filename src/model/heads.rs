@@ -42,15 +42,136 @@ pub fn time_embedding(t: &[f32], width: usize, device: &Device) -> Result<Tensor
 #[derive(Clone, Debug)]
 pub struct PairEncoder {
     pub layers: Vec<ResLayer>,
+    /// The first layer's point-feature columns, for [`PairEncoder::forward_pairs`].
+    split: PairSplit,
+}
+
+/// The first ResLayer of the pair encoder split by input block. Its input is
+/// `[dp (3) ⊕ f_i1 (2d) ⊕ f_i2 (2d)]` and both its `fc1` and `fc0` are linear in it, so the
+/// `f_i1` and `f_i2` columns can be applied once per *point* and gathered per pair: one
+/// `[N, 2d] × [2d, 4·512]` product instead of two `[T, 3 + 4d] × [3 + 4d, 512]` ones (half the
+/// multiply-adds at N = 1024, T = 2048; the same function up to rounding, like the NOCS head's
+/// split in SPEC §6).
+#[derive(Clone, Debug)]
+struct PairSplit {
+    /// Rows `[fc1 ← f_i1; fc0 ← f_i1; fc1 ← f_i2; fc0 ← f_i2]`, each `[w, 2d]`: `[4w, 2d]`.
+    point: LinearWeight,
+    /// `fc1` and `fc0` columns of `dp`, `[w][3]` each, and their biases.
+    dp1: Vec<[f32; 3]>,
+    dp0: Vec<[f32; 3]>,
+    b1: Vec<f32>,
+    b0: Vec<f32>,
+}
+
+impl PairSplit {
+    fn new(first: &ResLayer, fd: usize) -> Result<Self> {
+        let Some(fc0) = &first.fc0 else {
+            candle_core::bail!("pair encoder's first ResLayer must change width")
+        };
+        let fc1 = &first.fc1;
+        let (w, k) = fc1.weight.dims();
+        if k != 3 + 2 * fd || fc0.weight.dims() != (w, k) {
+            candle_core::bail!(
+                "pair encoder's first layer is {w}×{k}, expected ×{}",
+                3 + 2 * fd
+            )
+        }
+        let cols = |l: &Lin, start: usize, len: usize| -> Result<Tensor> {
+            l.columns(start, len)?.to_tensor()
+        };
+        let point = Tensor::cat(
+            &[
+                cols(fc1, 3, fd)?,
+                cols(fc0, 3, fd)?,
+                cols(fc1, 3 + fd, fd)?,
+                cols(fc0, 3 + fd, fd)?,
+            ],
+            0,
+        )?;
+        let dp = |l: &Lin| -> Result<Vec<[f32; 3]>> {
+            Ok(cols(l, 0, 3)?
+                .to_dtype(candle_core::DType::F32)?
+                .to_vec2::<f32>()?
+                .into_iter()
+                .map(|r| [r[0], r[1], r[2]])
+                .collect())
+        };
+        let bias = |l: &Lin| l.bias.to_dtype(candle_core::DType::F32)?.to_vec1::<f32>();
+        Ok(PairSplit {
+            point: LinearWeight::new(point)?,
+            dp1: dp(fc1)?,
+            dp0: dp(fc0)?,
+            b1: bias(fc1)?,
+            b0: bias(fc0)?,
+        })
+    }
+
+    /// The first layer's `fc1` and `fc0` pre-activations `[T, w]` each.
+    fn first_layer(
+        &self,
+        points: &Tensor,
+        point_feat: &Tensor,
+        pairs: &Tensor,
+        r: f32,
+    ) -> Result<(Tensor, Tensor)> {
+        let w = self.b1.len();
+        let per_point = ops::linear(point_feat, &self.point, None)?;
+        let pp = per_point
+            .to_dtype(candle_core::DType::F32)?
+            .flatten_all()?
+            .to_vec1::<f32>()?;
+        let pts = points
+            .to_dtype(candle_core::DType::F32)?
+            .flatten_all()?
+            .to_vec1::<f32>()?;
+        let idx = pairs
+            .to_dtype(candle_core::DType::U32)?
+            .flatten_all()?
+            .to_vec1::<u32>()?;
+        let n = pts.len() / 3;
+        let t = idx.len() / 2;
+        if let Some(bad) = idx.iter().find(|&&i| i as usize >= n) {
+            candle_core::bail!("pair index {bad} out of range for {n} points")
+        }
+        let mut h1 = vec![0f32; t * w];
+        let mut skip = vec![0f32; t * w];
+        use rayon::prelude::*;
+        h1.par_chunks_mut(w)
+            .zip(skip.par_chunks_mut(w))
+            .enumerate()
+            .for_each(|(ti, (h1r, skr))| {
+                let (i1, i2) = (idx[2 * ti] as usize, idx[2 * ti + 1] as usize);
+                // (p_i1 − p_i2) / r, as the reference computes it.
+                let dp: [f32; 3] = std::array::from_fn(|c| (pts[3 * i1 + c] - pts[3 * i2 + c]) / r);
+                let a = &pp[i1 * 4 * w..i1 * 4 * w + 2 * w];
+                let b = &pp[i2 * 4 * w + 2 * w..(i2 + 1) * 4 * w];
+                for j in 0..w {
+                    let d1 = self.dp1[j];
+                    let d0 = self.dp0[j];
+                    let g1 = dp[2].mul_add(d1[2], dp[1].mul_add(d1[1], dp[0] * d1[0]));
+                    let g0 = dp[2].mul_add(d0[2], dp[1].mul_add(d0[1], dp[0] * d0[0]));
+                    h1r[j] = ((self.b1[j] + g1) + a[j]) + b[j];
+                    skr[j] = ((self.b0[j] + g0) + a[w + j]) + b[w + j];
+                }
+            });
+        let dev = points.device();
+        Ok((
+            Tensor::from_vec(h1, (t, w), dev)?,
+            Tensor::from_vec(skip, (t, w), dev)?,
+        ))
+    }
 }
 
 impl PairEncoder {
     /// Weights under `vb` = `pair_encoder`.
     pub fn new(vb: VarBuilder, cfg: &ModelConfig) -> Result<Self> {
         let dims = vec![cfg.pair_dim; cfg.pair_layers];
-        Ok(PairEncoder {
-            layers: res_chain(vb, 3 + 4 * cfg.embed_dim, &dims)?,
-        })
+        let layers = res_chain(vb, 3 + 4 * cfg.embed_dim, &dims)?;
+        let Some(first) = layers.first() else {
+            candle_core::bail!("pair encoder needs at least one ResLayer")
+        };
+        let split = PairSplit::new(first, 2 * cfg.embed_dim)?;
+        Ok(PairEncoder { layers, split })
     }
 
     /// The encoder input `[T, 3 + 4d]` from points `[N, 3]`, point features `[N, 2d]`, pairs
@@ -67,8 +188,27 @@ impl PairEncoder {
         Tensor::cat(&[&dp, &f1, &f2], 1)
     }
 
-    /// Pair features `[T, 512]`.
+    /// Pair features `[T, 512]`. When there are fewer points than pairs, the first layer runs
+    /// split by input block ([`PairSplit`]: point-feature columns once per point); otherwise as
+    /// [`PairEncoder::forward`] on [`PairEncoder::input`]. Both are the same function.
     pub fn forward_pairs(
+        &self,
+        points: &Tensor,
+        point_feat: &Tensor,
+        pairs: &Tensor,
+        r: f32,
+    ) -> Result<Tensor> {
+        let (n, t) = (points.dim(0)?, pairs.dim(0)?);
+        if n >= t || points.dtype() != candle_core::DType::F32 {
+            return self.forward(&Self::input(points, point_feat, pairs, r)?);
+        }
+        let (h1, skip) = self.split.first_layer(points, point_feat, pairs, r)?;
+        let h = self.layers[0].finish(&h1, &skip)?;
+        forward_chain(&self.layers[1..], &h)
+    }
+
+    /// [`PairEncoder::forward_pairs`] without the split (the reference's order of operations).
+    pub fn forward_pairs_plain(
         &self,
         points: &Tensor,
         point_feat: &Tensor,
@@ -277,6 +417,43 @@ mod tests {
             assert!(d < 1e-5, "split differs by {d}");
         }
         assert_eq!(plain.raw.dims(), &[t, cfg.gm_output_dim()]);
+    }
+
+    #[test]
+    fn pair_split_is_the_plain_encoder() {
+        for cfg in [ModelConfig::small(), ModelConfig::vits14()] {
+            let net = golden_network(&cfg, 12).unwrap();
+            let dev = Device::Cpu;
+            let (n, t) = (40usize, 96usize);
+            let points = (Tensor::randn(0f32, 1.0, (n, 3), &dev).unwrap() * 0.05).unwrap();
+            let feat = Tensor::randn(0f32, 1.0, (n, 2 * cfg.embed_dim), &dev).unwrap();
+            let idx: Vec<i64> = (0..2 * t as i64)
+                .map(|i| (i * 7 + i / 3) % n as i64)
+                .collect();
+            let pairs = Tensor::from_vec(idx, (t, 2), &dev).unwrap();
+            let e = &net.pair_encoder;
+            let split = e.forward_pairs(&points, &feat, &pairs, 0.2).unwrap();
+            let plain = e.forward_pairs_plain(&points, &feat, &pairs, 0.2).unwrap();
+            assert_eq!(split.dims(), &[t, cfg.pair_dim]);
+            let scale: f32 = plain.abs().unwrap().max_all().unwrap().to_scalar().unwrap();
+            let d: f32 = (&split - &plain)
+                .unwrap()
+                .abs()
+                .unwrap()
+                .max_all()
+                .unwrap()
+                .to_scalar()
+                .unwrap();
+            assert!(
+                d <= 2e-6 * scale.max(1.0),
+                "split differs by {d} (scale {scale})"
+            );
+            // An index past the points is an error, not a panic.
+            let bad = Tensor::from_vec(vec![0i64, n as i64], (1, 2), &dev).unwrap();
+            let wide = Tensor::zeros((2 * t, 2), candle_core::DType::I64, &dev).unwrap();
+            let pairs_bad = Tensor::cat(&[&wide, &bad], 0).unwrap();
+            assert!(e.forward_pairs(&points, &feat, &pairs_bad, 0.2).is_err());
+        }
     }
 
     #[test]

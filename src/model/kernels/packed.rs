@@ -141,11 +141,11 @@ impl PackedMatrix {
 /// # Panics
 /// If `x.len() != m·k` or `out.len() != m·n` (programming errors; callers check shapes).
 pub fn matmul(isa: Isa, x: &[f32], m: usize, w: &PackedMatrix, out: &mut [f32], accumulate: bool) {
-    matmul_blocked(isa, x, m, w, out, accumulate, MC)
+    matmul_blocked(isa, x, m, w, out, accumulate, (MC, KC))
 }
 
-/// [`matmul`] with an explicit row-block size `mc` (for tuning experiments; rounded up to a
-/// multiple of the microkernel's rows).
+/// [`matmul`] with explicit block sizes `(mc, kc)` (for tuning experiments; `mc` is rounded up
+/// to a multiple of the microkernel's rows).
 #[doc(hidden)]
 pub fn matmul_blocked(
     isa: Isa,
@@ -154,7 +154,7 @@ pub fn matmul_blocked(
     w: &PackedMatrix,
     out: &mut [f32],
     accumulate: bool,
-    mc: usize,
+    (mc, kc_max): (usize, usize),
 ) {
     let (n, k) = (w.n, w.k);
     assert_eq!(x.len(), m * k, "packed matmul: x has {} ≠ {m}·{k}", x.len());
@@ -193,7 +193,20 @@ pub fn matmul_blocked(
         // SAFETY: task t writes only rows r0..r1 × panel columns p0·NR..min(p1·NR, n) of
         // `out`, disjoint from every other task's region (the (pi, ri) grid partitions it), and
         // `out` outlives the parallel loop. x and the panels are only read.
-        unsafe { task(isa, x, k, w, out_ptr, n, (r0, r1), (p0, p1), accumulate, mc) }
+        unsafe {
+            task(
+                isa,
+                x,
+                k,
+                w,
+                out_ptr,
+                n,
+                (r0, r1),
+                (p0, p1),
+                accumulate,
+                (mc, kc_max),
+            )
+        }
     };
     if pt * rt == 1 {
         run(0);
@@ -245,15 +258,15 @@ unsafe fn task(
     (r0, r1): (usize, usize),
     (p0, p1): (usize, usize),
     accumulate: bool,
-    mc: usize,
+    (mc, kc_max): (usize, usize),
 ) {
     let data = w.data();
     let mrows = mr(isa);
     let mc = mc.max(1).div_ceil(mrows) * mrows;
     for c0 in (r0..r1).step_by(mc) {
         let c1 = (c0 + mc).min(r1);
-        for kb in (0..k).step_by(KC) {
-            let kc = KC.min(k - kb);
+        for kb in (0..k).step_by(kc_max.max(1)) {
+            let kc = kc_max.max(1).min(k - kb);
             let load = accumulate || kb > 0;
             for p in p0..p1 {
                 let cols = NR.min(n - p * NR);
@@ -376,8 +389,10 @@ mod x86 {
         } else {
             0
         };
-        let mut acc0 = [_mm512_setzero_ps(); R];
-        let mut acc1 = [_mm512_setzero_ps(); R];
+        // Fixed 12-slot arrays indexed only by literals (the macro below unrolls the rows), so
+        // the accumulators live in registers; rows ≥ R are dead code after monomorphization.
+        let mut acc0 = [_mm512_setzero_ps(); 12];
+        let mut acc1 = [_mm512_setzero_ps(); 12];
         // SAFETY: the caller guarantees the tile's rows/columns and kc·NR panel values.
         unsafe {
             if load {
@@ -386,14 +401,42 @@ mod x86 {
                     acc1[r] = _mm512_maskz_loadu_ps(m1, c.add(r * ldc + 16));
                 }
             }
-            for kk in 0..kc {
-                let b0 = _mm512_loadu_ps(b.add(kk * NR));
-                let b1 = _mm512_loadu_ps(b.add(kk * NR + 16));
-                for r in 0..R {
-                    let av = _mm512_set1_ps(*a.add(r * lda + kk));
-                    acc0[r] = _mm512_fmadd_ps(av, b0, acc0[r]);
-                    acc1[r] = _mm512_fmadd_ps(av, b1, acc1[r]);
+            // Rows 0, 3, 6, 9 as base pointers, the others one or two strides past one of them
+            // (x86 base + index·{1,2} addressing: no address arithmetic per broadcast).
+            let mut p0 = a;
+            let mut p3 = if R > 3 { a.add(3 * lda) } else { a };
+            let mut p6 = if R > 6 { a.add(6 * lda) } else { a };
+            let mut p9 = if R > 9 { a.add(9 * lda) } else { a };
+            let mut bp = b;
+            for _ in 0..kc {
+                let b0 = _mm512_loadu_ps(bp);
+                let b1 = _mm512_loadu_ps(bp.add(16));
+                macro_rules! row {
+                    ($r:literal, $p:ident, $o:literal) => {
+                        if $r < R {
+                            let av = _mm512_set1_ps(*$p.add($o * lda));
+                            acc0[$r] = _mm512_fmadd_ps(av, b0, acc0[$r]);
+                            acc1[$r] = _mm512_fmadd_ps(av, b1, acc1[$r]);
+                        }
+                    };
                 }
+                row!(0, p0, 0);
+                row!(1, p0, 1);
+                row!(2, p0, 2);
+                row!(3, p3, 0);
+                row!(4, p3, 1);
+                row!(5, p3, 2);
+                row!(6, p6, 0);
+                row!(7, p6, 1);
+                row!(8, p6, 2);
+                row!(9, p9, 0);
+                row!(10, p9, 1);
+                row!(11, p9, 2);
+                p0 = p0.add(1);
+                p3 = p3.add(1);
+                p6 = p6.add(1);
+                p9 = p9.add(1);
+                bp = bp.add(NR);
             }
             for r in 0..R {
                 _mm512_mask_storeu_ps(c.add(r * ldc), m0, acc0[r]);
@@ -451,8 +494,8 @@ mod x86 {
         cols: usize,
         load: bool,
     ) {
-        let mut acc0 = [_mm256_setzero_ps(); R];
-        let mut acc1 = [_mm256_setzero_ps(); R];
+        let mut acc0 = [_mm256_setzero_ps(); 6];
+        let mut acc1 = [_mm256_setzero_ps(); 6];
         let mut tmp = [0f32; 16];
         // SAFETY: the caller guarantees the tile's rows/columns and kc·NR panel values; partial
         // column tiles go through `tmp`.
@@ -470,14 +513,30 @@ mod x86 {
                     }
                 }
             }
-            for kk in 0..kc {
-                let b0 = _mm256_loadu_ps(b.add(kk * NR));
-                let b1 = _mm256_loadu_ps(b.add(kk * NR + 8));
-                for r in 0..R {
-                    let av = _mm256_set1_ps(*a.add(r * lda + kk));
-                    acc0[r] = _mm256_fmadd_ps(av, b0, acc0[r]);
-                    acc1[r] = _mm256_fmadd_ps(av, b1, acc1[r]);
+            let mut p0 = a;
+            let mut p3 = if R > 3 { a.add(3 * lda) } else { a };
+            let mut bp = b;
+            for _ in 0..kc {
+                let b0 = _mm256_loadu_ps(bp);
+                let b1 = _mm256_loadu_ps(bp.add(8));
+                macro_rules! row {
+                    ($r:literal, $p:ident, $o:literal) => {
+                        if $r < R {
+                            let av = _mm256_set1_ps(*$p.add($o * lda));
+                            acc0[$r] = _mm256_fmadd_ps(av, b0, acc0[$r]);
+                            acc1[$r] = _mm256_fmadd_ps(av, b1, acc1[$r]);
+                        }
+                    };
                 }
+                row!(0, p0, 0);
+                row!(1, p0, 1);
+                row!(2, p0, 2);
+                row!(3, p3, 0);
+                row!(4, p3, 1);
+                row!(5, p3, 2);
+                p0 = p0.add(1);
+                p3 = p3.add(1);
+                bp = bp.add(NR);
             }
             for r in 0..R {
                 if cols == 16 {
