@@ -43,6 +43,9 @@ fn best(reps: usize, mut f: impl FnMut()) -> f64 {
 }
 
 fn main() {
+    if std::env::var_os("CHAIN").is_some() {
+        return chain();
+    }
     let isa = best_isa();
     for &(m, n, k) in &[
         (257, 1152, 384),
@@ -82,7 +85,15 @@ fn main() {
             a = a.min(best(2, || gemm_crate(&x, &w, &mut y, (m, n, k))));
             for (i, &mc) in mcs.iter().enumerate() {
                 b[i] = b[i].min(best(2, || {
-                    packed::matmul_blocked(isa, &x, m, &p, &mut y2, false, mc)
+                    packed::matmul_blocked(
+                        isa,
+                        &x,
+                        m,
+                        &p,
+                        &mut y2,
+                        &packed::Epilogue::default(),
+                        mc,
+                    )
                 }));
             }
         }
@@ -99,5 +110,44 @@ fn main() {
             print!(" {mc:?}: {:6.1}", fl / b[i]);
         }
         println!("  (max diff {err:.1e})");
+    }
+}
+
+/// A chain like the pair encoder's: each product reads the previous one's output and
+/// accumulates onto a freshly built bias buffer.
+#[allow(dead_code)]
+pub fn chain() {
+    let isa = best_isa();
+    let (m, n) = (2048usize, 512usize);
+    let w: Vec<f32> = (0..n * n)
+        .map(|i| ((i * 104729) % 1000) as f32 * 2e-6 - 1e-3)
+        .collect();
+    let p = packed::PackedMatrix::from_rows(&w, n, n);
+    let bias: Vec<f32> = (0..n).map(|i| i as f32 * 1e-3).collect();
+    let mut x: Vec<f32> = (0..m * n)
+        .map(|i| ((i * 7919) % 1000) as f32 * 1e-3)
+        .collect();
+    for mode in 0..3 {
+        let mut ts = vec![];
+        for _ in 0..20 {
+            let mut out = if mode == 2 {
+                vec![0f32; m * n]
+            } else {
+                bias.repeat(m)
+            };
+            let t = Instant::now();
+            packed::matmul(isa, &x, m, &p, &mut out, mode != 2);
+            ts.push(t.elapsed().as_secs_f64());
+            if mode >= 1 {
+                x = out;
+            }
+        }
+        ts.sort_by(|a, b| a.partial_cmp(b).unwrap());
+        let fl = 2.0 * (m * n * n) as f64 / 1e9;
+        println!(
+            "chain mode {mode}: best {:.1} median {:.1} GFLOP/s",
+            fl / ts[0],
+            fl / ts[10]
+        );
     }
 }

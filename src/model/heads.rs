@@ -148,8 +148,10 @@ impl PairSplit {
                 for j in 0..w {
                     let d1 = self.dp1[j];
                     let d0 = self.dp0[j];
-                    let g1 = dp[2].mul_add(d1[2], dp[1].mul_add(d1[1], dp[0] * d1[0]));
-                    let g0 = dp[2].mul_add(d0[2], dp[1].mul_add(d0[1], dp[0] * d0[0]));
+                    // Plain products (no `mul_add`: the baseline target has no FMA, and a
+                    // software fma per element would cost more than the gather).
+                    let g1 = dp[0] * d1[0] + dp[1] * d1[1] + dp[2] * d1[2];
+                    let g0 = dp[0] * d0[0] + dp[1] * d0[1] + dp[2] * d0[2];
                     h1r[j] = ((self.b1[j] + g1) + a[j]) + b[j];
                     skr[j] = ((self.b0[j] + g0) + a[w + j]) + b[w + j];
                 }

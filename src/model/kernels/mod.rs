@@ -583,11 +583,35 @@ pub fn linear_packed(
     }
     let m = x.elem_count() / k.max(1);
     let x = x.contiguous()?;
-    let (mut out, accumulate) = initial_output(m, n, bias, residual)?;
-    with_slice(&x, |xs| {
-        packed::matmul(best_isa(), xs, m, weight, &mut out, accumulate)
-    })?;
-    activate(&mut out, act);
+    let bias = bias.map(|b| b.contiguous()).transpose()?;
+    let residual = residual.map(|r| r.contiguous()).transpose()?;
+    let mut out = vec![0f32; m * n];
+    let post = match act {
+        Act::None => packed::PostOp::None,
+        Act::Relu => packed::PostOp::Relu,
+        Act::Gelu => packed::PostOp::Gelu,
+    };
+    // Bias, residual and activation are applied inside the product's cache-resident blocks.
+    let run = |xs: &[f32], b: Option<&[f32]>, r: Option<&[f32]>, out: &mut [f32]| {
+        let ep = packed::Epilogue {
+            accumulate: false,
+            bias: b,
+            residual: r,
+            act: post,
+        };
+        packed::matmul_fused(best_isa(), xs, m, weight, out, &ep)
+    };
+    with_slice(&x, |xs| match (&bias, &residual) {
+        (Some(b), Some(r)) => with_slice(b, |bv| {
+            with_slice(r, |rv| run(xs, Some(bv), Some(rv), &mut out))
+        })?,
+        (Some(b), None) => with_slice(b, |bv| run(xs, Some(bv), None, &mut out)),
+        (None, Some(r)) => with_slice(r, |rv| run(xs, None, Some(rv), &mut out)),
+        (None, None) => {
+            run(xs, None, None, &mut out);
+            Ok(())
+        }
+    })??;
     Tensor::from_vec(out, out_dims, &Device::Cpu)
 }
 

@@ -141,11 +141,60 @@ impl PackedMatrix {
 /// # Panics
 /// If `x.len() != m·k` or `out.len() != m·n` (programming errors; callers check shapes).
 pub fn matmul(isa: Isa, x: &[f32], m: usize, w: &PackedMatrix, out: &mut [f32], accumulate: bool) {
-    matmul_blocked(isa, x, m, w, out, accumulate, (MC, KC))
+    let ep = Epilogue {
+        accumulate,
+        ..Epilogue::default()
+    };
+    matmul_blocked(isa, x, m, w, out, &ep, (MC, KC))
 }
 
-/// [`matmul`] with explicit block sizes `(mc, kc)` (for tuning experiments; `mc` is rounded up
-/// to a multiple of the microkernel's rows).
+/// What a fused Linear does around its product, inside each task's cache-resident block (no
+/// separate passes over the output): the initial value of every output element (`out` itself
+/// when `accumulate`, else `residual[i, j] + bias[j]`, either part optional, else 0) and the
+/// activation applied at the end.
+#[derive(Clone, Copy, Debug, Default)]
+pub struct Epilogue<'a> {
+    /// Start from the old contents of `out` (then `bias` and `residual` must be `None`).
+    pub accumulate: bool,
+    /// `[n]`.
+    pub bias: Option<&'a [f32]>,
+    /// `[m, n]` row-major.
+    pub residual: Option<&'a [f32]>,
+    /// Applied to the final sums.
+    pub act: PostOp,
+}
+
+/// The activation of a fused Linear.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum PostOp {
+    /// None.
+    #[default]
+    None,
+    /// `max(0, ·)`.
+    Relu,
+    /// Exact erf GELU.
+    Gelu,
+}
+
+/// `out = act(init + x · Wᵀ)` with the [`Epilogue`]'s initial values and activation. `out` is
+/// `[m, n]` and fully overwritten (read only when `ep.accumulate`).
+///
+/// # Panics
+/// On mismatched lengths, or `accumulate` together with a bias or residual (programming
+/// errors; callers check shapes).
+pub fn matmul_fused(
+    isa: Isa,
+    x: &[f32],
+    m: usize,
+    w: &PackedMatrix,
+    out: &mut [f32],
+    ep: &Epilogue,
+) {
+    matmul_blocked(isa, x, m, w, out, ep, (MC, KC))
+}
+
+/// [`matmul_fused`] with explicit block sizes `(mc, kc)` (for tuning experiments; `mc` is rounded
+/// up to a multiple of the microkernel's rows).
 #[doc(hidden)]
 pub fn matmul_blocked(
     isa: Isa,
@@ -153,7 +202,7 @@ pub fn matmul_blocked(
     m: usize,
     w: &PackedMatrix,
     out: &mut [f32],
-    accumulate: bool,
+    ep: &Epilogue,
     (mc, kc_max): (usize, usize),
 ) {
     let (n, k) = (w.n, w.k);
@@ -164,19 +213,28 @@ pub fn matmul_blocked(
         "packed matmul: out has {} ≠ {m}·{n}",
         out.len()
     );
-    if m == 0 || n == 0 {
-        return;
+    assert!(
+        !(ep.accumulate && (ep.bias.is_some() || ep.residual.is_some())),
+        "packed matmul: accumulate excludes bias / residual"
+    );
+    if let Some(b) = ep.bias {
+        assert_eq!(b.len(), n, "packed matmul: bias has {} ≠ {n}", b.len());
     }
-    if k == 0 {
-        if !accumulate {
-            out.fill(0.0);
-        }
+    if let Some(r) = ep.residual {
+        assert_eq!(
+            r.len(),
+            m * n,
+            "packed matmul: residual has {} ≠ {m}·{n}",
+            r.len()
+        );
+    }
+    if m == 0 || n == 0 {
         return;
     }
     let isa = if isa.supported() { isa } else { Isa::Scalar };
     let panels = n.div_ceil(NR);
     let threads = rayon::current_num_threads().max(1);
-    let (pt, rt) = if m * n * k < PAR_MIN_FLOPS || threads == 1 {
+    let (pt, rt) = if m * n * k.max(1) < PAR_MIN_FLOPS || threads == 1 {
         (1, 1)
     } else {
         split(threads, panels, m.div_ceil(mr(isa)))
@@ -192,7 +250,7 @@ pub fn matmul_blocked(
         let r1 = ((blocks * (ri + 1) / rt) * mrows).min(m);
         // SAFETY: task t writes only rows r0..r1 × panel columns p0·NR..min(p1·NR, n) of
         // `out`, disjoint from every other task's region (the (pi, ri) grid partitions it), and
-        // `out` outlives the parallel loop. x and the panels are only read.
+        // `out` outlives the parallel loop. x, the panels, bias and residual are only read.
         unsafe {
             task(
                 isa,
@@ -203,7 +261,7 @@ pub fn matmul_blocked(
                 n,
                 (r0, r1),
                 (p0, p1),
-                accumulate,
+                ep,
                 (mc, kc_max),
             )
         }
@@ -242,7 +300,8 @@ unsafe impl Send for OutPtr {}
 // SAFETY: as above.
 unsafe impl Sync for OutPtr {}
 
-/// One task: rows `r0..r1`, panels `p0..p1`.
+/// One task: rows `r0..r1`, panels `p0..p1`, in blocks of `mc` rows: the block's initial values
+/// (bias / residual), then its k-blocks, then its activation, while the block is in cache.
 ///
 /// # Safety
 /// `out` must address an `[m, n]` row-major buffer with `m ≥ r1`, not written elsewhere in this
@@ -257,17 +316,39 @@ unsafe fn task(
     n: usize,
     (r0, r1): (usize, usize),
     (p0, p1): (usize, usize),
-    accumulate: bool,
+    ep: &Epilogue,
     (mc, kc_max): (usize, usize),
 ) {
     let data = w.data();
     let mrows = mr(isa);
     let mc = mc.max(1).div_ceil(mrows) * mrows;
+    let kc_max = kc_max.max(1);
+    let (col0, col1) = (p0 * NR, (p1 * NR).min(n));
+    let has_init = ep.bias.is_some() || ep.residual.is_some();
+    // SAFETY (every `row` below): row r, columns col0..col1 belong to this task (see the caller).
+    let row =
+        |r: usize| unsafe { std::slice::from_raw_parts_mut(out.0.add(r * n + col0), col1 - col0) };
     for c0 in (r0..r1).step_by(mc) {
         let c1 = (c0 + mc).min(r1);
-        for kb in (0..k).step_by(kc_max.max(1)) {
-            let kc = kc_max.max(1).min(k - kb);
-            let load = accumulate || kb > 0;
+        if has_init || (k == 0 && !ep.accumulate) {
+            for r in c0..c1 {
+                let o = row(r);
+                let span = r * n + col0..r * n + col1;
+                match (ep.residual, ep.bias) {
+                    (Some(res), Some(b)) => {
+                        for ((o, x), y) in o.iter_mut().zip(&res[span]).zip(&b[col0..col1]) {
+                            *o = x + y;
+                        }
+                    }
+                    (Some(res), None) => o.copy_from_slice(&res[span]),
+                    (None, Some(b)) => o.copy_from_slice(&b[col0..col1]),
+                    (None, None) => o.fill(0.0),
+                }
+            }
+        }
+        for kb in (0..k).step_by(kc_max) {
+            let kc = kc_max.min(k - kb);
+            let load = ep.accumulate || has_init || kb > 0;
             for p in p0..p1 {
                 let cols = NR.min(n - p * NR);
                 let panel = &data[p * k * NR + kb * NR..p * k * NR + (kb + kc) * NR];
@@ -277,7 +358,7 @@ unsafe fn task(
                     let a = &x[r * k + kb..];
                     // SAFETY: rows r..r+rows, columns p·NR..p·NR+cols are inside `out` (see the
                     // caller); `a` holds rows·k − kb ≥ (rows−1)·k + kc elements from its start and
-                    // `panel` kc·NR; the ISA was checked as supported by `matmul`.
+                    // `panel` kc·NR; the ISA was checked as supported by `matmul_blocked`.
                     unsafe {
                         let c = out.0.add(r * n + p * NR);
                         match isa {
@@ -291,6 +372,15 @@ unsafe fn task(
                         }
                     }
                     r += rows;
+                }
+            }
+        }
+        if ep.act != PostOp::None {
+            for r in c0..c1 {
+                match ep.act {
+                    PostOp::Relu => super::rows::relu_inplace(isa, row(r)),
+                    PostOp::Gelu => super::rows::gelu_inplace(isa, row(r)),
+                    PostOp::None => {}
                 }
             }
         }
@@ -622,6 +712,59 @@ mod tests {
                 assert_eq!(out, want, "{isa:?} m={m} n={n} k={k}");
             }
         }
+    }
+
+    #[test]
+    fn fused_epilogue_is_init_then_chain_then_activation() {
+        let (m, n, k) = (29, 70, 45);
+        let x = data(m * k, 5);
+        let w = data(n * k, 6);
+        let bias = data(n, 7);
+        let res = data(m * n, 8);
+        let p = PackedMatrix::from_rows(&w, n, k);
+        let init: Vec<f32> = (0..m * n).map(|i| res[i] + bias[i % n]).collect();
+        let sums = reference(&x, m, &w, n, k, &init);
+        let bias_only: Vec<f32> = (0..m * n).map(|i| bias[i % n]).collect();
+        let sums_b = reference(&x, m, &w, n, k, &bias_only);
+        for isa in Isa::all_supported() {
+            for act in [PostOp::None, PostOp::Relu, PostOp::Gelu] {
+                let ep = Epilogue {
+                    accumulate: false,
+                    bias: Some(&bias),
+                    residual: Some(&res),
+                    act,
+                };
+                let mut out = vec![f32::NAN; m * n];
+                matmul_fused(isa, &x, m, &p, &mut out, &ep);
+                let mut want = sums.clone();
+                match act {
+                    PostOp::None => {}
+                    PostOp::Relu => super::super::rows::relu_inplace(isa, &mut want),
+                    PostOp::Gelu => super::super::rows::gelu_inplace(isa, &mut want),
+                }
+                assert_eq!(out, want, "{isa:?} {act:?}");
+            }
+            let ep = Epilogue {
+                bias: Some(&bias),
+                ..Epilogue::default()
+            };
+            let mut out = vec![f32::NAN; m * n];
+            matmul_fused(isa, &x, m, &p, &mut out, &ep);
+            assert_eq!(out, sums_b, "{isa:?} bias only");
+        }
+        // k = 0: just the initial values.
+        let p0 = PackedMatrix::from_rows(&[], n, 0);
+        let mut out = vec![f32::NAN; m * n];
+        let ep = Epilogue {
+            bias: Some(&bias),
+            ..Epilogue::default()
+        };
+        matmul_fused(best(), &[], m, &p0, &mut out, &ep);
+        assert_eq!(out, bias_only);
+    }
+
+    fn best() -> Isa {
+        super::super::simd::best_isa()
     }
 
     #[test]
