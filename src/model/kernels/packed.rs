@@ -149,9 +149,8 @@ pub fn matmul(isa: Isa, x: &[f32], m: usize, w: &PackedMatrix, out: &mut [f32], 
 }
 
 /// What a fused Linear does around its product, inside each task's cache-resident block (no
-/// separate passes over the output): the initial value of every output element (`out` itself
-/// when `accumulate`, else `residual[i, j] + bias[j]`, either part optional, else 0) and the
-/// activation applied at the end.
+/// separate passes over the output): `out = act(residual + (Σ + bias))` with either part
+/// optional, or `out += Σ` when `accumulate`.
 #[derive(Clone, Copy, Debug, Default)]
 pub struct Epilogue<'a> {
     /// Start from the old contents of `out` (then `bias` and `residual` must be `None`).
@@ -176,8 +175,8 @@ pub enum PostOp {
     Gelu,
 }
 
-/// `out = act(init + x · Wᵀ)` with the [`Epilogue`]'s initial values and activation. `out` is
-/// `[m, n]` and fully overwritten (read only when `ep.accumulate`).
+/// `out = act(residual + (x · Wᵀ + bias))` as the [`Epilogue`] says. `out` is `[m, n]` and fully
+/// overwritten (read only when `ep.accumulate`).
 ///
 /// # Panics
 /// On mismatched lengths, or `accumulate` together with a bias or residual (programming
@@ -330,25 +329,14 @@ unsafe fn task(
         |r: usize| unsafe { std::slice::from_raw_parts_mut(out.0.add(r * n + col0), col1 - col0) };
     for c0 in (r0..r1).step_by(mc) {
         let c1 = (c0 + mc).min(r1);
-        if has_init || (k == 0 && !ep.accumulate) {
+        if k == 0 && !ep.accumulate {
             for r in c0..c1 {
-                let o = row(r);
-                let span = r * n + col0..r * n + col1;
-                match (ep.residual, ep.bias) {
-                    (Some(res), Some(b)) => {
-                        for ((o, x), y) in o.iter_mut().zip(&res[span]).zip(&b[col0..col1]) {
-                            *o = x + y;
-                        }
-                    }
-                    (Some(res), None) => o.copy_from_slice(&res[span]),
-                    (None, Some(b)) => o.copy_from_slice(&b[col0..col1]),
-                    (None, None) => o.fill(0.0),
-                }
+                row(r).fill(0.0);
             }
         }
         for kb in (0..k).step_by(kc_max) {
             let kc = kc_max.min(k - kb);
-            let load = ep.accumulate || has_init || kb > 0;
+            let load = ep.accumulate || kb > 0;
             for p in p0..p1 {
                 let cols = NR.min(n - p * NR);
                 let panel = &data[p * k * NR + kb * NR..p * k * NR + (kb + kc) * NR];
@@ -372,6 +360,33 @@ unsafe fn task(
                         }
                     }
                     r += rows;
+                }
+            }
+        }
+        // The product was summed from zero (one FMA chain per element); the bias and residual
+        // are added once at the end, in torch's order `residual + (Σ + bias)`: accumulating
+        // onto a large residual would round every term at the residual's magnitude.
+        if has_init {
+            for r in c0..c1 {
+                let o = row(r);
+                let span = r * n + col0..r * n + col1;
+                match (ep.residual, ep.bias) {
+                    (Some(res), Some(b)) => {
+                        for ((o, x), y) in o.iter_mut().zip(&res[span]).zip(&b[col0..col1]) {
+                            *o = x + (*o + y);
+                        }
+                    }
+                    (Some(res), None) => {
+                        for (o, x) in o.iter_mut().zip(&res[span]) {
+                            *o += x;
+                        }
+                    }
+                    (None, Some(b)) => {
+                        for (o, y) in o.iter_mut().zip(&b[col0..col1]) {
+                            *o += y;
+                        }
+                    }
+                    (None, None) => {}
                 }
             }
         }
@@ -715,17 +730,20 @@ mod tests {
     }
 
     #[test]
-    fn fused_epilogue_is_init_then_chain_then_activation() {
+    fn fused_epilogue_is_chain_then_bias_residual_then_activation() {
         let (m, n, k) = (29, 70, 45);
         let x = data(m * k, 5);
         let w = data(n * k, 6);
         let bias = data(n, 7);
         let res = data(m * n, 8);
         let p = PackedMatrix::from_rows(&w, n, k);
-        let init: Vec<f32> = (0..m * n).map(|i| res[i] + bias[i % n]).collect();
-        let sums = reference(&x, m, &w, n, k, &init);
+        let zero = vec![0f32; m * n];
+        let raw = reference(&x, m, &w, n, k, &zero);
+        let sums: Vec<f32> = (0..m * n)
+            .map(|i| res[i] + (raw[i] + bias[i % n]))
+            .collect();
         let bias_only: Vec<f32> = (0..m * n).map(|i| bias[i % n]).collect();
-        let sums_b = reference(&x, m, &w, n, k, &bias_only);
+        let sums_b: Vec<f32> = (0..m * n).map(|i| raw[i] + bias[i % n]).collect();
         for isa in Isa::all_supported() {
             for act in [PostOp::None, PostOp::Relu, PostOp::Gelu] {
                 let ep = Epilogue {
