@@ -18,6 +18,9 @@
 //! - [`softmax_last_dim`]: max-subtracted, exp accurate to ~2 ulp, f32 sums in 16 lanes.
 //! - [`attention`], [`conv2d`], [`linear`]: f32 gemm (same summation as candle's matmul up to
 //!   blocking order).
+//! - [`linear_packed`]: the network's Linear layers, on weights packed once at load
+//!   ([`packed::PackedMatrix`]) with our own microkernels; each output is one FMA chain from zero,
+//!   then `residual + (Σ + bias)` and the activation, bitwise the same on every instruction set.
 
 pub mod packed;
 mod rows;
