@@ -16,7 +16,7 @@ use candle_core::{Device, Module, Result, Tensor};
 use candle_nn::VarBuilder;
 
 use super::config::ModelConfig;
-use super::ops::{self, LinearWeight};
+use super::ops::{self, Act, LinearWeight};
 use super::reslayer::{Lin, ResLayer, forward_chain, res_chain};
 
 /// The sinusoidal time embedding of network times `t` (`t = 1000 σ`): `[T, width]`, cos first.
@@ -358,6 +358,17 @@ impl NocsHead {
         time: &NocsTimePart,
         x_t: &Tensor,
     ) -> Result<NocsOutput> {
+        if time.h1.dim(0)? == 1 {
+            // One shared t: the φ(t) part is a bias, so each first-layer half is one fused pass
+            // `act(pair + (x_t·Wₓᵀ + φ-part))` (ReLU fused for fc1, whose output is only used
+            // activated).
+            let (tb1, tb0) = (time.h1.squeeze(0)?, time.skip.squeeze(0)?);
+            let a1 = ops::linear_fused(x_t, &self.fc1.x, Some(&tb1), Some(&pair.h1), Act::Relu)?;
+            let skip =
+                ops::linear_fused(x_t, &self.fc0.x, Some(&tb0), Some(&pair.skip), Act::None)?;
+            let h = self.mlp[0].finish_activated(&a1, &skip)?;
+            return self.tail(&h);
+        }
         let h1 = pair
             .h1
             .broadcast_add(&time.h1)?

@@ -12,7 +12,8 @@ use std::sync::atomic::{AtomicBool, Ordering};
 
 use candle_core::{D, DType, Result, Tensor};
 
-use super::kernels::{self, Act, packed::PackedMatrix};
+pub use super::kernels::Act;
+use super::kernels::{self, packed::PackedMatrix};
 
 static FAST: AtomicBool = AtomicBool::new(true);
 
@@ -141,22 +142,34 @@ fn linear_any(
     if fast_kernels() {
         return match (residual, act) {
             (Some(r), Act::None) => kernels::linear_residual(x, &wt, b, r),
-            (Some(_), _) => candle_core::bail!("linear: residual with activation {act:?}"),
+            (Some(r), Act::Relu) => kernels::linear_residual(x, &wt, b, r)?.relu(),
+            (Some(r), Act::Gelu) => kernels::gelu_erf(&kernels::linear_residual(x, &wt, b, r)?),
             (None, Act::None) => kernels::linear(x, &wt, b, false),
             (None, Act::Relu) => kernels::linear(x, &wt, b, true),
             (None, Act::Gelu) => kernels::linear_gelu(x, &wt, b),
         };
     }
     let y = candle_linear(x, &wt, b)?;
-    let y = match act {
-        Act::None => y,
-        Act::Relu => y.relu()?,
-        Act::Gelu => y.gelu_erf()?,
+    let y = match residual {
+        Some(r) => (r + y)?,
+        None => y,
     };
-    match residual {
-        Some(r) => r + y,
-        None => Ok(y),
+    match act {
+        Act::None => Ok(y),
+        Act::Relu => y.relu(),
+        Act::Gelu => y.gelu_erf(),
     }
+}
+
+/// `act(residual + (x · wᵀ + b))`, each part optional (one fused pass in the fast path).
+pub fn linear_fused(
+    x: &Tensor,
+    w: &LinearWeight,
+    b: Option<&Tensor>,
+    residual: Option<&Tensor>,
+    act: Act,
+) -> Result<Tensor> {
+    linear_any(x, w, b, residual, act)
 }
 
 /// `x · wᵀ + b` for `x` of shape `[..., in]`, `w` `[out, in]` (PyTorch layout), `b` `[out]`.

@@ -85,7 +85,7 @@ impl ResLayer {
     }
 
     /// As [`ResLayer::finish`] from `relu(fc1(x))`.
-    fn finish_activated(&self, a1: &Tensor, skip: &Tensor) -> Result<Tensor> {
+    pub fn finish_activated(&self, a1: &Tensor, skip: &Tensor) -> Result<Tensor> {
         ops::linear_residual(a1, &self.fc2.weight, Some(&self.fc2.bias), skip)
     }
 }
