@@ -43,6 +43,13 @@ fn candle_linear(x: &Tensor, w: &Tensor, b: Option<&Tensor>) -> Result<Tensor> {
     y.reshape(out_dims)
 }
 
+/// Whether Linear weights are packed for our kernel (default) or kept as tensors for the `gemm`
+/// crate: `UNIPOSE9D_PACKED=0` chooses the latter (for side-by-side benchmarks).
+fn packing_enabled() -> bool {
+    static ON: std::sync::OnceLock<bool> = std::sync::OnceLock::new();
+    *ON.get_or_init(|| std::env::var("UNIPOSE9D_PACKED").map_or(true, |v| v != "0"))
+}
+
 /// A Linear layer's weight `[out, in]` (PyTorch layout), held once.
 ///
 /// Built while the fast kernels are on ([`set_fast_kernels`], the default) from an `f32` CPU
@@ -64,7 +71,7 @@ impl LinearWeight {
     /// From `w` `[out, in]`: packed when the fast kernels are on and `w` is `f32` on the CPU.
     pub fn new(w: Tensor) -> Result<Self> {
         let (n, k) = w.dims2()?;
-        if fast_kernels() && w.dtype() == DType::F32 && w.device().is_cpu() {
+        if fast_kernels() && packing_enabled() && w.dtype() == DType::F32 && w.device().is_cpu() {
             let rows = w.flatten_all()?.to_vec1::<f32>()?;
             return Ok(LinearWeight(Arc::new(WeightRepr::Packed(
                 PackedMatrix::from_rows(&rows, n, k),
