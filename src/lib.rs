@@ -30,5 +30,7 @@ pub mod preprocess;
 pub mod rng;
 pub mod sampler;
 pub mod synth;
+#[cfg(feature = "viz")]
+pub mod viz;
 
 pub use error::{Error, Result};

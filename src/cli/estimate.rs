@@ -72,6 +72,10 @@ pub struct EstimateArgs {
     /// Also write the RGB image with each object's box and axes (red x, green y, blue z).
     #[arg(long)]
     pub overlay: Option<PathBuf>,
+    /// Also write a rerun recording (.rrd): camera, RGB, depth, each object's points, box and axes
+    /// (entities: docs/CLI.md). Needs a build with the `viz` feature (`--features cli,viz`).
+    #[arg(long)]
+    pub rrd: Option<PathBuf>,
     /// Ground truth to compare with: a BOP dataset folder (scene folders + models_info.json, as
     /// written by `unipose9d synth`). Prints each estimate next to its ground truth with the
     /// symmetry-aware rotation error, the translation error and the box IoU, and adds them to the
@@ -292,6 +296,45 @@ fn write_overlay(path: &Path, frame: &Frame, poses: &[Pose9D]) -> anyhow::Result
         .with_context(|| format!("cannot write overlay {}", path.display()))
 }
 
+/// Writes the rerun recording of `--rrd` (entities: `unipose9d::viz`).
+#[cfg(feature = "viz")]
+fn write_rrd(
+    path: &Path,
+    frame: &Frame,
+    masks: &[Mask],
+    objects: &[ObjectOut],
+    opts: &unipose9d::viz::RrdOptions,
+) -> anyhow::Result<()> {
+    let objs: Vec<unipose9d::viz::VizObject> = masks
+        .iter()
+        .zip(objects)
+        .map(|(mask, o)| unipose9d::viz::VizObject {
+            mask,
+            camera_from_object: o.camera_from_object,
+            class: o.truth.as_ref().map(|t| t.class_name.clone()),
+        })
+        .collect();
+    unipose9d::viz::write_rrd(path, frame, &objs, opts)
+        .with_context(|| format!("cannot write rerun recording {}", path.display()))
+}
+
+/// Without the `viz` feature `--rrd` is refused before any work (never silently ignored).
+#[cfg(not(feature = "viz"))]
+fn check_rrd(args: &EstimateArgs) -> anyhow::Result<()> {
+    if let Some(p) = &args.rrd {
+        bail!(
+            "--rrd {}: this unipose9d was built without the viz feature; rebuild with --features cli,viz",
+            p.display()
+        );
+    }
+    Ok(())
+}
+
+#[cfg(feature = "viz")]
+fn check_rrd(_: &EstimateArgs) -> anyhow::Result<()> {
+    Ok(())
+}
+
 /// What one run estimates: the frame, its masks, the ground truth to compare with (if any), and
 /// the file names for the output.
 struct Job {
@@ -301,6 +344,8 @@ struct Job {
     rgb: PathBuf,
     depth: PathBuf,
     depth_scale: f64,
+    /// Image id of the frame (BOP `im_id`, or --image-id; 0 when unknown).
+    image_id: u64,
 }
 
 /// `--frame`: one frame of a BOP dataset, all its objects, its ground truth.
@@ -355,6 +400,7 @@ fn bop_job(args: &EstimateArgs, dir: &Path) -> anyhow::Result<Job> {
         rgb: rec.rgb_path.clone(),
         depth: rec.depth_path.clone(),
         depth_scale: rec.camera.map_or(1.0, |c| c.depth_scale),
+        image_id: rec.im_id,
     })
 }
 
@@ -375,10 +421,12 @@ fn file_job(args: &EstimateArgs) -> anyhow::Result<Job> {
         rgb: rgb.clone(),
         depth: depth.clone(),
         depth_scale: args.depth_scale,
+        image_id: args.image_id.unwrap_or(0),
     })
 }
 
 pub fn run(args: EstimateArgs) -> anyhow::Result<()> {
+    check_rrd(&args)?;
     let cfg = config(&args)?;
     let job = match &args.frame {
         Some(dir) => bop_job(&args, dir)?,
@@ -391,6 +439,7 @@ pub fn run(args: EstimateArgs) -> anyhow::Result<()> {
         rgb,
         depth,
         depth_scale,
+        image_id,
     } = job;
     let t0 = Instant::now();
     let est = Estimator::load(&args.weights, cfg)?;
@@ -469,6 +518,16 @@ pub fn run(args: EstimateArgs) -> anyhow::Result<()> {
     if let Some(p) = &args.overlay {
         write_overlay(p, &frame, &poses)?;
     }
+    #[cfg(feature = "viz")]
+    if let Some(p) = &args.rrd {
+        let opts = unipose9d::viz::RrdOptions {
+            frame_index: i64::try_from(image_id).unwrap_or(i64::MAX),
+            max_depth: est.config().preprocess.max_depth,
+        };
+        write_rrd(p, &frame, &masks, &out.objects, &opts)?;
+    }
+    #[cfg(not(feature = "viz"))]
+    let _ = image_id;
     println!(
         "{} of {} objects estimated in {:.2} s (weights loaded in {:.2} s) → {}",
         poses.len(),
