@@ -191,9 +191,8 @@ mod viz {
             Pinhole::descriptor_image_from_camera(),
         );
         let want = [k.fx, 0.0, 0.0, 0.0, k.fy, 0.0, k.cx + 0.5, k.cy + 0.5, 1.0];
-        for (i, (&a, b)) in m[0].0.0.iter().zip(want).enumerate() {
-            close(a as f64, b, &format!("image_from_camera[{i}]"));
-        }
+        // Exactly the f32 values of K (pixel values: an absolute 1e-5 would be below f32's ulp).
+        assert_eq!(m[0].0.0, want.map(|x| x as f32));
         let r = batch::<Resolution>(chunks, viz::CAMERA, Pinhole::descriptor_resolution());
         assert_eq!(r[0].0.0, [w as f32, h as f32]);
         let xyz = batch::<ViewCoordinates>(chunks, viz::CAMERA, Pinhole::descriptor_camera_xyz());
