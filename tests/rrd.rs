@@ -477,6 +477,29 @@ mod viz {
     }
 
     #[test]
+    fn estimate_rrd_is_written_when_an_object_fails() {
+        let dir = tempfile::tempdir().unwrap();
+        let w = weights(dir.path());
+        let out = dir.path().join("pose.json");
+        let rrd = dir.path().join("out.rrd");
+        let empty = dir.path().join("empty.png");
+        image::GrayImage::new(320, 240).save(&empty).unwrap();
+        let mut args = files_args(&w, &out, &rrd);
+        let i = args.iter().position(|a| a.ends_with("mask_1.png")).unwrap();
+        args[i] = s(&empty);
+        let o = estimate(&args.iter().map(String::as_str).collect::<Vec<_>>());
+        assert!(!o.status.success());
+        let v: Value = serde_json::from_str(&std::fs::read_to_string(&out).unwrap()).unwrap();
+        assert_eq!(v["objects"][1]["ok"], false);
+        let chunks = read_rrd(&rrd);
+        check_box(&chunks, 0, &v["objects"][0]["camera_from_object"]);
+        // The failed object: its (empty) point set, no box, no axes.
+        assert!(points(&chunks, 1).is_empty());
+        assert!(archetypes(&chunks, &viz::box_entity(1)).is_empty());
+        assert!(archetypes(&chunks, &viz::axes_entity(1)).is_empty());
+    }
+
+    #[test]
     fn estimate_rrd_into_a_missing_folder_fails_naming_it() {
         let dir = tempfile::tempdir().unwrap();
         let w = weights(dir.path());
