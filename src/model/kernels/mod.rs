@@ -442,28 +442,8 @@ fn linear_impl(
     residual: Option<&Tensor>,
     act: Act,
 ) -> CResult<Tensor> {
-    let k = x.dim(candle_core::D::Minus1)?;
     let (n, kw) = weight.dims2()?;
-    if kw != k {
-        candle_core::bail!("linear: input width {k} but weight is {n}×{kw}")
-    }
-    if let Some(bias) = bias
-        && bias.dims1()? != n
-    {
-        candle_core::bail!("linear: bias {:?} does not match {n} outputs", bias.shape())
-    }
-    let mut out_dims = x.dims().to_vec();
-    if let Some(last) = out_dims.last_mut() {
-        *last = n;
-    }
-    if let Some(r) = residual
-        && r.dims() != out_dims.as_slice()
-    {
-        candle_core::bail!(
-            "linear: residual {:?} does not match the output {out_dims:?}",
-            r.shape()
-        )
-    }
+    let (k, out_dims) = linear_shapes(x, (n, kw), bias, residual)?;
     let all_fast = fast(x) && fast(weight) && bias.is_none_or(fast) && residual.is_none_or(fast);
     if !all_fast {
         let m = x.elem_count() / k.max(1);
@@ -509,6 +489,38 @@ fn linear_impl(
     }
     activate(&mut out, act);
     Tensor::from_vec(out, out_dims, &Device::Cpu)
+}
+
+/// Checks a Linear's shapes (`x` `[…, K]`, weight `[N, K]`, bias `[N]`, residual `[…, N]`);
+/// returns `K` and the output dims.
+fn linear_shapes(
+    x: &Tensor,
+    (n, kw): (usize, usize),
+    bias: Option<&Tensor>,
+    residual: Option<&Tensor>,
+) -> CResult<(usize, Vec<usize>)> {
+    let k = x.dim(candle_core::D::Minus1)?;
+    if kw != k {
+        candle_core::bail!("linear: input width {k} but weight is {n}×{kw}")
+    }
+    if let Some(bias) = bias
+        && bias.dims1()? != n
+    {
+        candle_core::bail!("linear: bias {:?} does not match {n} outputs", bias.shape())
+    }
+    let mut out_dims = x.dims().to_vec();
+    if let Some(last) = out_dims.last_mut() {
+        *last = n;
+    }
+    if let Some(r) = residual
+        && r.dims() != out_dims.as_slice()
+    {
+        candle_core::bail!(
+            "linear: residual {:?} does not match the output {out_dims:?}",
+            r.shape()
+        )
+    }
+    Ok((k, out_dims))
 }
 
 /// The buffer a Linear's product is accumulated onto: `residual + bias` (one pass to build it),
@@ -559,28 +571,8 @@ pub fn linear_packed(
     residual: Option<&Tensor>,
     act: Act,
 ) -> CResult<Tensor> {
-    let k = x.dim(candle_core::D::Minus1)?;
     let (n, kw) = (weight.n(), weight.k());
-    if kw != k {
-        candle_core::bail!("linear: input width {k} but weight is {n}×{kw}")
-    }
-    if let Some(bias) = bias
-        && bias.dims1()? != n
-    {
-        candle_core::bail!("linear: bias {:?} does not match {n} outputs", bias.shape())
-    }
-    let mut out_dims = x.dims().to_vec();
-    if let Some(last) = out_dims.last_mut() {
-        *last = n;
-    }
-    if let Some(r) = residual
-        && r.dims() != out_dims.as_slice()
-    {
-        candle_core::bail!(
-            "linear: residual {:?} does not match the output {out_dims:?}",
-            r.shape()
-        )
-    }
+    let (k, out_dims) = linear_shapes(x, (n, kw), bias, residual)?;
     if !(fast(x) && bias.is_none_or(fast) && residual.is_none_or(fast)) {
         candle_core::bail!("linear_packed: needs f32 CPU tensors")
     }
