@@ -2,33 +2,10 @@
 //! weights of the `small` network written to a temporary file: the pose is meaningless, but the
 //! JSON schema, finiteness, orthonormal rotations and the overlay are checked for real.
 
-use std::path::{Path, PathBuf};
-use std::process::Command;
+use std::path::Path;
 
-use unipose9d::model::ModelConfig;
-use unipose9d::model::golden_init::golden_tensors;
-use unipose9d::model::loader::save_weights;
-
-fn sample(name: &str) -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR"))
-        .join("samples/synth")
-        .join(name)
-}
-
-fn weights(dir: &Path) -> PathBuf {
-    let cfg = ModelConfig::small();
-    let path = dir.join("small.safetensors");
-    save_weights(&path, &golden_tensors(&cfg, 5).unwrap(), &cfg, &[]).unwrap();
-    path
-}
-
-fn estimate(args: &[&str]) -> std::process::Output {
-    Command::new(env!("CARGO_BIN_EXE_unipose9d"))
-        .arg("estimate")
-        .args(args)
-        .output()
-        .unwrap()
-}
+mod common;
+use common::{estimate, sample, weights};
 
 #[test]
 fn estimate_writes_pose_json_and_overlay() {

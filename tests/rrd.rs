@@ -5,37 +5,10 @@
 //! The estimates come from golden random-init weights of the `small` network (as in
 //! `tests/cli_estimate.rs`): the poses are meaningless, but the recording must carry them exactly.
 
-use std::path::{Path, PathBuf};
-use std::process::Command;
+use std::path::Path;
 
-use unipose9d::model::ModelConfig;
-use unipose9d::model::golden_init::golden_tensors;
-use unipose9d::model::loader::save_weights;
-
-fn sample(name: &str) -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR"))
-        .join("samples/synth")
-        .join(name)
-}
-
-fn weights(dir: &Path) -> PathBuf {
-    let cfg = ModelConfig::small();
-    let path = dir.join("small.safetensors");
-    save_weights(&path, &golden_tensors(&cfg, 5).unwrap(), &cfg, &[]).unwrap();
-    path
-}
-
-fn s(p: &Path) -> String {
-    p.to_str().unwrap().to_string()
-}
-
-fn estimate(args: &[&str]) -> std::process::Output {
-    Command::new(env!("CARGO_BIN_EXE_unipose9d"))
-        .arg("estimate")
-        .args(args)
-        .output()
-        .unwrap()
-}
+mod common;
+use common::{estimate, s, sample, weights};
 
 /// The single-object-files mode on the committed sample, two masks, `--rrd`.
 fn files_args(w: &Path, out: &Path, rrd: &Path) -> Vec<String> {

@@ -76,20 +76,19 @@ impl PairSplit {
                 3 + 2 * fd
             )
         }
-        let cols = |l: &Lin, start: usize, len: usize| -> Result<Tensor> {
-            l.columns(start, len)?.to_tensor()
-        };
+        // Each weight back in torch layout once; its column blocks are views of it.
+        let (w1, w0) = (fc1.weight.to_tensor()?, fc0.weight.to_tensor()?);
         let point = Tensor::cat(
             &[
-                cols(fc1, 3, fd)?,
-                cols(fc0, 3, fd)?,
-                cols(fc1, 3 + fd, fd)?,
-                cols(fc0, 3 + fd, fd)?,
+                w1.narrow(1, 3, fd)?,
+                w0.narrow(1, 3, fd)?,
+                w1.narrow(1, 3 + fd, fd)?,
+                w0.narrow(1, 3 + fd, fd)?,
             ],
             0,
         )?;
-        let dp = |l: &Lin| -> Result<Vec<[f32; 3]>> {
-            Ok(cols(l, 0, 3)?
+        let dp = |w: &Tensor| -> Result<Vec<[f32; 3]>> {
+            Ok(w.narrow(1, 0, 3)?
                 .to_dtype(candle_core::DType::F32)?
                 .to_vec2::<f32>()?
                 .into_iter()
@@ -99,8 +98,8 @@ impl PairSplit {
         let bias = |l: &Lin| l.bias.to_dtype(candle_core::DType::F32)?.to_vec1::<f32>();
         Ok(PairSplit {
             point: LinearWeight::new(point)?,
-            dp1: dp(fc1)?,
-            dp0: dp(fc0)?,
+            dp1: dp(&w1)?,
+            dp0: dp(&w0)?,
             b1: bias(fc1)?,
             b0: bias(fc0)?,
         })

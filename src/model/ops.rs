@@ -81,7 +81,7 @@ impl LinearWeight {
     }
 
     /// Keeps `w` `[out, in]` as a tensor (never packed).
-    pub fn plain(w: Tensor) -> Self {
+    fn plain(w: Tensor) -> Self {
         LinearWeight(Arc::new(WeightRepr::Plain(w)))
     }
 
@@ -94,11 +94,6 @@ impl LinearWeight {
                 (d[0], d[1])
             }
         }
-    }
-
-    /// Whether the weight is held packed.
-    pub fn is_packed(&self) -> bool {
-        matches!(&*self.0, WeightRepr::Packed(_))
     }
 
     /// The weight as a tensor `[out, in]` (a copy when packed).
@@ -127,7 +122,8 @@ impl LinearWeight {
     }
 }
 
-fn linear_any(
+/// `act(residual + (x · wᵀ + b))`, each part optional (one fused pass in the fast path).
+pub fn linear_fused(
     x: &Tensor,
     w: &LinearWeight,
     b: Option<&Tensor>,
@@ -168,20 +164,9 @@ fn linear_any(
     }
 }
 
-/// `act(residual + (x · wᵀ + b))`, each part optional (one fused pass in the fast path).
-pub fn linear_fused(
-    x: &Tensor,
-    w: &LinearWeight,
-    b: Option<&Tensor>,
-    residual: Option<&Tensor>,
-    act: Act,
-) -> Result<Tensor> {
-    linear_any(x, w, b, residual, act)
-}
-
 /// `x · wᵀ + b` for `x` of shape `[..., in]`, `w` `[out, in]` (PyTorch layout), `b` `[out]`.
 pub fn linear(x: &Tensor, w: &LinearWeight, b: Option<&Tensor>) -> Result<Tensor> {
-    linear_any(x, w, b, None, Act::None)
+    linear_fused(x, w, b, None, Act::None)
 }
 
 /// `residual + x · wᵀ + b` (fused into the gemm in the fast path).
@@ -191,17 +176,17 @@ pub fn linear_residual(
     b: Option<&Tensor>,
     residual: &Tensor,
 ) -> Result<Tensor> {
-    linear_any(x, w, b, Some(residual), Act::None)
+    linear_fused(x, w, b, Some(residual), Act::None)
 }
 
 /// `gelu_erf(x · wᵀ + b)` (fused in the fast path).
 pub fn linear_gelu(x: &Tensor, w: &LinearWeight, b: Option<&Tensor>) -> Result<Tensor> {
-    linear_any(x, w, b, None, Act::Gelu)
+    linear_fused(x, w, b, None, Act::Gelu)
 }
 
 /// `relu(x · wᵀ + b)` (fused in the fast path).
 pub fn linear_relu(x: &Tensor, w: &LinearWeight, b: Option<&Tensor>) -> Result<Tensor> {
-    linear_any(x, w, b, None, Act::Relu)
+    linear_fused(x, w, b, None, Act::Relu)
 }
 
 /// LayerNorm over the last dimension (biased variance, like `torch.nn.LayerNorm`).

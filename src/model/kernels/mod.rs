@@ -581,18 +581,13 @@ pub fn linear_packed(
     let bias = bias.map(|b| b.contiguous()).transpose()?;
     let residual = residual.map(|r| r.contiguous()).transpose()?;
     let mut out = vec![0f32; m * n];
-    let post = match act {
-        Act::None => packed::PostOp::None,
-        Act::Relu => packed::PostOp::Relu,
-        Act::Gelu => packed::PostOp::Gelu,
-    };
     // Bias, residual and activation are applied inside the product's cache-resident blocks.
     let run = |xs: &[f32], b: Option<&[f32]>, r: Option<&[f32]>, out: &mut [f32]| {
         let ep = packed::Epilogue {
             accumulate: false,
             bias: b,
             residual: r,
-            act: post,
+            act,
         };
         packed::matmul_fused(best_isa(), xs, m, weight, out, &ep)
     };

@@ -12,17 +12,19 @@
 //! Microkernels, chosen at run time ([`Isa`]): AVX-512 — 12 rows × 32 columns in 24 `zmm`
 //! accumulators; AVX2 + FMA — 6 rows × 16 columns in 12 `ymm`; portable scalar code otherwise.
 //! Every output element is one sequential chain of fused multiply-adds over `kk = 0, 1, …, k−1`
-//! starting from its initial value (0, or the bias / residual already in `out`), so **all three
-//! variants give bitwise-identical results** (tests check it), and the result does not depend on
-//! the thread count or the blocking.
+//! from zero (or from the old `out` when accumulating), then `residual + (Σ + bias)` and the
+//! activation ([`Epilogue`]), so **all three variants give bitwise-identical results** (tests
+//! check it), and the result does not depend on the thread count or the blocking.
 //!
 //! Work is split into at most one task per thread (column panels first, rows when there are too
-//! few panels); inside a task the loop order is k-block (256) → panel → 12-row block, so the
-//! panel's k-block (32 KB) stays in L1 while the rows stream past it.
+//! few panels); inside a task the loop order is 192-row block → k-block (256) → panel → 12-row
+//! tile, so the panel's k-block (32 KB) stays in L1 while the rows stream past it, and the
+//! block's epilogue runs while it is still in cache.
 
 use rayon::prelude::*;
 
 use super::simd::Isa;
+use super::{Act, SendPtr};
 
 /// Output columns per packed panel.
 pub const NR: usize = 32;
@@ -98,11 +100,6 @@ impl PackedMatrix {
         self.k
     }
 
-    /// Bytes held (panels padded to [`NR`] columns, plus alignment slack).
-    pub fn bytes(&self) -> usize {
-        self.buf.len() * 4
-    }
-
     fn data(&self) -> &[f32] {
         &self.buf[self.offset..self.offset + self.n.div_ceil(NR) * self.k * NR]
     }
@@ -145,13 +142,13 @@ pub fn matmul(isa: Isa, x: &[f32], m: usize, w: &PackedMatrix, out: &mut [f32], 
         accumulate,
         ..Epilogue::default()
     };
-    matmul_blocked(isa, x, m, w, out, &ep, (MC, KC))
+    matmul_fused(isa, x, m, w, out, &ep)
 }
 
 /// What a fused Linear does around its product, inside each task's cache-resident block (no
 /// separate passes over the output): `out = act(residual + (Σ + bias))` with either part
 /// optional, or `out += Σ` when `accumulate`.
-#[derive(Clone, Copy, Debug, Default)]
+#[derive(Clone, Copy, Debug)]
 pub struct Epilogue<'a> {
     /// Start from the old contents of `out` (then `bias` and `residual` must be `None`).
     pub accumulate: bool,
@@ -160,19 +157,19 @@ pub struct Epilogue<'a> {
     /// `[m, n]` row-major.
     pub residual: Option<&'a [f32]>,
     /// Applied to the final sums.
-    pub act: PostOp,
+    pub act: Act,
 }
 
-/// The activation of a fused Linear.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
-pub enum PostOp {
-    /// None.
-    #[default]
-    None,
-    /// `max(0, ·)`.
-    Relu,
-    /// Exact erf GELU.
-    Gelu,
+impl Default for Epilogue<'_> {
+    /// Plain product: no accumulate, bias, residual or activation.
+    fn default() -> Self {
+        Epilogue {
+            accumulate: false,
+            bias: None,
+            residual: None,
+            act: Act::None,
+        }
+    }
 }
 
 /// `out = act(residual + (x · Wᵀ + bias))` as the [`Epilogue`] says. `out` is `[m, n]` and fully
@@ -188,21 +185,6 @@ pub fn matmul_fused(
     w: &PackedMatrix,
     out: &mut [f32],
     ep: &Epilogue,
-) {
-    matmul_blocked(isa, x, m, w, out, ep, (MC, KC))
-}
-
-/// [`matmul_fused`] with explicit block sizes `(mc, kc)` (for tuning experiments; `mc` is rounded
-/// up to a multiple of the microkernel's rows).
-#[doc(hidden)]
-pub fn matmul_blocked(
-    isa: Isa,
-    x: &[f32],
-    m: usize,
-    w: &PackedMatrix,
-    out: &mut [f32],
-    ep: &Epilogue,
-    (mc, kc_max): (usize, usize),
 ) {
     let (n, k) = (w.n, w.k);
     assert_eq!(x.len(), m * k, "packed matmul: x has {} ≠ {m}·{k}", x.len());
@@ -238,7 +220,7 @@ pub fn matmul_blocked(
     } else {
         split(threads, panels, m.div_ceil(mr(isa)))
     };
-    let out_ptr = OutPtr(out.as_mut_ptr());
+    let out_ptr = SendPtr(out.as_mut_ptr());
     let run = |t: usize| {
         let (pi, ri) = (t % pt, t / pt);
         let p0 = panels * pi / pt;
@@ -250,20 +232,7 @@ pub fn matmul_blocked(
         // SAFETY: task t writes only rows r0..r1 × panel columns p0·NR..min(p1·NR, n) of
         // `out`, disjoint from every other task's region (the (pi, ri) grid partitions it), and
         // `out` outlives the parallel loop. x, the panels, bias and residual are only read.
-        unsafe {
-            task(
-                isa,
-                x,
-                k,
-                w,
-                out_ptr,
-                n,
-                (r0, r1),
-                (p0, p1),
-                ep,
-                (mc, kc_max),
-            )
-        }
+        unsafe { task(isa, x, k, w, out_ptr, n, (r0, r1), (p0, p1), ep) }
     };
     if pt * rt == 1 {
         run(0);
@@ -292,13 +261,6 @@ fn mr(isa: Isa) -> usize {
     }
 }
 
-#[derive(Clone, Copy)]
-struct OutPtr(*mut f32);
-// SAFETY: tasks write disjoint regions through it (see `matmul`).
-unsafe impl Send for OutPtr {}
-// SAFETY: as above.
-unsafe impl Sync for OutPtr {}
-
 /// One task: rows `r0..r1`, panels `p0..p1`, in blocks of `mc` rows: the block's initial values
 /// (bias / residual), then its k-blocks, then its activation, while the block is in cache.
 ///
@@ -311,31 +273,28 @@ unsafe fn task(
     x: &[f32],
     k: usize,
     w: &PackedMatrix,
-    out: OutPtr,
+    out: SendPtr,
     n: usize,
     (r0, r1): (usize, usize),
     (p0, p1): (usize, usize),
     ep: &Epilogue,
-    (mc, kc_max): (usize, usize),
 ) {
     let data = w.data();
     let mrows = mr(isa);
-    let mc = mc.max(1).div_ceil(mrows) * mrows;
-    let kc_max = kc_max.max(1);
     let (col0, col1) = (p0 * NR, (p1 * NR).min(n));
     let has_init = ep.bias.is_some() || ep.residual.is_some();
     // SAFETY (every `row` below): row r, columns col0..col1 belong to this task (see the caller).
     let row =
         |r: usize| unsafe { std::slice::from_raw_parts_mut(out.0.add(r * n + col0), col1 - col0) };
-    for c0 in (r0..r1).step_by(mc) {
-        let c1 = (c0 + mc).min(r1);
+    for c0 in (r0..r1).step_by(MC) {
+        let c1 = (c0 + MC).min(r1);
         if k == 0 && !ep.accumulate {
             for r in c0..c1 {
                 row(r).fill(0.0);
             }
         }
-        for kb in (0..k).step_by(kc_max) {
-            let kc = kc_max.min(k - kb);
+        for kb in (0..k).step_by(KC) {
+            let kc = KC.min(k - kb);
             let load = ep.accumulate || kb > 0;
             for p in p0..p1 {
                 let cols = NR.min(n - p * NR);
@@ -346,7 +305,7 @@ unsafe fn task(
                     let a = &x[r * k + kb..];
                     // SAFETY: rows r..r+rows, columns p·NR..p·NR+cols are inside `out` (see the
                     // caller); `a` holds rows·k − kb ≥ (rows−1)·k + kc elements from its start and
-                    // `panel` kc·NR; the ISA was checked as supported by `matmul_blocked`.
+                    // `panel` kc·NR; the ISA was checked as supported by `matmul_fused`.
                     unsafe {
                         let c = out.0.add(r * n + p * NR);
                         match isa {
@@ -390,12 +349,12 @@ unsafe fn task(
                 }
             }
         }
-        if ep.act != PostOp::None {
+        if ep.act != Act::None {
             for r in c0..c1 {
                 match ep.act {
-                    PostOp::Relu => super::rows::relu_inplace(isa, row(r)),
-                    PostOp::Gelu => super::rows::gelu_inplace(isa, row(r)),
-                    PostOp::None => {}
+                    Act::Relu => super::rows::relu_inplace(isa, row(r)),
+                    Act::Gelu => super::rows::gelu_inplace(isa, row(r)),
+                    Act::None => {}
                 }
             }
         }
@@ -745,7 +704,7 @@ mod tests {
         let bias_only: Vec<f32> = (0..m * n).map(|i| bias[i % n]).collect();
         let sums_b: Vec<f32> = (0..m * n).map(|i| raw[i] + bias[i % n]).collect();
         for isa in Isa::all_supported() {
-            for act in [PostOp::None, PostOp::Relu, PostOp::Gelu] {
+            for act in [Act::None, Act::Relu, Act::Gelu] {
                 let ep = Epilogue {
                     accumulate: false,
                     bias: Some(&bias),
@@ -756,9 +715,9 @@ mod tests {
                 matmul_fused(isa, &x, m, &p, &mut out, &ep);
                 let mut want = sums.clone();
                 match act {
-                    PostOp::None => {}
-                    PostOp::Relu => super::super::rows::relu_inplace(isa, &mut want),
-                    PostOp::Gelu => super::super::rows::gelu_inplace(isa, &mut want),
+                    Act::None => {}
+                    Act::Relu => super::super::rows::relu_inplace(isa, &mut want),
+                    Act::Gelu => super::super::rows::gelu_inplace(isa, &mut want),
                 }
                 assert_eq!(out, want, "{isa:?} {act:?}");
             }
