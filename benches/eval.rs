@@ -9,16 +9,17 @@ use std::hint::black_box;
 
 use criterion::{Criterion, criterion_group, criterion_main};
 use glam::{DMat3, DVec3, EulerRot};
-use unipose9d::eval::iou::{IouMode, OrientedBox, iou, iou_max_over_y_rotations};
+use unipose9d::eval::iou::{IouMode, iou, iou_max_over_y_rotations};
+use unipose9d::geometry::Pose9D;
 
-fn boxes() -> (OrientedBox, OrientedBox) {
+fn boxes() -> (Pose9D, Pose9D) {
     (
-        OrientedBox::new(
+        Pose9D::new(
             DMat3::from_euler(EulerRot::ZYX, 0.4, 0.2, -0.3),
             DVec3::new(0.0, 0.0, 1.0),
             DVec3::new(0.10, 0.06, 0.08),
         ),
-        OrientedBox::new(
+        Pose9D::new(
             DMat3::from_euler(EulerRot::ZYX, -0.5, 0.7, 0.1),
             DVec3::new(0.02, -0.01, 1.015),
             DVec3::new(0.09, 0.09, 0.05),

@@ -1,4 +1,4 @@
-//! Batch inference over a dataset (issue 6 "Build" items 1–2; `docs/BATCH.md`).
+//! Batch inference over a dataset (`docs/BATCH.md`).
 //!
 //! [`plan`] lists the frames and objects of one shard of a [`Dataset`] (masks from the dataset, or
 //! from a detections file); [`run`] estimates every object not yet in the results file and appends

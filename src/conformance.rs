@@ -1,6 +1,6 @@
 //! Golden conformance cases (`conformance/README.md`): load a case folder, run the engine on its
 //! inputs and compare every stage with the PyTorch reference's output under the case's
-//! tolerances (issue 3: per stage `max |got − expected| ≤ atol_rel · max |expected|`).
+//! tolerances (per stage `max |got − expected| ≤ atol_rel · max |expected|`).
 //!
 //! The `unipose9d golden` command and the `tests/golden.rs` suite both go through [`run_path`].
 
@@ -93,7 +93,7 @@ pub struct StageReport {
     pub max_abs: f64,
     /// Max `|expected|`.
     pub max_ref: f64,
-    /// `max_abs / max_ref` (the issue's relative measure).
+    /// `max_abs / max_ref` (the relative measure of the tolerances).
     pub max_rel: f64,
     /// The tolerance's bound on `max_abs` from `atol + atol_rel · max_ref` (ignoring `rtol`).
     pub limit: f64,

@@ -11,12 +11,11 @@
 //!   `j = i + below(M − i)`, swap entries `i` and `j`; the first `N` entries are the sample.
 //! - `M < N`: with replacement, `N` draws `below(M)`.
 //!
-//! `below(n)` is Lemire's multiply-and-reject on 64-bit draws: `m = next_u64() · n` (128-bit);
-//! while `low64(m) < (2^64 − n) mod n`, redraw; the result is `high64(m)`.
+//! `below(n)` is [`crate::rng::below`] on 64-bit words (Lemire's multiply-and-reject).
 //! Explicit indices can be supplied instead ([`preprocess_with_indices`], "replay", SPEC §9).
 
 use crate::io::{Frame, Mask, RgbImage};
-use crate::rng::Rng;
+use crate::rng::{Rng, Word};
 use crate::{Error, Result};
 use serde::{Deserialize, Serialize};
 
@@ -163,17 +162,9 @@ pub fn valid_pixels(frame: &Frame, mask: &Mask, cfg: &PreprocessConfig) -> Resul
     Ok(out)
 }
 
-/// A uniform integer in `[0, n)` (Lemire's method; see the module docs). `n` must be ≥ 1.
+/// [`crate::rng::below`] on 64-bit words (kept for the estimator until it calls `rng` itself).
 pub fn below<R: Rng + ?Sized>(rng: &mut R, n: usize) -> usize {
-    let n64 = n.max(1) as u64;
-    let mut m = rng.next_u64() as u128 * n64 as u128;
-    if (m as u64) < n64 {
-        let threshold = n64.wrapping_neg() % n64;
-        while (m as u64) < threshold {
-            m = rng.next_u64() as u128 * n64 as u128;
-        }
-    }
-    (m >> 64) as usize
+    crate::rng::below(rng, n, Word::U64)
 }
 
 /// Draws `n` indices into `[0, m)`: without replacement when `m ≥ n`, else with (module docs).
@@ -184,13 +175,15 @@ pub fn sample_indices<R: Rng + ?Sized>(rng: &mut R, m: usize, n: usize) -> Vec<u
     if m >= n {
         let mut a: Vec<usize> = (0..m).collect();
         for i in 0..n {
-            let j = i + below(rng, m - i);
+            let j = i + crate::rng::below(rng, m - i, Word::U64);
             a.swap(i, j);
         }
         a.truncate(n);
         a
     } else {
-        (0..n).map(|_| below(rng, m)).collect()
+        (0..n)
+            .map(|_| crate::rng::below(rng, m, Word::U64))
+            .collect()
     }
 }
 

@@ -1,4 +1,4 @@
-//! Rerun recordings of one estimated frame (issue 4, "`--rrd out.rrd` writes a rerun recording";
+//! Rerun recordings of one estimated frame (`estimate --rrd out.rrd`;
 //! feature `viz`): the camera, the RGB image, the metric depth, each object's back-projected
 //! masked points, its 9D box and its axes, all in the OpenCV camera frame of SPEC §1.
 //!

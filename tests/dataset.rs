@@ -139,10 +139,10 @@ fn bop_split_records() {
     let m5 = &ds.models[&5];
     assert_eq!(m5.diameter, Some(0.15));
     assert_eq!(m5.size, Some([0.1, 0.08, 0.06]));
-    assert_eq!(m5.symmetries_discrete[0].translation, [0.0, 0.0, 0.005]);
-    assert_eq!(m5.symmetries_discrete[0].rotation[0], [-1.0, 0.0, 0.0]);
-    assert_eq!(ds.models[&7].symmetries_continuous[0].axis, [0.0, 0.0, 1.0]);
-    assert_eq!(ds.models[&7].symmetry().continuous, vec![[0.0, 0.0, 1.0]]);
+    // Symmetries: the rotation part only (offsets are not kept).
+    assert_eq!(m5.symmetry.discrete[0][0], [-1.0, 0.0, 0.0]);
+    assert!(m5.symmetry.continuous.is_empty());
+    assert_eq!(ds.models[&7].symmetry.continuous, vec![[0.0, 0.0, 1.0]]);
     // A single scene folder opens too; the depth scale can be overridden.
     let opts = DatasetOptions {
         depth_scale: Some(1.0),

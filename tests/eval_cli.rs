@@ -10,7 +10,7 @@ use unipose9d::dataset::{Dataset, DatasetOptions, Format};
 use unipose9d::eval::dataset_gt::gt_records;
 use unipose9d::eval::protocols::{EvalConfig, Protocol, Report, evaluate};
 use unipose9d::eval::record::{GtRecord, PredictionRecord, write_jsonl};
-use unipose9d::eval::rotation::{mat3_from_rows, mat3_to_rows};
+use unipose9d::geometry::{mat3_from_rows, mat3_rows};
 
 const SIZES: [[f64; 3]; 3] = [[0.06, 0.20, 0.06], [0.12, 0.10, 0.09], [0.16, 0.08, 0.05]];
 const CLASSES: [&str; 3] = ["bottle", "mug", "box"];
@@ -56,7 +56,7 @@ fn write_dataset(dir: &Path) {
                         -0.2 * f64::from(im + 1),
                         0.5 * f64::from(k),
                     );
-                    let rows = mat3_to_rows(&r);
+                    let rows = mat3_rows(r);
                     let flat: Vec<f64> = rows.iter().flatten().copied().collect();
                     let t = [
                         -150.0 + 150.0 * f64::from(k),
@@ -104,7 +104,7 @@ fn predictions(
 
 fn exact(g: &GtRecord) -> (DMat3, DVec3, DVec3) {
     (
-        mat3_from_rows(&g.rotation),
+        mat3_from_rows(g.rotation),
         DVec3::from_array(g.translation),
         DVec3::from_array(g.size),
     )

@@ -3,17 +3,19 @@
 use glam::{DMat3, DQuat, DVec3, EulerRot};
 use proptest::prelude::*;
 use unipose9d::eval::ap::{ApAccumulator, ApGrid, FrameClass, ap_from_matches};
-use unipose9d::eval::iou::{IouMode, OrientedBox, iou, iou_exact, iou_max_over_y_rotations};
-use unipose9d::eval::rotation::{Symmetry, mat3_to_rows, rotation_error_deg, y_axis_error_deg};
+use unipose9d::eval::iou::{IouMode, iou, iou_exact, iou_max_over_y_rotations};
+use unipose9d::eval::rotation::{rotation_error_deg, y_axis_error_deg};
+use unipose9d::geometry::Symmetry;
+use unipose9d::geometry::{Pose9D, mat3_rows};
 
-fn cube(c: DVec3) -> OrientedBox {
-    OrientedBox::new(DMat3::IDENTITY, c, DVec3::ONE)
+fn cube(c: DVec3) -> Pose9D {
+    Pose9D::new(DMat3::IDENTITY, c, DVec3::ONE)
 }
 
 #[test]
 fn identical_boxes_iou_is_one() {
     let r = DMat3::from_euler(EulerRot::XYZ, 0.3, 1.0, -0.4);
-    let b = OrientedBox::new(r, DVec3::new(0.1, 0.2, 0.9), DVec3::new(0.1, 0.25, 0.07));
+    let b = Pose9D::new(r, DVec3::new(0.1, 0.2, 0.9), DVec3::new(0.1, 0.25, 0.07));
     assert!((iou_exact(&b, &b) - 1.0).abs() < 1e-12);
     assert!((iou(&b, &b, IouMode::NocsOfficial) - 1.0).abs() < 1e-12);
     assert!((iou(&b, &b, IouMode::CameraAabb) - 1.0).abs() < 1e-12);
@@ -47,18 +49,18 @@ fn rotated_case_matches_monte_carlo() {
     // holding both boxes.
     use rand_chacha::ChaCha8Rng;
     use rand_core::{Rng, SeedableRng};
-    let a = OrientedBox::new(
+    let a = Pose9D::new(
         DMat3::from_euler(EulerRot::ZYX, 0.4, 0.2, -0.3),
         DVec3::ZERO,
         DVec3::new(1.0, 0.6, 0.8),
     );
-    let b = OrientedBox::new(
+    let b = Pose9D::new(
         DMat3::from_euler(EulerRot::ZYX, -0.5, 0.7, 0.1),
         DVec3::new(0.2, -0.1, 0.15),
         DVec3::new(0.9, 0.9, 0.5),
     );
-    let inside = |bx: &OrientedBox, p: DVec3| {
-        let l = bx.rotation.transpose() * (p - bx.center);
+    let inside = |bx: &Pose9D, p: DVec3| {
+        let l = bx.rotation.transpose() * (p - bx.translation);
         l.x.abs() <= bx.size.x / 2.0 && l.y.abs() <= bx.size.y / 2.0 && l.z.abs() <= bx.size.z / 2.0
     };
     let mut rng = ChaCha8Rng::seed_from_u64(7);
@@ -110,7 +112,7 @@ fn y_flip_of_symmetric_object_is_zero_degrees() {
 #[test]
 fn discrete_symmetry_box_180_about_z() {
     let sym = Symmetry {
-        discrete: vec![mat3_to_rows(&DMat3::from_rotation_z(std::f64::consts::PI))],
+        discrete: vec![mat3_rows(DMat3::from_rotation_z(std::f64::consts::PI))],
         ..Symmetry::default()
     };
     let g = DMat3::from_euler(EulerRot::XYZ, 1.0, 0.1, -0.3);
@@ -124,7 +126,7 @@ fn discrete_symmetry_box_180_about_z() {
 #[test]
 fn nocs_symmetric_iou_recovers_y_rotation() {
     // A box with a square x–z section rotated 36° about y: the 20-step y search finds IoU 1.
-    let g = OrientedBox::new(
+    let g = Pose9D::new(
         DMat3::IDENTITY,
         DVec3::new(0.0, 0.0, 1.0),
         DVec3::new(0.2, 0.4, 0.2),
@@ -193,15 +195,13 @@ fn arb_rot() -> impl Strategy<Value = DMat3> {
     )
 }
 
-fn arb_box() -> impl Strategy<Value = OrientedBox> {
+fn arb_box() -> impl Strategy<Value = Pose9D> {
     (
         arb_rot(),
         (-0.3f64..0.3, -0.3f64..0.3, -0.3f64..0.3),
         (0.05f64..0.6, 0.05f64..0.6, 0.05f64..0.6),
     )
-        .prop_map(|(r, c, s)| {
-            OrientedBox::new(r, DVec3::new(c.0, c.1, c.2), DVec3::new(s.0, s.1, s.2))
-        })
+        .prop_map(|(r, c, s)| Pose9D::new(r, DVec3::new(c.0, c.1, c.2), DVec3::new(s.0, s.1, s.2)))
 }
 
 proptest! {
@@ -220,7 +220,7 @@ proptest! {
     fn iou_invariant_to_common_rigid_transform(a in arb_box(), b in arb_box(), r in arb_rot(),
         t in (-2.0f64..2.0, -2.0f64..2.0, -2.0f64..2.0)) {
         let t = DVec3::new(t.0, t.1, t.2);
-        let move_box = |x: &OrientedBox| OrientedBox::new(r * x.rotation, r * x.center + t, x.size);
+        let move_box = |x: &Pose9D| Pose9D::new(r * x.rotation, r * x.translation + t, x.size);
         let before = iou_exact(&a, &b);
         let after = iou_exact(&move_box(&a), &move_box(&b));
         prop_assert!((before - after).abs() < 1e-9, "{} vs {}", before, after);
@@ -228,7 +228,7 @@ proptest! {
 
     #[test]
     fn iou_of_inner_scaled_box_is_volume_ratio(a in arb_box(), k in 0.05f64..1.0) {
-        let inner = OrientedBox::new(a.rotation, a.center, a.size * k);
+        let inner = Pose9D::new(a.rotation, a.translation, a.size * k);
         let got = iou_exact(&a, &inner);
         prop_assert!((got - k * k * k).abs() < 1e-9, "{} vs {}", got, k * k * k);
     }

@@ -143,7 +143,7 @@ fn depth_npy() {
     let d = Dir::new();
     let p = d.p("depth.npy");
     let vals = [0.5f32, 0.0, f32::NAN, 1.25, 2.0, -1.0];
-    std::fs::write(&p, npy::encode_f32(3, 2, &vals)).unwrap();
+    std::fs::write(&p, npy::encode_f32(&[2, 3], &vals)).unwrap();
     let m = load_depth(&p, 1.0).unwrap();
     assert_eq!((m.width, m.height), (3, 2));
     assert_eq!(m.data, vec![0.5, 0.0, 0.0, 1.25, 2.0, 0.0]);
@@ -164,7 +164,7 @@ fn depth_npy() {
         (
             "dtype.npy",
             {
-                let mut v = npy::encode_f32(3, 2, &vals);
+                let mut v = npy::encode_f32(&[2, 3], &vals);
                 let i = v.windows(3).position(|w| w == b"<f4").unwrap();
                 v[i..i + 3].copy_from_slice(b"<i8");
                 v
@@ -174,7 +174,7 @@ fn depth_npy() {
         (
             "short.npy",
             {
-                let v = npy::encode_f32(3, 2, &vals);
+                let v = npy::encode_f32(&[2, 3], &vals);
                 v[..v.len() - 5].to_vec()
             },
             "truncated",
@@ -182,7 +182,7 @@ fn depth_npy() {
         (
             "shape.npy",
             {
-                let mut v = npy::encode_f32(3, 2, &vals);
+                let mut v = npy::encode_f32(&[2, 3], &vals);
                 let i = v.windows(6).position(|w| w == b"(2, 3)").unwrap();
                 v[i..i + 6].copy_from_slice(b"(6,)  ");
                 v

@@ -8,7 +8,7 @@ use glam::{DMat3, DVec3};
 use serde_json::Value;
 use unipose9d::rng::seeded;
 use unipose9d::synth::render::intersect_shape;
-use unipose9d::synth::{Category, RngExt, Shape, Symmetry, SynthConfig, generate, generate_scene};
+use unipose9d::synth::{Category, RngExt, Shape, SynthConfig, generate, generate_scene};
 
 fn small(noise: bool) -> SynthConfig {
     let mut cfg = if noise {
@@ -202,13 +202,13 @@ fn symmetry_declarations_hold() {
                 }
                 bad
             };
-            let declared: Vec<DMat3> = match &sym {
-                Symmetry::None => vec![],
-                Symmetry::Discrete(r) => r.clone(),
-                Symmetry::ContinuousY => (0..5)
-                    .map(|_| DMat3::from_rotation_y(rng.uniform(0.0, std::f64::consts::TAU)))
-                    .collect(),
-            };
+            assert!(sym.continuous.iter().all(|a| *a == [0.0, 1.0, 0.0]));
+            let mut declared: Vec<DMat3> = sym.discrete_rotations()[1..].to_vec();
+            if !sym.continuous.is_empty() {
+                declared.extend(
+                    (0..5).map(|_| DMat3::from_rotation_y(rng.uniform(0.0, std::f64::consts::TAU))),
+                );
+            }
             for s in declared {
                 let bad = mismatch(s);
                 assert!(
@@ -216,7 +216,7 @@ fn symmetry_declarations_hold() {
                     "{cat:?}: declared symmetry fails on {bad}/600 rays"
                 );
             }
-            if sym == Symmetry::None {
+            if sym.is_none() {
                 for a in [std::f64::consts::FRAC_PI_2, std::f64::consts::PI] {
                     let bad = mismatch(DMat3::from_rotation_y(a));
                     assert!(

@@ -1,5 +1,5 @@
-//! `unipose9d estimate`: 9D poses of the masked objects of one RGB-D frame (issue 4 item 4;
-//! library API [`unipose9d::estimator`]). Output schema: `docs/CLI.md` ("estimate").
+//! `unipose9d estimate`: 9D poses of the masked objects of one RGB-D frame (library API
+//! [`unipose9d::estimator`]). Output schema: `docs/CLI.md` ("estimate").
 //!
 //! Exit status: 0 when every object got a pose; 1 when any object failed (the JSON is still
 //! written, with an `error` for that object) or an input file is missing or bad (nothing written).
@@ -205,8 +205,7 @@ fn truth_out(g: &GtRecord, est: Option<&Pose9D>) -> TruthOut {
     use unipose9d::eval::protocols::EvalConfig;
     use unipose9d::eval::protocols::omni6d::score_object;
     let score = est.map(|p| {
-        let pb = unipose9d::eval::OrientedBox::new(p.rotation, p.translation, p.size);
-        let sc = score_object(&EvalConfig::default(), g, &pb, true);
+        let sc = score_object(&EvalConfig::default(), g, p, true);
         let ds = (p.size - glam::DVec3::from_array(g.size))
             .abs()
             .max_element();

@@ -7,9 +7,10 @@
 //! split folder, its `models/` subfolder, or a sibling `models/` folder.
 
 use super::{
-    ContinuousSymmetry, Dataset, DatasetOptions, Format, FrameRecord, MaskSource, ModelInfo,
-    ObjectRecord, RigidPose, digits_of, message_of, numbers, read_json, rows, subdirs,
+    Dataset, DatasetOptions, Format, FrameRecord, MaskSource, ModelInfo, ObjectRecord, RigidPose,
+    digits_of, message_of, numbers, read_json, rows, subdirs,
 };
+use crate::geometry::Symmetry;
 use crate::io::parse_camera_entry;
 use crate::{Error, Result};
 use serde_json::Value;
@@ -249,7 +250,7 @@ pub fn load_models_info(path: &Path) -> Result<BTreeMap<u64, ModelInfo>> {
                 m.get(c)?.as_f64()? / 1000.0,
             ])
         };
-        let mut discrete = Vec::new();
+        let mut symmetry = Symmetry::none();
         if let Some(list) = m.get("symmetries_discrete") {
             for (k, s) in list
                 .as_array()
@@ -259,13 +260,14 @@ pub fn load_models_info(path: &Path) -> Result<BTreeMap<u64, ModelInfo>> {
             {
                 let a =
                     numbers::<16>(Some(s), &format!("symmetries_discrete[{k}]")).map_err(bad)?;
-                discrete.push(RigidPose {
-                    rotation: [[a[0], a[1], a[2]], [a[4], a[5], a[6]], [a[8], a[9], a[10]]],
-                    translation: [a[3] / 1000.0, a[7] / 1000.0, a[11] / 1000.0],
-                });
+                // The translation part (a[3], a[7], a[11]) is an offset, not kept (see Symmetry).
+                symmetry.discrete.push([
+                    [a[0], a[1], a[2]],
+                    [a[4], a[5], a[6]],
+                    [a[8], a[9], a[10]],
+                ]);
             }
         }
-        let mut continuous = Vec::new();
         if let Some(list) = m.get("symmetries_continuous") {
             for (k, s) in list
                 .as_array()
@@ -275,13 +277,16 @@ pub fn load_models_info(path: &Path) -> Result<BTreeMap<u64, ModelInfo>> {
             {
                 let axis = numbers::<3>(s.get("axis"), &format!("symmetries_continuous[{k}].axis"))
                     .map_err(bad)?;
-                let offset = match s.get("offset") {
-                    None => [0.0; 3],
-                    o => numbers::<3>(o, &format!("symmetries_continuous[{k}].offset"))
-                        .map_err(bad)?
-                        .map(|x| x / 1000.0),
-                };
-                continuous.push(ContinuousSymmetry { axis, offset });
+                if let o @ Some(_) = s.get("offset") {
+                    // Checked for a malformed file, but not kept (see Symmetry).
+                    numbers::<3>(o, &format!("symmetries_continuous[{k}].offset")).map_err(bad)?;
+                }
+                if axis.iter().all(|x| *x == 0.0) {
+                    return Err(bad(format!(
+                        "symmetries_continuous[{k}].axis must be a non-zero 3-vector"
+                    )));
+                }
+                symmetry.continuous.push(axis);
             }
         }
         out.insert(
@@ -293,8 +298,7 @@ pub fn load_models_info(path: &Path) -> Result<BTreeMap<u64, ModelInfo>> {
                     .map(|d| d / 1000.0),
                 min: get3("min_x", "min_y", "min_z"),
                 size: get3("size_x", "size_y", "size_z"),
-                symmetries_discrete: discrete,
-                symmetries_continuous: continuous,
+                symmetry,
                 category: m
                     .get("category")
                     .and_then(Value::as_str)

@@ -1,4 +1,4 @@
-//! Dataset readers (issue 6 "Build" item 1, paper §4 and supplement "Dataset Details"): the BOP
+//! Dataset readers (paper §4 and supplement "Dataset Details"): the BOP
 //! layout ([`bop`]) and the NOCS REAL275/CAMERA layout ([`nocs`]), both turned into the same typed
 //! records — a [`Dataset`] of [`FrameRecord`]s, each with its [`ObjectRecord`]s — plus a reader for
 //! detection files ([`detections`]) that supply masks instead of the ground truth.
@@ -13,6 +13,7 @@ pub mod bop;
 pub mod detections;
 pub mod nocs;
 
+use crate::geometry::Symmetry;
 use crate::io::{self, CameraEntry, Frame, Mask};
 use crate::{Error, Result};
 use serde::{Deserialize, Serialize};
@@ -202,34 +203,11 @@ pub struct ModelInfo {
     pub min: Option<[f64; 3]>,
     /// Box extents (m).
     pub size: Option<[f64; 3]>,
-    /// Discrete symmetries: rotation (row-major) and translation (m).
-    pub symmetries_discrete: Vec<RigidPose>,
-    /// Continuous symmetries: axis and offset (m).
-    pub symmetries_continuous: Vec<ContinuousSymmetry>,
+    /// Symmetries (BOP `symmetries_discrete` rotations, `symmetries_continuous` axes; the
+    /// offsets are dropped, see [`Symmetry`]).
+    pub symmetry: Symmetry,
     /// Category name (not BOP; our synthetic generator writes it).
     pub category: Option<String>,
-}
-
-/// A continuous rotational symmetry (BOP): about `axis` through `offset` (m).
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
-pub struct ContinuousSymmetry {
-    pub axis: [f64; 3],
-    pub offset: [f64; 3],
-}
-
-impl ModelInfo {
-    /// The symmetry group in the evaluator's form.
-    pub fn symmetry(&self) -> crate::eval::Symmetry {
-        crate::eval::Symmetry {
-            discrete: self
-                .symmetries_discrete
-                .iter()
-                .map(|s| s.rotation)
-                .collect(),
-            continuous: self.symmetries_continuous.iter().map(|c| c.axis).collect(),
-            full: false,
-        }
-    }
 }
 
 /// A dataset opened from disk.

@@ -13,8 +13,8 @@ use std::collections::BTreeMap;
 use glam::DVec3;
 
 use super::record::{GtRecord, SCHEMA_VERSION};
-use super::rotation::{Symmetry, mat3_from_rows, mat3_to_rows};
 use crate::dataset::{Dataset, Format, ObjectRecord};
+use crate::geometry::{Symmetry, mat3_from_rows, mat3_rows};
 
 /// The instance id a prediction record must carry for `obj`: the NOCS mask instance id, or the
 /// BOP ground-truth index (position in `scene_gt.json`, the `_{index:06}` of the mask file).
@@ -50,7 +50,7 @@ pub fn gt_records(
                 ));
                 continue;
             };
-            let r = mat3_from_rows(&pose.rotation);
+            let r = mat3_from_rows(pose.rotation);
             let mut t = DVec3::from_array(pose.translation);
             let model = ds.models.get(&o.obj_id);
             let mut symmetry = Symmetry::none();
@@ -60,7 +60,7 @@ pub fn gt_records(
                 if let (Some(min), Some(s)) = (m.min, m.size) {
                     t += r * (DVec3::from_array(min) + DVec3::from_array(s) * 0.5);
                 }
-                symmetry = m.symmetry();
+                symmetry = m.symmetry.clone();
             }
             let class_name = classes
                 .and_then(|c| c.get(&o.obj_id).cloned())
@@ -74,7 +74,7 @@ pub fn gt_records(
                 inst_id: instance_id(o),
                 obj_id: Some(o.obj_id),
                 class_name,
-                rotation: mat3_to_rows(&r),
+                rotation: mat3_rows(r),
                 translation: t.to_array(),
                 size,
                 symmetry,

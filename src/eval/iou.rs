@@ -1,8 +1,9 @@
 //! 3D IoU of two oriented boxes (paper §4 "Metrics and baselines"; SPEC §1 box convention).
 //!
-//! A box is the object's tight box: centre `t` (metres, camera frame), orientation `R`
-//! (`camera_from_object`) and full extents `s` (metres) along the object axes, so its corners are
-//! `R · (±s_x/2, ±s_y/2, ±s_z/2) + t`.
+//! A box is the object's tight box, held as a [`Pose9D`] (the one pose/box type): centre `t`
+//! (metres, camera frame), orientation `R` (`camera_from_object`) and full extents `s` (metres)
+//! along the object axes, so its corners are `R · (±s_x/2, ±s_y/2, ±s_z/2) + t`
+//! ([`Pose9D::corners`]).
 //!
 //! Three IoU definitions are offered, selected by [`IouMode`]:
 //! - [`IouMode::Exact`] (default): the true volume IoU of the two oriented boxes. Box A is clipped
@@ -18,15 +19,9 @@
 //!   IoU of the two boxes' axis-aligned bounding boxes in the camera frame.
 
 use glam::{DMat3, DVec3};
-use serde::{Deserialize, Serialize};
 
-/// An oriented 3D box: `camera_from_object` rotation, centre and full extents (metres).
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct OrientedBox {
-    pub rotation: DMat3,
-    pub center: DVec3,
-    pub size: DVec3,
-}
+use crate::geometry::Pose9D;
+use serde::{Deserialize, Serialize};
 
 /// Which IoU definition to use (see the module documentation).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
@@ -41,76 +36,39 @@ pub enum IouMode {
     CameraAabb,
 }
 
-impl OrientedBox {
-    pub fn new(rotation: DMat3, center: DVec3, size: DVec3) -> Self {
-        Self {
-            rotation,
-            center,
-            size,
-        }
-    }
+/// The six faces as quads with consistently ordered vertices.
+fn faces(b: &Pose9D) -> Vec<Vec<DVec3>> {
+    let c = b.corners();
+    // Indices into `corners()`: x = +: 0,1,4,5; y = +: 0,1,2,3; z = +: 0,2,4,6.
+    const QUADS: [[usize; 4]; 6] = [
+        [0, 1, 5, 4], // +x
+        [2, 3, 7, 6], // -x
+        [0, 1, 3, 2], // +y
+        [4, 5, 7, 6], // -y
+        [0, 2, 6, 4], // +z
+        [1, 3, 7, 5], // -z
+    ];
+    QUADS
+        .iter()
+        .map(|q| q.iter().map(|&i| c[i]).collect())
+        .collect()
+}
 
-    /// Volume `s_x s_y s_z`.
-    pub fn volume(&self) -> f64 {
-        self.size.x.abs() * self.size.y.abs() * self.size.z.abs()
+/// The six half-spaces `n·x <= d` whose intersection is the box.
+fn half_spaces(b: &Pose9D) -> [(DVec3, f64); 6] {
+    let mut out = [(DVec3::ZERO, 0.0); 6];
+    for k in 0..3 {
+        let n = b.rotation.col(k);
+        let c = n.dot(b.translation);
+        let h = 0.5 * b.size[k].abs();
+        out[2 * k] = (n, c + h);
+        out[2 * k + 1] = (-n, -c + h);
     }
-
-    /// The same box with another orientation (used for symmetry handling).
-    pub fn with_rotation(&self, rotation: DMat3) -> Self {
-        Self { rotation, ..*self }
-    }
-
-    /// The eight corners in the order of NOCS' `get_3d_bbox` (sign patterns of x, y, z:
-    /// `+++, ++-, -++, -+-, +-+, +--, --+, ---`), in the camera frame.
-    pub fn corners(&self) -> [DVec3; 8] {
-        const SIGNS: [[f64; 3]; 8] = [
-            [1.0, 1.0, 1.0],
-            [1.0, 1.0, -1.0],
-            [-1.0, 1.0, 1.0],
-            [-1.0, 1.0, -1.0],
-            [1.0, -1.0, 1.0],
-            [1.0, -1.0, -1.0],
-            [-1.0, -1.0, 1.0],
-            [-1.0, -1.0, -1.0],
-        ];
-        let h = self.size * 0.5;
-        SIGNS.map(|s| self.rotation * DVec3::new(s[0] * h.x, s[1] * h.y, s[2] * h.z) + self.center)
-    }
-
-    /// The six faces as quads with consistently ordered vertices.
-    fn faces(&self) -> Vec<Vec<DVec3>> {
-        let c = self.corners();
-        // Indices into `corners()`: x = +: 0,1,4,5; y = +: 0,1,2,3; z = +: 0,2,4,6.
-        const QUADS: [[usize; 4]; 6] = [
-            [0, 1, 5, 4], // +x
-            [2, 3, 7, 6], // -x
-            [0, 1, 3, 2], // +y
-            [4, 5, 7, 6], // -y
-            [0, 2, 6, 4], // +z
-            [1, 3, 7, 5], // -z
-        ];
-        QUADS
-            .iter()
-            .map(|q| q.iter().map(|&i| c[i]).collect())
-            .collect()
-    }
-
-    /// The six half-spaces `n·x <= d` whose intersection is the box.
-    fn half_spaces(&self) -> [(DVec3, f64); 6] {
-        let mut out = [(DVec3::ZERO, 0.0); 6];
-        for k in 0..3 {
-            let n = self.rotation.col(k);
-            let c = n.dot(self.center);
-            let h = 0.5 * self.size[k].abs();
-            out[2 * k] = (n, c + h);
-            out[2 * k + 1] = (-n, -c + h);
-        }
-        out
-    }
+    out
 }
 
 /// IoU of two boxes under `mode`.
-pub fn iou(a: &OrientedBox, b: &OrientedBox, mode: IouMode) -> f64 {
+pub fn iou(a: &Pose9D, b: &Pose9D, mode: IouMode) -> f64 {
     match mode {
         IouMode::Exact => iou_exact(a, b),
         IouMode::NocsOfficial => iou_nocs_official(a, b),
@@ -119,20 +77,21 @@ pub fn iou(a: &OrientedBox, b: &OrientedBox, mode: IouMode) -> f64 {
 }
 
 /// Exact volume of the intersection of two oriented boxes (m³).
-pub fn intersection_volume(a: &OrientedBox, b: &OrientedBox) -> f64 {
+pub fn intersection_volume(a: &Pose9D, b: &Pose9D) -> f64 {
     if a.volume() <= 0.0 || b.volume() <= 0.0 {
         return 0.0;
     }
     // Quick reject by bounding spheres.
     let ra = 0.5 * a.size.length();
     let rb = 0.5 * b.size.length();
-    if (a.center - b.center).length() > ra + rb {
+    if (a.translation - b.translation).length() > ra + rb {
         return 0.0;
     }
-    let scale = 1.0 + a.center.abs().max_element() + b.center.abs().max_element() + ra + rb;
+    let scale =
+        1.0 + a.translation.abs().max_element() + b.translation.abs().max_element() + ra + rb;
     let eps = 1e-12 * scale;
-    let mut faces = a.faces();
-    for (n, d) in b.half_spaces() {
+    let mut faces = faces(a);
+    for (n, d) in half_spaces(b) {
         faces = clip_polyhedron(faces, n, d, eps);
         if faces.is_empty() {
             return 0.0;
@@ -142,7 +101,7 @@ pub fn intersection_volume(a: &OrientedBox, b: &OrientedBox) -> f64 {
 }
 
 /// True oriented-box IoU, in [0, 1].
-pub fn iou_exact(a: &OrientedBox, b: &OrientedBox) -> f64 {
+pub fn iou_exact(a: &Pose9D, b: &Pose9D) -> f64 {
     let inter = intersection_volume(a, b);
     let union = a.volume() + b.volume() - inter;
     if union <= 0.0 || !union.is_finite() {
@@ -153,7 +112,7 @@ pub fn iou_exact(a: &OrientedBox, b: &OrientedBox) -> f64 {
 
 /// The official NOCS `asymmetric_3d_iou`: per-corner max/min over the three coordinates
 /// (`np.amax(bbox_3d, axis=0)` on a 3×8 matrix), eight-dimensional "overlap".
-pub fn iou_nocs_official(a: &OrientedBox, b: &OrientedBox) -> f64 {
+pub fn iou_nocs_official(a: &Pose9D, b: &Pose9D) -> f64 {
     let ca = a.corners();
     let cb = b.corners();
     let mut inter = 1.0;
@@ -182,8 +141,8 @@ pub fn iou_nocs_official(a: &OrientedBox, b: &OrientedBox) -> f64 {
 }
 
 /// IoU of the camera-frame axis-aligned bounding boxes of the two boxes.
-pub fn iou_camera_aabb(a: &OrientedBox, b: &OrientedBox) -> f64 {
-    let bounds = |bx: &OrientedBox| {
+pub fn iou_camera_aabb(a: &Pose9D, b: &Pose9D) -> f64 {
+    let bounds = |bx: &Pose9D| {
         let c = bx.corners();
         let mut lo = c[0];
         let mut hi = c[0];
@@ -224,12 +183,7 @@ pub fn y_rotation(theta: f64) -> DMat3 {
 /// The NOCS handling of y-symmetric classes: the maximum IoU over `n` rotations of the
 /// *prediction* about its own y axis (`RT_1 @ y_rotation(2πi/n)`, i = 0..n; the official code
 /// uses n = 20).
-pub fn iou_max_over_y_rotations(
-    pred: &OrientedBox,
-    gt: &OrientedBox,
-    mode: IouMode,
-    n: usize,
-) -> f64 {
+pub fn iou_max_over_y_rotations(pred: &Pose9D, gt: &Pose9D, mode: IouMode, n: usize) -> f64 {
     let mut best = 0.0f64;
     for i in 0..n.max(1) {
         let th = 2.0 * std::f64::consts::PI * i as f64 / n.max(1) as f64;
@@ -342,8 +296,8 @@ fn polyhedron_volume(faces: &[Vec<DVec3>]) -> f64 {
 mod tests {
     use super::*;
 
-    fn unit_cube(center: DVec3) -> OrientedBox {
-        OrientedBox::new(DMat3::IDENTITY, center, DVec3::ONE)
+    fn unit_cube(center: DVec3) -> Pose9D {
+        Pose9D::new(DMat3::IDENTITY, center, DVec3::ONE)
     }
 
     #[test]

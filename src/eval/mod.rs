@@ -1,4 +1,4 @@
-//! Benchmark scoring (paper §4 "Metrics and baselines", supplement "Dataset Details"; issue 6).
+//! Benchmark scoring (paper §4 "Metrics and baselines", supplement "Dataset Details").
 //!
 //! - [`iou`]: exact oriented-box IoU and the official NOCS variant;
 //! - [`rotation`]: rotation/translation errors with symmetries (NOCS y axis, BOP discrete and
@@ -12,8 +12,8 @@ pub mod ap;
 pub mod iou;
 pub mod rotation;
 
-pub use iou::{IouMode, OrientedBox};
-pub use rotation::Symmetry;
+pub use crate::geometry::Symmetry;
+pub use iou::IouMode;
 pub mod dataset_gt;
 pub mod record;
 

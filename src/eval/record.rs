@@ -1,4 +1,4 @@
-//! Result and ground-truth records (issue 6 "Build" 1 and 3; schema in `docs/EVAL.md`).
+//! Result and ground-truth records (schema in `docs/EVAL.md`).
 //!
 //! [`PredictionRecord`] is one JSON line of `results.jsonl` — one object in one frame: ids, the 9D
 //! box (`camera_from_object` rotation, row-major 3×3; box-centre translation in metres; full
@@ -16,8 +16,8 @@ use std::path::Path;
 use glam::{DMat3, DVec3};
 use serde::{Deserialize, Deserializer, Serialize};
 
-use super::iou::OrientedBox;
-use super::rotation::{Symmetry, mat3_from_rows};
+use crate::geometry::Symmetry;
+use crate::geometry::{Pose9D, mat3_from_rows, mat3_rows};
 use crate::{Error, Result};
 
 /// Current `schema_version` of [`PredictionRecord`] and [`GtRecord`].
@@ -114,7 +114,7 @@ impl PredictionRecord {
             obj_id: None,
             inst_id: None,
             class_name: None,
-            rotation: Some(super::rotation::mat3_to_rows(rotation)),
+            rotation: Some(mat3_rows(*rotation)),
             translation: Some(translation.to_array()),
             size: Some(size.to_array()),
             score: None,
@@ -149,7 +149,7 @@ impl PredictionRecord {
     }
 
     /// The predicted box, or `None` for an error record or a record without a full pose.
-    pub fn oriented_box(&self) -> Option<OrientedBox> {
+    pub fn oriented_box(&self) -> Option<Pose9D> {
         if self.error.is_some() {
             return None;
         }
@@ -158,8 +158,8 @@ impl PredictionRecord {
         if all.into_iter().any(|x| !x.is_finite()) {
             return None;
         }
-        Some(OrientedBox::new(
-            mat3_from_rows(&r),
+        Some(Pose9D::new(
+            mat3_from_rows(r),
             DVec3::from_array(t),
             DVec3::from_array(s),
         ))
@@ -207,9 +207,9 @@ pub struct GtRecord {
 
 impl GtRecord {
     /// The ground-truth box.
-    pub fn oriented_box(&self) -> OrientedBox {
-        OrientedBox::new(
-            mat3_from_rows(&self.rotation),
+    pub fn oriented_box(&self) -> Pose9D {
+        Pose9D::new(
+            mat3_from_rows(self.rotation),
             DVec3::from_array(self.translation),
             DVec3::from_array(self.size),
         )

@@ -3,8 +3,8 @@
 //! `(x^s_i1, p_i1)` and `(x^s_i2, p_i2)`. A pair with `‖x̂_i2 − x̂_i1‖ < 1e-3` (configurable) or a
 //! non-finite γ is dropped.
 //!
-//! Non-finite *inputs* are rejected with [`Error::NonFinite`] rather than silently dropped (the
-//! issue asks for a typed error; `docs/ARCHITECTURE.md` lists this difference from SPEC §8).
+//! Non-finite *inputs* are rejected with [`Error::NonFinite`] rather than silently dropped (a
+//! non-finite input is a caller's bug; `docs/CONVENTIONS.md` lists this difference from SPEC §8).
 
 use glam::DVec3;
 

@@ -10,20 +10,22 @@
 //!
 //! Module map: [`pose`] (the 9D pose and its conversions), [`kabsch`] (faer reference and Horn
 //! fast path), [`calibration`] (SPEC §8 per-pair γ), [`ransac`] (one hop: batched SoA scoring),
-//! [`nhop`] (Algorithm 1).
+//! [`nhop`] (Algorithm 1), [`symmetry`] (object symmetries and symmetry-aware rotation errors).
 
 pub mod calibration;
 pub mod kabsch;
 pub mod nhop;
 pub mod pose;
 pub mod ransac;
+pub mod symmetry;
 pub mod synthetic;
 
 pub use calibration::{CalibratedPairs, PairInput, calibrate_pairs};
 pub use kabsch::{Rigid, Similarity, horn_rotation, kabsch, kabsch_fast, umeyama};
 pub use nhop::{HopReport, PoseSolution, draw_hypotheses, solve_pairs, solve_pairs_replay};
-pub use pose::{NocsNormalization, NocsRt, Pose9D};
+pub use pose::{NocsNormalization, NocsRt, Pose9D, mat3_from_rows, mat3_rows, rotation_angle};
 pub use ransac::RansacConfig;
+pub use symmetry::Symmetry;
 
 use glam::{DVec3, Vec3};
 

@@ -179,6 +179,36 @@ impl Pose9D {
         Ok(Self::new(rotation, t, DVec3::from_array(scales) * scale))
     }
 
+    /// The pose as an oriented box: the eight corners `R · (±s_x/2, ±s_y/2, ±s_z/2) + t` in the
+    /// camera frame, in the order of NOCS' `get_3d_bbox` (sign patterns of x, y, z:
+    /// `+++, ++-, -++, -+-, +-+, +--, --+, ---`).
+    pub fn corners(&self) -> [DVec3; 8] {
+        const SIGNS: [[f64; 3]; 8] = [
+            [1.0, 1.0, 1.0],
+            [1.0, 1.0, -1.0],
+            [-1.0, 1.0, 1.0],
+            [-1.0, 1.0, -1.0],
+            [1.0, -1.0, 1.0],
+            [1.0, -1.0, -1.0],
+            [-1.0, -1.0, 1.0],
+            [-1.0, -1.0, -1.0],
+        ];
+        let h = self.size * 0.5;
+        SIGNS.map(|s| {
+            self.rotation * DVec3::new(s[0] * h.x, s[1] * h.y, s[2] * h.z) + self.translation
+        })
+    }
+
+    /// Box volume `|s_x s_y s_z|`, m³.
+    pub fn volume(&self) -> f64 {
+        self.size.x.abs() * self.size.y.abs() * self.size.z.abs()
+    }
+
+    /// The same box with another orientation (symmetry handling).
+    pub fn with_rotation(&self, rotation: DMat3) -> Self {
+        Self { rotation, ..*self }
+    }
+
     /// Rotation as row-major nested arrays.
     pub fn rotation_rows(&self) -> [[f64; 3]; 3] {
         mat3_rows(self.rotation)

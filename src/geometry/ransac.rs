@@ -11,7 +11,7 @@
 //!
 //! Hypothesis draws ([`draw_pair_indices`]) come from the caller's RNG sequentially, before any
 //! parallel work: for each hypothesis `a = below(K)`, `b = below(K − 1)`, `b += (b ≥ a)`, where
-//! `below(n)` is Lemire's unbiased multiply-shift on `next_u32` with rejection.
+//! `below(n)` is [`crate::rng::below`] on 32-bit words (Lemire's unbiased multiply-shift).
 
 use glam::DVec3;
 use rayon::prelude::*;
@@ -19,7 +19,7 @@ use serde::{Deserialize, Serialize};
 
 use super::calibration::CalibratedPairs;
 use super::kabsch::{Rigid, kabsch_fast};
-use crate::rng::Rng;
+use crate::rng::{Rng, Word, ordered_pairs};
 use crate::{Error, Result};
 
 /// Configuration of the N-hop RANSAC-Kabsch solver. `Default` is the paper / SPEC §8 setting.
@@ -126,36 +126,10 @@ impl RansacConfig {
     }
 }
 
-/// Unbiased integer in `0..n` (`n ≥ 1`) from `next_u32`: Lemire's multiply-shift with
-/// rejection of the biased low zone.
-pub fn below<R: Rng + ?Sized>(rng: &mut R, n: u32) -> u32 {
-    debug_assert!(n > 0);
-    let n = n.max(1);
-    let mut m = u64::from(rng.next_u32()) * u64::from(n);
-    let mut low = m as u32;
-    if low < n {
-        let threshold = n.wrapping_neg() % n;
-        while low < threshold {
-            m = u64::from(rng.next_u32()) * u64::from(n);
-            low = m as u32;
-        }
-    }
-    (m >> 32) as u32
-}
-
-/// Draws `count` hypotheses, each 2 distinct indices in `0..k` (`k ≥ 2`), sequentially.
+/// Draws `count` hypotheses, each 2 distinct indices in `0..k` (`k ≥ 2`), sequentially
+/// ([`crate::rng::ordered_pairs`] on 32-bit words).
 pub fn draw_pair_indices<R: Rng + ?Sized>(rng: &mut R, k: usize, count: usize) -> Vec<[usize; 2]> {
-    let k = u32::try_from(k).unwrap_or(u32::MAX).max(2);
-    (0..count)
-        .map(|_| {
-            let a = below(rng, k);
-            let mut b = below(rng, k - 1);
-            if b >= a {
-                b += 1;
-            }
-            [a as usize, b as usize]
-        })
-        .collect()
+    ordered_pairs(rng, k, count, Word::U32)
 }
 
 /// Calibrated pairs as f32 structure-of-arrays for the scoring loop. Observed points are
@@ -373,13 +347,8 @@ mod tests {
     use crate::rng::seeded;
 
     #[test]
-    fn below_is_in_range_and_covers() {
+    fn hypotheses_are_distinct_pairs() {
         let mut rng = seeded(1);
-        let mut seen = [0u32; 7];
-        for _ in 0..7000 {
-            seen[below(&mut rng, 7) as usize] += 1;
-        }
-        assert!(seen.iter().all(|&c| (800..1200).contains(&c)), "{seen:?}");
         let d = draw_pair_indices(&mut rng, 2, 100);
         assert!(d.iter().all(|p| p[0] != p[1] && p[0] < 2 && p[1] < 2));
     }

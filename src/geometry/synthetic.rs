@@ -16,8 +16,7 @@ use glam::{DMat3, DQuat, DVec3};
 
 use super::calibration::PairInput;
 use super::pose::Pose9D;
-use super::ransac::below;
-use crate::rng::Rng;
+use crate::rng::{Rng, Word, below, ordered_pairs};
 
 /// Parameters of [`generate`].
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -135,7 +134,7 @@ pub fn generate<R: Rng + ?Sized>(rng: &mut R, spec: &SyntheticSpec) -> Synthetic
         let longest = (lo + (hi - lo) * uniform(rng)).exp();
         let a = spec.min_aspect.min(1.0);
         let mut s = DVec3::splat(longest);
-        let axis = below(rng, 3) as usize;
+        let axis = below(rng, 3, Word::U32);
         for d in 0..3 {
             if d != axis {
                 s[d] = longest * (a + (1.0 - a) * uniform(rng));
@@ -183,14 +182,7 @@ pub fn generate<R: Rng + ?Sized>(rng: &mut R, spec: &SyntheticSpec) -> Synthetic
         outlier: vec![false; t],
         truth,
     };
-    let n = u32::try_from(npts).unwrap_or(u32::MAX);
-    for _ in 0..t {
-        let a = below(rng, n);
-        let mut b = below(rng, n - 1);
-        if b >= a {
-            b += 1;
-        }
-        let (a, b) = (a as usize, b as usize);
+    for [a, b] in ordered_pairs(rng, npts, t, Word::U32) {
         out.points_1.push(obs[a].to_array());
         out.points_2.push(obs[b].to_array());
         out.nocs_1.push((obj[a] / gamma).to_array());
@@ -200,7 +192,7 @@ pub fn generate<R: Rng + ?Sized>(rng: &mut R, spec: &SyntheticSpec) -> Synthetic
     let n_out = ((spec.outlier_ratio.clamp(0.0, 1.0) * t as f64).round() as usize).min(t);
     let mut idx: Vec<usize> = (0..t).collect();
     for i in 0..n_out {
-        let j = i + below(rng, u32::try_from(t - i).unwrap_or(u32::MAX)) as usize;
+        let j = i + below(rng, t - i, Word::U32);
         idx.swap(i, j);
         let k = idx[i];
         out.outlier[k] = true;

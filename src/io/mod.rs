@@ -1,4 +1,4 @@
-//! Input loading (issue 4 "Build" item 2, SPEC §1): RGB images, depth maps, instance masks and
+//! Input loading (SPEC §1): RGB images, depth maps, instance masks and
 //! camera intrinsics, from files or from in-memory buffers, validated into a [`Frame`].
 //!
 //! - RGB: PNG or JPEG, 8-bit (grey and RGBA are converted; 16-bit PNG is reduced to 8 bits) →

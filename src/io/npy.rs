@@ -201,12 +201,19 @@ pub fn decode_depth_npy(bytes: &[u8], depth_scale: f64) -> Result<DepthMap> {
     decode_depth_npy_named(bytes, depth_scale, BUFFER)
 }
 
-/// Encodes a depth map (metres) as a `<f4` C-order `.npy` (version 1.0), e.g. for tests or to
-/// save a predicted depth map.
-pub fn encode_f32(width: usize, height: usize, data: &[f32]) -> Vec<u8> {
-    let mut header =
-        format!("{{'descr': '<f4', 'fortran_order': False, 'shape': ({height}, {width}), }}");
-    // Pad so that the data starts at a multiple of 64 bytes, ending with '\n'.
+/// Encodes a float32 array of the given C-order `shape` as a little-endian `.npy` (format 1.0),
+/// the header padded so the data starts at a multiple of 64 bytes: e.g. a depth map in metres
+/// (`[height, width]`) or a NOCS map (`[height, width, 3]`). `data.len()` must be the product of
+/// `shape`.
+pub fn encode_f32(shape: &[usize], data: &[f32]) -> Vec<u8> {
+    debug_assert_eq!(shape.iter().product::<usize>(), data.len());
+    let dims: Vec<String> = shape.iter().map(|d| d.to_string()).collect();
+    let shape_s = if dims.len() == 1 {
+        format!("({},)", dims[0])
+    } else {
+        format!("({})", dims.join(", "))
+    };
+    let mut header = format!("{{'descr': '<f4', 'fortran_order': False, 'shape': {shape_s}, }}");
     while (10 + header.len() + 1) % 64 != 0 {
         header.push(' ');
     }

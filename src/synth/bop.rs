@@ -22,8 +22,9 @@ use serde_json::{Value, json};
 
 use super::render::RenderBuffers;
 use super::scene::SceneData;
-use super::shapes::{Category, Shape, Symmetry};
+use super::shapes::{Category, Shape};
 use super::{DatasetSummary, NocsFormat, RgbFormat, SynthConfig};
+use crate::geometry::Symmetry;
 use crate::{Error, Result};
 
 /// One object of the dataset, for `models_info.json`.
@@ -43,30 +44,30 @@ pub fn row_major(m: &DMat3) -> [f64; 9] {
     [r[0], r[1], r[2], r[3], r[4], r[5], r[6], r[7], r[8]]
 }
 
-/// BOP `symmetries_discrete` / `symmetries_continuous` fields for a symmetry.
+/// BOP `symmetries_discrete` (4×4 row-major, zero offset) / `symmetries_continuous` (axis, zero
+/// offset) fields for a symmetry.
 pub fn symmetry_json(sym: &Symmetry) -> serde_json::Map<String, Value> {
     let mut m = serde_json::Map::new();
-    match sym {
-        Symmetry::None => {}
-        Symmetry::Discrete(rots) => {
-            let list: Vec<Value> = rots
-                .iter()
-                .map(|r| {
-                    let a = row_major(r);
-                    json!([
-                        a[0], a[1], a[2], 0.0, a[3], a[4], a[5], 0.0, a[6], a[7], a[8], 0.0, 0.0,
-                        0.0, 0.0, 1.0
-                    ])
-                })
-                .collect();
-            m.insert("symmetries_discrete".into(), Value::Array(list));
-        }
-        Symmetry::ContinuousY => {
-            m.insert(
-                "symmetries_continuous".into(),
-                json!([{"axis": [0.0, 1.0, 0.0], "offset": [0.0, 0.0, 0.0]}]),
-            );
-        }
+    if !sym.discrete.is_empty() {
+        let list: Vec<Value> = sym
+            .discrete
+            .iter()
+            .map(|[a, b, c]| {
+                json!([
+                    a[0], a[1], a[2], 0.0, b[0], b[1], b[2], 0.0, c[0], c[1], c[2], 0.0, 0.0, 0.0,
+                    0.0, 1.0
+                ])
+            })
+            .collect();
+        m.insert("symmetries_discrete".into(), Value::Array(list));
+    }
+    if !sym.continuous.is_empty() {
+        let list: Vec<Value> = sym
+            .continuous
+            .iter()
+            .map(|a| json!({"axis": a, "offset": [0.0, 0.0, 0.0]}))
+            .collect();
+        m.insert("symmetries_continuous".into(), Value::Array(list));
     }
     m
 }
@@ -166,29 +167,6 @@ pub fn preview(r: &RenderBuffers, rgb: &[[u8; 3]], depth: &[f32]) -> (u32, u32, 
 fn u16_bytes(v: &[u16]) -> Vec<u8> {
     // The image crate takes 16-bit samples in native endianness.
     v.iter().flat_map(|x| x.to_ne_bytes()).collect()
-}
-
-/// A float32 `.npy` file (format 1.0, little endian, C order).
-pub fn npy_f32(shape: &[usize], data: &[f32]) -> Vec<u8> {
-    let dims: Vec<String> = shape.iter().map(|d| d.to_string()).collect();
-    let shape_s = if dims.len() == 1 {
-        format!("({},)", dims[0])
-    } else {
-        format!("({})", dims.join(", "))
-    };
-    let mut header = format!("{{'descr': '<f4', 'fortran_order': False, 'shape': {shape_s}, }}");
-    while (10 + header.len() + 1) % 64 != 0 {
-        header.push(' ');
-    }
-    header.push('\n');
-    let mut out = Vec::with_capacity(10 + header.len() + data.len() * 4);
-    out.extend_from_slice(b"\x93NUMPY\x01\x00");
-    out.extend_from_slice(&(header.len() as u16).to_le_bytes());
-    out.extend_from_slice(header.as_bytes());
-    for x in data {
-        out.extend_from_slice(&x.to_le_bytes());
-    }
-    out
 }
 
 /// Depth PNG value for a depth in metres (0 = no reading; out-of-range readings become 0).
@@ -394,7 +372,7 @@ pub fn write_scene(out: &Path, cfg: &SynthConfig, scene: &SceneData) -> Result<V
                 }
                 write_file(
                     &dir.join(format!("nocs/{im:06}.npy")),
-                    &npy_f32(&[h as usize, w as usize, 3], &v),
+                    &crate::io::npy::encode_f32(&[h as usize, w as usize, 3], &v),
                 )?;
             }
         }

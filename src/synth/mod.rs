@@ -1,4 +1,4 @@
-//! Synthetic RGB-D scenes with exact 9D ground truth, written in BOP layout (issue 5, part 1).
+//! Synthetic RGB-D scenes with exact 9D ground truth, written in BOP layout (`docs/SYNTH.md`).
 //!
 //! Procedural objects of ten categories ([`shapes`]) stand on a textured table; each view is ray
 //! cast exactly ([`render`]) into colour, depth, instance masks and NOCS maps, then degraded by a
@@ -23,7 +23,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::{Error, Result};
 pub use scene::{SceneData, View, generate_scene};
-pub use shapes::{Category, Shape, Symmetry};
+pub use shapes::{Category, Shape};
 
 /// How NOCS maps are stored in `nocs/`.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]

@@ -19,6 +19,7 @@ use glam::{DMat3, DVec3};
 use serde::{Deserialize, Serialize};
 
 use super::RngExt;
+use crate::geometry::Symmetry;
 
 /// Object categories of the generator.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]
@@ -82,36 +83,14 @@ impl Category {
         use std::f64::consts::PI;
         match self {
             Category::Can | Category::Bottle | Category::Bowl | Category::Cone => {
-                Symmetry::ContinuousY
+                Symmetry::y_continuous()
             }
-            Category::Brick => Symmetry::Discrete(vec![
+            Category::Brick => Symmetry::discrete(&[
                 DMat3::from_rotation_x(PI),
                 DMat3::from_rotation_y(PI),
                 DMat3::from_rotation_z(PI),
             ]),
-            _ => Symmetry::None,
-        }
-    }
-}
-
-/// A declared object symmetry (BOP `models_info` convention, offsets zero since the frame is centred).
-#[derive(Clone, Debug, PartialEq)]
-pub enum Symmetry {
-    /// No symmetry: every rotation is distinguishable.
-    None,
-    /// Finitely many rotations map the object onto itself; the list excludes the identity.
-    Discrete(Vec<DMat3>),
-    /// Any rotation about the canonical `y` axis maps the object onto itself.
-    ContinuousY,
-}
-
-impl Symmetry {
-    /// Short label used in `scene_gt_9d.json`: `none`, `discrete` or `continuous_y`.
-    pub fn label(&self) -> &'static str {
-        match self {
-            Symmetry::None => "none",
-            Symmetry::Discrete(_) => "discrete",
-            Symmetry::ContinuousY => "continuous_y",
+            _ => Symmetry::none(),
         }
     }
 }

@@ -1,4 +1,4 @@
-//! Per-object accuracy protocol (the issue-5 acceptance table for our synthetic data; also useful
+//! Per-object accuracy protocol (the acceptance table of our model on synthetic data; also useful
 //! on any dataset scored with ground-truth masks): for every ground-truth object, paired with the
 //! prediction made for its mask, the symmetry-aware rotation error (BOP `models_info.json`
 //! symmetries, exact for continuous axes), the box-centre distance, the oriented-box IoU after
@@ -13,7 +13,7 @@ use std::collections::BTreeMap;
 use serde::{Deserialize, Serialize};
 
 use super::omni6d::object_errors;
-use super::{EvalConfig, InputStats, num, pct};
+use super::{EvalConfig, InputStats, TableRow, class_tables, num, pct};
 use crate::eval::ap::{fraction, median};
 use crate::eval::record::{GtRecord, PredictionRecord};
 
@@ -36,6 +36,26 @@ pub struct AccuracyRow {
     pub median_iou: f64,
     pub n_gt: usize,
     pub n_missing: usize,
+}
+
+impl TableRow for AccuracyRow {
+    const COLUMNS: &'static [&'static str] = &[
+        "Med°", "Med cm", "IoU25", "IoU50", "5°2cm", "10°5cm", "med IoU", "objects", "missing",
+    ];
+
+    fn cells(&self) -> Vec<String> {
+        vec![
+            num(self.median_deg, 2),
+            num(self.median_cm, 2),
+            pct(self.iou25),
+            pct(self.iou50),
+            pct(self.acc_5deg_2cm),
+            pct(self.acc_10deg_5cm),
+            num(self.median_iou, 3),
+            self.n_gt.to_string(),
+            self.n_missing.to_string(),
+        ]
+    }
 }
 
 /// Report of the accuracy protocol.
@@ -102,27 +122,12 @@ impl AccuracyReport {
             super::dataset_suffix(&self.dataset),
             self.all.n_gt
         );
-        let head = "| Med° | Med cm | IoU25 | IoU50 | 5°2cm | 10°5cm | med IoU | objects | missing |\n|---|---|---|---|---|---|---|---|---|---|\n";
-        let line = |name: &str, r: &AccuracyRow| {
-            format!(
-                "| {name} | {} | {} | {} | {} | {} | {} | {} | {} | {} |\n",
-                num(r.median_deg, 2),
-                num(r.median_cm, 2),
-                pct(r.iou25),
-                pct(r.iou50),
-                pct(r.acc_5deg_2cm),
-                pct(r.acc_10deg_5cm),
-                num(r.median_iou, 3),
-                r.n_gt,
-                r.n_missing
-            )
-        };
-        s.push_str(&format!("| Method {head}"));
-        s.push_str(&line(&self.method, &self.all));
-        s.push_str(&format!("\n## Per class\n\n| Class {head}"));
-        for (k, r) in &self.per_class {
-            s.push_str(&line(k, r));
-        }
+        s.push_str(&class_tables(
+            &self.method,
+            &self.all,
+            &self.per_class,
+            |k, _| k.to_string(),
+        ));
         s.push_str(&super::stats_markdown(&self.input));
         s
     }

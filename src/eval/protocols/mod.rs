@@ -316,6 +316,37 @@ pub(crate) fn num(v: f64, d: usize) -> String {
     }
 }
 
+/// A row of a protocol's Markdown tables: the column headers and the formatted cells.
+pub(crate) trait TableRow {
+    /// Headers of the value columns (the label column comes first and is not listed).
+    const COLUMNS: &'static [&'static str];
+    /// The cells, one per entry of [`Self::COLUMNS`].
+    fn cells(&self) -> Vec<String>;
+}
+
+/// The table pair of every protocol report: the method's row under `| Method |`, then
+/// `## Per class` with one row per class, labelled by `label(class, row)`.
+pub(crate) fn class_tables<R: TableRow>(
+    method: &str,
+    all: &R,
+    per_class: &BTreeMap<String, R>,
+    label: impl Fn(&str, &R) -> String,
+) -> String {
+    let head = |first: &str| {
+        let sep = "---|".repeat(R::COLUMNS.len() + 1);
+        format!("| {first} | {} |\n|{sep}\n", R::COLUMNS.join(" | "))
+    };
+    let line = |name: &str, r: &R| format!("| {name} | {} |\n", r.cells().join(" | "));
+    let mut s = head("Method");
+    s.push_str(&line(method, all));
+    s.push_str("\n## Per class\n\n");
+    s.push_str(&head("Class"));
+    for (k, r) in per_class {
+        s.push_str(&line(&label(k, r), r));
+    }
+    s
+}
+
 /// Mean over classes of per-class vectors (NaN-skipping).
 pub(crate) fn mean_curve(per_class: &BTreeMap<String, Vec<f64>>) -> Vec<f64> {
     let n = per_class.values().map(Vec::len).max().unwrap_or(0);

@@ -12,12 +12,13 @@ use std::collections::BTreeMap;
 
 use serde::{Deserialize, Serialize};
 
-use super::{EvalConfig, Frame, InputStats, assemble, mean_curve, pct};
+use super::{EvalConfig, Frame, InputStats, TableRow, assemble, class_tables, mean_curve, pct};
 use crate::eval::ap::{ApAccumulator, ApGrid, ClassAp, FrameClass, mean};
-use crate::eval::iou::{IouMode, OrientedBox, iou, iou_max_over_y_rotations};
+use crate::eval::iou::{IouMode, iou, iou_max_over_y_rotations};
 use crate::eval::plot::{PlotSpec, Series};
 use crate::eval::record::{GtRecord, PredictionRecord};
 use crate::eval::rotation::{rotation_error_deg, translation_error_m, y_axis_error_deg};
+use crate::geometry::Pose9D;
 
 /// The paper's NOCS columns for one class (or the mean), as fractions.
 #[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
@@ -32,6 +33,24 @@ pub struct NocsRow {
     pub deg10_cm10: f64,
     pub n_gt: usize,
     pub n_pred: usize,
+}
+
+impl TableRow for NocsRow {
+    const COLUMNS: &'static [&'static str] = &[
+        "IoU25", "IoU50", "IoU75", "5°2 cm", "5°5 cm", "10°2 cm", "10°5 cm",
+    ];
+
+    fn cells(&self) -> Vec<String> {
+        vec![
+            pct(self.iou25),
+            pct(self.iou50),
+            pct(self.iou75),
+            pct(self.deg5_cm2),
+            pct(self.deg5_cm5),
+            pct(self.deg10_cm2),
+            pct(self.deg10_cm5),
+        ]
+    }
 }
 
 /// AP curves for plotting (per class and `mean`).
@@ -152,7 +171,7 @@ pub struct NocsReport {
 pub(crate) fn accumulate(
     frames: &[Frame<'_>],
     grid: ApGrid,
-    pair: impl Fn(&str, &PredictionRecord, &OrientedBox, &GtRecord) -> (f64, (f64, f64)),
+    pair: impl Fn(&str, &PredictionRecord, &Pose9D, &GtRecord) -> (f64, (f64, f64)),
 ) -> ApAccumulator {
     let mut acc = ApAccumulator::new(grid);
     for f in frames {
@@ -162,7 +181,7 @@ pub(crate) fn accumulate(
         classes.dedup();
         for c in classes {
             let gts: Vec<&GtRecord> = f.gts.iter().copied().filter(|g| g.class() == c).collect();
-            let preds: Vec<(&PredictionRecord, OrientedBox)> = f
+            let preds: Vec<(&PredictionRecord, Pose9D)> = f
                 .preds
                 .iter()
                 .filter(|p| f.pred_class(p) == c)
@@ -248,7 +267,13 @@ pub fn evaluate(cfg: &EvalConfig, gts: &[GtRecord], preds: &[PredictionRecord]) 
         } else {
             rotation_error_deg(&pb.rotation, &gb.rotation)
         };
-        (v, (deg, 100.0 * translation_error_m(pb.center, gb.center)))
+        (
+            v,
+            (
+                deg,
+                100.0 * translation_error_m(pb.translation, gb.translation),
+            ),
+        )
     });
     let tables = gt_class_tables(acc, gts);
     let per_class: BTreeMap<String, NocsRow> = tables
@@ -291,25 +316,12 @@ impl NocsReport {
             self.input.gt_objects,
             self.input.predictions
         );
-        s.push_str("| Method | IoU25 | IoU50 | IoU75 | 5°2 cm | 5°5 cm | 10°2 cm | 10°5 cm |\n");
-        s.push_str("|---|---|---|---|---|---|---|---|\n");
-        let line = |name: &str, r: &NocsRow| {
-            format!(
-                "| {name} | {} | {} | {} | {} | {} | {} | {} |\n",
-                pct(r.iou25),
-                pct(r.iou50),
-                pct(r.iou75),
-                pct(r.deg5_cm2),
-                pct(r.deg5_cm5),
-                pct(r.deg10_cm2),
-                pct(r.deg10_cm5)
-            )
-        };
-        s.push_str(&line(&self.method, &self.mean));
-        s.push_str("\n## Per class\n\n| Class | IoU25 | IoU50 | IoU75 | 5°2 cm | 5°5 cm | 10°2 cm | 10°5 cm |\n|---|---|---|---|---|---|---|---|\n");
-        for (k, r) in &self.per_class {
-            s.push_str(&line(&format!("{k} ({} GT)", r.n_gt), r));
-        }
+        s.push_str(&class_tables(
+            &self.method,
+            &self.mean,
+            &self.per_class,
+            |k, r| format!("{k} ({} GT)", r.n_gt),
+        ));
         s.push_str(&super::stats_markdown(&self.input));
         s
     }

@@ -17,12 +17,13 @@ use std::collections::BTreeMap;
 
 use serde::{Deserialize, Serialize};
 
-use super::{EvalConfig, InputStats, assemble, mean_curve, num, pct};
+use super::{EvalConfig, InputStats, TableRow, assemble, class_tables, mean_curve, num, pct};
 use crate::eval::ap::{auc_midpoint, fraction, mean, vus_midpoint};
-use crate::eval::iou::{IouMode, OrientedBox, iou};
+use crate::eval::iou::{IouMode, iou};
 use crate::eval::plot::{PlotSpec, Series};
 use crate::eval::record::{GtRecord, PredictionRecord};
 use crate::eval::rotation::translation_error_m;
+use crate::geometry::Pose9D;
 
 /// The paper's Omni6DPose columns, as fractions, plus mean errors.
 #[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
@@ -39,6 +40,36 @@ pub struct Omni6dRow {
     pub cm_mean: f64,
     pub n_gt: usize,
     pub n_missing: usize,
+}
+
+impl TableRow for Omni6dRow {
+    const COLUMNS: &'static [&'static str] = &[
+        "AUC IoU25",
+        "AUC IoU50",
+        "AUC IoU75",
+        "VUS 5°2 cm",
+        "VUS 5°5 cm",
+        "VUS 10°2 cm",
+        "VUS 10°5 cm",
+        "mean IoU",
+        "mean °",
+        "mean cm",
+    ];
+
+    fn cells(&self) -> Vec<String> {
+        vec![
+            pct(self.auc_iou25),
+            pct(self.auc_iou50),
+            pct(self.auc_iou75),
+            pct(self.vus_5deg_2cm),
+            pct(self.vus_5deg_5cm),
+            pct(self.vus_10deg_2cm),
+            pct(self.vus_10deg_5cm),
+            num(self.iou_mean, 3),
+            num(self.deg_mean, 2),
+            num(self.cm_mean, 2),
+        ]
+    }
 }
 
 /// Per-object errors of one class.
@@ -218,12 +249,7 @@ pub struct ObjectScore {
 /// Scores one predicted box against a ground truth: the rotation error under the ground truth's
 /// symmetry, the centre distance, and (if `with_iou`) the IoU of the prediction rotated to the
 /// closest symmetry-equivalent of the ground truth.
-pub fn score_object(
-    cfg: &EvalConfig,
-    g: &GtRecord,
-    pb: &OrientedBox,
-    with_iou: bool,
-) -> ObjectScore {
+pub fn score_object(cfg: &EvalConfig, g: &GtRecord, pb: &Pose9D, with_iou: bool) -> ObjectScore {
     let gb = g.oriented_box();
     let (deg, r_eq) = g.symmetry.closest(&pb.rotation, &gb.rotation);
     // Calibrated prediction: R_p · S⁻¹ with R_g·S = r_eq the closest equivalent.
@@ -236,7 +262,7 @@ pub fn score_object(
             f64::NAN
         },
         rotation_deg: deg,
-        translation_cm: 100.0 * translation_error_m(pb.center, gb.center),
+        translation_cm: 100.0 * translation_error_m(pb.translation, gb.translation),
     }
 }
 
@@ -309,31 +335,12 @@ impl Omni6dReport {
             self.iou_mode,
             self.per_class.len()
         );
-        let head = "| AUC IoU25 | AUC IoU50 | AUC IoU75 | VUS 5°2 cm | VUS 5°5 cm | VUS 10°2 cm | VUS 10°5 cm | mean IoU | mean ° | mean cm |\n|---|---|---|---|---|---|---|---|---|---|---|\n";
-        let line = |name: &str, r: &Omni6dRow| {
-            format!(
-                "| {name} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} |\n",
-                pct(r.auc_iou25),
-                pct(r.auc_iou50),
-                pct(r.auc_iou75),
-                pct(r.vus_5deg_2cm),
-                pct(r.vus_5deg_5cm),
-                pct(r.vus_10deg_2cm),
-                pct(r.vus_10deg_5cm),
-                num(r.iou_mean, 3),
-                num(r.deg_mean, 2),
-                num(r.cm_mean, 2)
-            )
-        };
-        s.push_str(&format!("| Method {head}"));
-        s.push_str(&line(&self.method, &self.mean));
-        s.push_str(&format!("\n## Per class\n\n| Class {head}"));
-        for (k, r) in &self.per_class {
-            s.push_str(&line(
-                &format!("{k} ({} GT, {} missing)", r.n_gt, r.n_missing),
-                r,
-            ));
-        }
+        s.push_str(&class_tables(
+            &self.method,
+            &self.mean,
+            &self.per_class,
+            |k, r| format!("{k} ({} GT, {} missing)", r.n_gt, r.n_missing),
+        ));
         s.push_str(&super::stats_markdown(&self.input));
         s
     }

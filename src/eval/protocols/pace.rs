@@ -17,7 +17,7 @@ use std::collections::BTreeMap;
 use serde::{Deserialize, Serialize};
 
 use super::nocs::{ApCurves, accumulate, gt_class_tables};
-use super::{EvalConfig, InputStats, assemble, pct};
+use super::{EvalConfig, InputStats, TableRow, assemble, class_tables, pct};
 use crate::eval::ap::{ApGrid, ClassAp, mean};
 use crate::eval::iou::{IouMode, iou};
 use crate::eval::plot::PlotSpec;
@@ -37,6 +37,32 @@ pub struct PaceRow {
     pub ap_0_60deg_0_15cm: f64,
     pub n_gt: usize,
     pub n_pred: usize,
+}
+
+impl TableRow for PaceRow {
+    const COLUMNS: &'static [&'static str] = &[
+        "IoU25",
+        "IoU50",
+        "0:20°",
+        "0:60°",
+        "0:5 cm",
+        "0:15 cm",
+        "0:20°, 0:5 cm",
+        "0:60°, 0:15 cm",
+    ];
+
+    fn cells(&self) -> Vec<String> {
+        vec![
+            pct(self.iou25),
+            pct(self.iou50),
+            pct(self.ap_0_20deg),
+            pct(self.ap_0_60deg),
+            pct(self.ap_0_5cm),
+            pct(self.ap_0_15cm),
+            pct(self.ap_0_20deg_0_5cm),
+            pct(self.ap_0_60deg_0_15cm),
+        ]
+    }
 }
 
 /// Report of the PACE protocol.
@@ -103,7 +129,13 @@ pub fn evaluate(cfg: &EvalConfig, gts: &[GtRecord], preds: &[PredictionRecord]) 
                 .fold(0.0, f64::max)
         };
         let deg = sym.rotation_error_deg(&pb.rotation, &gb.rotation);
-        (v, (deg, 100.0 * translation_error_m(pb.center, gb.center)))
+        (
+            v,
+            (
+                deg,
+                100.0 * translation_error_m(pb.translation, gb.translation),
+            ),
+        )
     });
     let tables = gt_class_tables(acc, gts);
     let per_class: BTreeMap<String, PaceRow> = tables
@@ -143,26 +175,12 @@ impl PaceReport {
             self.iou_mode,
             self.per_class.len()
         );
-        let head = "| IoU25 | IoU50 | 0:20° | 0:60° | 0:5 cm | 0:15 cm | 0:20°, 0:5 cm | 0:60°, 0:15 cm |\n|---|---|---|---|---|---|---|---|---|\n";
-        let line = |name: &str, r: &PaceRow| {
-            format!(
-                "| {name} | {} | {} | {} | {} | {} | {} | {} | {} |\n",
-                pct(r.iou25),
-                pct(r.iou50),
-                pct(r.ap_0_20deg),
-                pct(r.ap_0_60deg),
-                pct(r.ap_0_5cm),
-                pct(r.ap_0_15cm),
-                pct(r.ap_0_20deg_0_5cm),
-                pct(r.ap_0_60deg_0_15cm)
-            )
-        };
-        s.push_str(&format!("| Method {head}"));
-        s.push_str(&line(&self.method, &self.mean));
-        s.push_str(&format!("\n## Per class\n\n| Class {head}"));
-        for (k, r) in &self.per_class {
-            s.push_str(&line(&format!("{k} ({} GT)", r.n_gt), r));
-        }
+        s.push_str(&class_tables(
+            &self.method,
+            &self.mean,
+            &self.per_class,
+            |k, r| format!("{k} ({} GT)", r.n_gt),
+        ));
         s.push_str(&super::stats_markdown(&self.input));
         s
     }

@@ -10,7 +10,7 @@ use std::collections::BTreeMap;
 use serde::{Deserialize, Serialize};
 
 use super::omni6d::{AccCurves, ObjectErrors, object_errors};
-use super::{EvalConfig, InputStats, num, pct};
+use super::{EvalConfig, InputStats, TableRow, class_tables, num, pct};
 use crate::eval::ap::{fraction, median};
 use crate::eval::plot::PlotSpec;
 use crate::eval::record::{GtRecord, PredictionRecord};
@@ -24,6 +24,22 @@ pub struct XdomainRow {
     pub median_cm: f64,
     pub n_gt: usize,
     pub n_missing: usize,
+}
+
+impl TableRow for XdomainRow {
+    const COLUMNS: &'static [&'static str] =
+        &["Med°", "5°", "2 cm", "median cm", "objects", "missing"];
+
+    fn cells(&self) -> Vec<String> {
+        vec![
+            num(self.median_deg, 2),
+            pct(self.acc_5deg),
+            pct(self.acc_2cm),
+            num(self.median_cm, 2),
+            self.n_gt.to_string(),
+            self.n_missing.to_string(),
+        ]
+    }
 }
 
 /// Report of the cross-domain protocol.
@@ -92,25 +108,12 @@ impl XdomainReport {
             super::dataset_suffix(&self.dataset),
             self.all.n_gt
         );
-        let head =
-            "| Med° | 5° | 2 cm | median cm | objects | missing |\n|---|---|---|---|---|---|---|\n";
-        let line = |name: &str, r: &XdomainRow| {
-            format!(
-                "| {name} | {} | {} | {} | {} | {} | {} |\n",
-                num(r.median_deg, 2),
-                pct(r.acc_5deg),
-                pct(r.acc_2cm),
-                num(r.median_cm, 2),
-                r.n_gt,
-                r.n_missing
-            )
-        };
-        s.push_str(&format!("| Method {head}"));
-        s.push_str(&line(&self.method, &self.all));
-        s.push_str(&format!("\n## Per class\n\n| Class {head}"));
-        for (k, r) in &self.per_class {
-            s.push_str(&line(k, r));
-        }
+        s.push_str(&class_tables(
+            &self.method,
+            &self.all,
+            &self.per_class,
+            |k, _| k.to_string(),
+        ));
         s.push_str(&super::stats_markdown(&self.input));
         s
     }
