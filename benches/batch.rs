@@ -13,10 +13,10 @@
 use std::path::Path;
 
 use criterion::{Criterion, criterion_group, criterion_main};
-use unipose9d::batch::{self, BatchOptions, ResultsFile, Shard};
-use unipose9d::dataset::{Dataset, DatasetOptions, Format};
 use unipose9d::estimator::{Estimator, EstimatorConfig};
-use unipose9d::synth::{SynthConfig, generate};
+use unipose9d::tools::batch::{self, BatchOptions, ResultsFile, Shard};
+use unipose9d::tools::dataset::{Dataset, DatasetOptions, Format};
+use unipose9d::tools::synth::{SynthConfig, generate};
 
 fn bench(c: &mut Criterion) {
     let dir = tempfile::tempdir().expect("temp dir"); // ok: bench setup

@@ -9,7 +9,7 @@ use std::hint::black_box;
 
 use criterion::{Criterion, criterion_group, criterion_main};
 use glam::{DMat3, DVec3, EulerRot};
-use unipose9d::eval::iou::{IouMode, OrientedBox, iou, iou_max_over_y_rotations};
+use unipose9d::tools::eval::iou::{IouMode, OrientedBox, iou, iou_max_over_y_rotations};
 
 fn boxes() -> (OrientedBox, OrientedBox) {
     (

@@ -18,7 +18,7 @@ use unipose9d::rng::{Rng, seeded};
 
 fn bench(c: &mut Criterion) {
     let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("conformance/cases/vits14_224");
-    let case = unipose9d::conformance::Case::load(&dir).expect("vits14_224 case");
+    let case = unipose9d::tools::conformance::Case::load(&dir).expect("vits14_224 case");
     let cfg = ModelConfig::vits14();
     let get = |n: &str| case.tensor(n).expect(n).to_dtype(DType::F32).expect(n);
     let crop = get("input.crop");

@@ -2,7 +2,7 @@
 //! path (render + PNG encoding) per scene.
 
 use criterion::{Criterion, criterion_group, criterion_main};
-use unipose9d::synth::{SynthConfig, generate, generate_scene};
+use unipose9d::tools::synth::{SynthConfig, generate, generate_scene};
 
 fn bench(c: &mut Criterion) {
     let cfg = SynthConfig::default();

@@ -11,26 +11,27 @@
 //! 3. [`sampler`] — the GM-ODE flow-matching sampler that turns the NOCS head into per-pair NOCS
 //!    (paper §3.3, SPEC §7);
 //! 4. [`geometry`] — pairwise scale calibration and N-hop RANSAC Kabsch–Umeyama (paper §3.4,
-//!    Algorithm 1, SPEC §8).
+//!    Algorithm 1, SPEC §8);
+//! 5. [`estimator`] — the orchestration of the four stages over every mask of a frame.
+//!
+//! Tooling (datasets, batch inference, benchmark scoring, synthetic data, golden cases,
+//! overlays) lives in `tools`, behind the `tools` feature.
 //!
 //! Conventions: OpenCV camera frame, metres, radians; poses map object to camera and are named
 //! `camera_from_object`.
 
-pub mod batch;
-pub mod conformance;
-pub mod dataset;
+// The inference core, in the order a frame flows through it.
 pub mod error;
 pub mod estimator;
-pub mod eval;
 pub mod geometry;
 pub mod io;
 pub mod model;
-pub mod overlay;
 pub mod preprocess;
 pub mod rng;
 pub mod sampler;
-pub mod synth;
-#[cfg(feature = "viz")]
-pub mod viz;
+
+// Tooling: datasets, batch, eval, synthetic data, conformance, overlays (`tools` feature).
+#[cfg(feature = "tools")]
+pub mod tools;
 
 pub use error::{Error, Result};

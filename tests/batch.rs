@@ -3,19 +3,20 @@
 //! three shards merged equal one unsharded run, malformed files give error records or
 //! warnings naming the file while the other frames still come out, and a NOCS-layout (REAL275
 //! naming) folder runs through `--format nocs`.
+#![cfg(feature = "tools")]
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output, Stdio};
 use std::time::{Duration, Instant};
 
-use unipose9d::batch::{RecordKey, read_results};
-use unipose9d::dataset::{Dataset, DatasetOptions, Format};
-use unipose9d::eval::record::PredictionRecord;
 use unipose9d::model::ModelConfig;
 use unipose9d::model::golden_init::golden_tensors;
 use unipose9d::model::loader::save_weights;
-use unipose9d::synth::{SynthConfig, generate};
+use unipose9d::tools::batch::{RecordKey, read_results};
+use unipose9d::tools::dataset::{Dataset, DatasetOptions, Format};
+use unipose9d::tools::eval::record::PredictionRecord;
+use unipose9d::tools::synth::{SynthConfig, generate};
 
 const BIN: &str = env!("CARGO_BIN_EXE_unipose9d");
 
@@ -201,7 +202,7 @@ fn sigkill_resume_and_shards_match_one_run() {
     let mut dup = first.clone();
     dup.error = Some("replaced".into());
     let extra = t.path().join("extra.jsonl");
-    unipose9d::eval::record::write_jsonl(&extra, &[dup.clone()]).unwrap();
+    unipose9d::tools::eval::record::write_jsonl(&extra, &[dup.clone()]).unwrap();
     let merged2 = t.path().join("merged2.jsonl");
     ok(Command::new(BIN)
         .arg("merge")

@@ -2,14 +2,15 @@
 //! (`conformance/checkpoints/`, `conformance/cases/small_pth`): PyTorch files written by
 //! `torch.save` convert, load and reproduce the golden case; missing, mis-shaped and unexpected
 //! tensors fail naming each one.
+#![cfg(feature = "tools")]
 
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
 use candle_core::Device;
 use unipose9d::Error;
-use unipose9d::conformance::run_case;
 use unipose9d::model::loader::{META_CONFIG, META_SOURCE_SHA256, load_network, read_header};
+use unipose9d::tools::conformance::run_case;
 
 const BIN: &str = env!("CARGO_BIN_EXE_unipose9d");
 

@@ -1,14 +1,15 @@
 //! Dataset readers (issue 6): BOP and NOCS layouts, detections, and errors naming the file.
+#![cfg(feature = "tools")]
 #![allow(clippy::needless_range_loop)]
 
 use image::{ImageBuffer, Luma, Rgb};
 use std::path::Path;
 use unipose9d::Error;
-use unipose9d::dataset::detections::{
+use unipose9d::io::Intrinsics;
+use unipose9d::tools::dataset::detections::{
     by_frame, decode_coco_rle_string, load_detections, rle_to_mask,
 };
-use unipose9d::dataset::{Dataset, DatasetOptions, Format, MaskSource};
-use unipose9d::io::Intrinsics;
+use unipose9d::tools::dataset::{Dataset, DatasetOptions, Format, MaskSource};
 
 fn png16(path: &Path, w: u32, h: u32, f: impl Fn(u32, u32) -> u16) {
     ImageBuffer::<Luma<u16>, _>::from_fn(w, h, |x, y| Luma([f(x, y)]))
@@ -401,12 +402,12 @@ fn coco_rle() {
     assert!(rle_to_mask(2, 2, &[1, 2]).is_err());
 }
 
-/// The synthetic generator's BOP output (src/synth) reads back through the standard format: the
+/// The synthetic generator's BOP output (src/tools/synth) reads back through the standard format: the
 /// poses in metres equal its own `scene_gt_9d.json`, sizes come from `models_info.json`, and an
 /// object preprocesses.
 #[test]
 fn reads_synthetic_bop_output() {
-    use unipose9d::synth::{SynthConfig, generate};
+    use unipose9d::tools::synth::{SynthConfig, generate};
     let t = tempfile::tempdir().unwrap();
     let cfg = SynthConfig {
         width: 160,

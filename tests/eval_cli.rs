@@ -1,16 +1,17 @@
 //! End-to-end scoring: a small BOP-layout dataset written here, predictions derived from its
 //! ground truth with known errors, scored by the library and by `unipose9d eval`.
+#![cfg(feature = "tools")]
 
 use std::path::Path;
 use std::process::Command;
 
 use glam::{DMat3, DVec3};
 use serde_json::{Value, json};
-use unipose9d::dataset::{Dataset, DatasetOptions, Format};
-use unipose9d::eval::dataset_gt::gt_records;
-use unipose9d::eval::protocols::{EvalConfig, Protocol, Report, evaluate};
-use unipose9d::eval::record::{GtRecord, PredictionRecord, write_jsonl};
-use unipose9d::eval::rotation::{mat3_from_rows, mat3_to_rows};
+use unipose9d::tools::dataset::{Dataset, DatasetOptions, Format};
+use unipose9d::tools::eval::dataset_gt::gt_records;
+use unipose9d::tools::eval::protocols::{EvalConfig, Protocol, Report, evaluate};
+use unipose9d::tools::eval::record::{GtRecord, PredictionRecord, write_jsonl};
+use unipose9d::tools::eval::rotation::{mat3_from_rows, mat3_to_rows};
 
 const SIZES: [[f64; 3]; 3] = [[0.06, 0.20, 0.06], [0.12, 0.10, 0.09], [0.16, 0.08, 0.05]];
 const CLASSES: [&str; 3] = ["bottle", "mug", "box"];

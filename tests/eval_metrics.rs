@@ -1,10 +1,13 @@
 //! Metric tests against hand-computed cases and properties (issue 6 "Must show").
+#![cfg(feature = "tools")]
 
 use glam::{DMat3, DQuat, DVec3, EulerRot};
 use proptest::prelude::*;
-use unipose9d::eval::ap::{ApAccumulator, ApGrid, FrameClass, ap_from_matches};
-use unipose9d::eval::iou::{IouMode, OrientedBox, iou, iou_exact, iou_max_over_y_rotations};
-use unipose9d::eval::rotation::{Symmetry, mat3_to_rows, rotation_error_deg, y_axis_error_deg};
+use unipose9d::tools::eval::ap::{ApAccumulator, ApGrid, FrameClass, ap_from_matches};
+use unipose9d::tools::eval::iou::{IouMode, OrientedBox, iou, iou_exact, iou_max_over_y_rotations};
+use unipose9d::tools::eval::rotation::{
+    Symmetry, mat3_to_rows, rotation_error_deg, y_axis_error_deg,
+};
 
 fn cube(c: DVec3) -> OrientedBox {
     OrientedBox::new(DMat3::IDENTITY, c, DVec3::ONE)

@@ -2,11 +2,14 @@
 //! inputs of `fuzz/seeds/<target>/` are mutated (bit flips, byte overwrites, truncation,
 //! duplication, splices) from a fixed seed and fed to the parser, which must return `Ok` or `Err`
 //! and never panic. The coverage-guided `cargo fuzz` targets in `fuzz/` do the same for longer.
+#![cfg(feature = "tools")]
 
 use std::path::Path;
-use unipose9d::dataset::detections::{decode_coco_rle_string, parse_detections, rle_to_mask};
 use unipose9d::io;
 use unipose9d::rng::{Rng, seeded};
+use unipose9d::tools::dataset::detections::{
+    decode_coco_rle_string, parse_detections, rle_to_mask,
+};
 
 fn seeds(target: &str) -> Vec<Vec<u8>> {
     let dir = Path::new(env!("CARGO_MANIFEST_DIR"))
@@ -145,8 +148,8 @@ fn detections_never_panic() {
             for det in d {
                 if !matches!(
                     det.mask,
-                    unipose9d::dataset::MaskSource::File(_)
-                        | unipose9d::dataset::MaskSource::InstanceId { .. }
+                    unipose9d::tools::dataset::MaskSource::File(_)
+                        | unipose9d::tools::dataset::MaskSource::InstanceId { .. }
                 ) {
                     let _ = det.mask.load(64, 48);
                 }

@@ -1,9 +1,10 @@
 //! Runs every committed golden case (`conformance/cases/`) through the same code path as
 //! `unipose9d golden`: each stage must be within its tolerance (issue 3: ≤ 1e-4 · max |ref|).
+#![cfg(feature = "tools")]
 
 use std::path::Path;
 
-use unipose9d::conformance::{case_dirs, run_case};
+use unipose9d::tools::conformance::{case_dirs, run_case};
 
 fn cases_root() -> &'static Path {
     Path::new(concat!(env!("CARGO_MANIFEST_DIR"), "/conformance/cases"))

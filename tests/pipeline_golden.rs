@@ -2,14 +2,15 @@
 //! (pairs, initial noise, RANSAC hypotheses) and network inputs, must reproduce the PyTorch
 //! reference's sampler trajectory, NOCS, per-hop RANSAC integers and final pose
 //! (`conformance/README.md`, "Pipeline cases").
+#![cfg(feature = "tools")]
 
 use std::path::Path;
 
 use candle_core::Tensor;
 use glam::DMat3;
-use unipose9d::conformance::Case;
 use unipose9d::estimator::{Draws, Estimator, EstimatorConfig};
 use unipose9d::preprocess::Preprocessed;
+use unipose9d::tools::conformance::Case;
 
 fn f32s(t: &Tensor) -> Vec<f32> {
     t.flatten_all().unwrap().to_vec1().unwrap()

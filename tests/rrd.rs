@@ -1,5 +1,5 @@
 //! `unipose9d estimate --rrd` (issue 4): with the `viz` feature the recording is read back with
-//! rerun's own decoder and every entity of `unipose9d::viz` is checked against the frame and the
+//! rerun's own decoder and every entity of `unipose9d::tools::viz` is checked against the frame and the
 //! pose JSON; without it `--rrd` must be refused with a clear message.
 //!
 //! The estimates come from golden random-init weights of the `small` network (as in
@@ -78,7 +78,7 @@ mod viz {
     };
     use serde_json::Value;
     use unipose9d::io::{self, Frame, Intrinsics, Mask};
-    use unipose9d::viz::{self, RrdOptions, VizObject};
+    use unipose9d::tools::viz::{self, RrdOptions, VizObject};
 
     /// Every chunk of an .rrd file, decoded with rerun's own decoder.
     fn read_rrd(path: &Path) -> Vec<Chunk> {

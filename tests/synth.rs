@@ -1,5 +1,6 @@
 //! Synthetic generator: ground-truth consistency, symmetry declarations, determinism, BOP schema
 //! and the `unipose9d synth` command.
+#![cfg(feature = "tools")]
 
 use std::collections::BTreeMap;
 use std::path::Path;
@@ -7,8 +8,10 @@ use std::path::Path;
 use glam::{DMat3, DVec3};
 use serde_json::Value;
 use unipose9d::rng::seeded;
-use unipose9d::synth::render::intersect_shape;
-use unipose9d::synth::{Category, RngExt, Shape, Symmetry, SynthConfig, generate, generate_scene};
+use unipose9d::tools::synth::render::intersect_shape;
+use unipose9d::tools::synth::{
+    Category, RngExt, Shape, Symmetry, SynthConfig, generate, generate_scene,
+};
 
 fn small(noise: bool) -> SynthConfig {
     let mut cfg = if noise {

@@ -6,9 +6,9 @@ use std::time::Duration;
 
 use anyhow::{Context, bail};
 use indicatif::{ProgressBar, ProgressStyle};
-use unipose9d::batch::{self, BatchOptions, ResultsFile, Shard};
-use unipose9d::dataset::{Dataset, DatasetOptions, Format};
 use unipose9d::estimator::{Estimator, EstimatorConfig};
+use unipose9d::tools::batch::{self, BatchOptions, ResultsFile, Shard};
+use unipose9d::tools::dataset::{Dataset, DatasetOptions, Format};
 
 #[derive(clap::Args, Debug)]
 pub struct BatchArgs {

@@ -10,9 +10,9 @@ use std::time::Instant;
 use anyhow::{Context, bail};
 use serde::Serialize;
 use unipose9d::estimator::{Estimate, Estimator, EstimatorConfig};
-use unipose9d::eval::GtRecord;
 use unipose9d::geometry::Pose9D;
 use unipose9d::io::{self, Frame, Intrinsics, Mask};
+use unipose9d::tools::eval::GtRecord;
 
 /// Version of the output JSON layout (`docs/CLI.md`).
 pub const SCHEMA_VERSION: u32 = 1;
@@ -156,12 +156,12 @@ struct TruthOut {
 
 /// Ground-truth records for the masks, in mask order.
 fn load_truth(args: &EstimateArgs, n: usize) -> anyhow::Result<Option<Vec<GtRecord>>> {
-    use unipose9d::dataset::{Dataset, DatasetOptions, Format};
+    use unipose9d::tools::dataset::{Dataset, DatasetOptions, Format};
     let Some(dir) = &args.truth else {
         return Ok(None);
     };
     let ds = Dataset::open(dir, Format::Bop, &DatasetOptions::default())?;
-    let (gts, _) = unipose9d::eval::dataset_gt::gt_records(&ds, "truth", None);
+    let (gts, _) = unipose9d::tools::eval::dataset_gt::gt_records(&ds, "truth", None);
     let scene = match args.truth_scene {
         Some(s) => s.to_string(),
         None => gts
@@ -196,16 +196,16 @@ fn load_truth(args: &EstimateArgs, n: usize) -> anyhow::Result<Option<Vec<GtReco
 
 /// The ground truth of instance `inst` in image `im` of scene `scene`.
 fn find_gt<'a>(gts: &'a [GtRecord], scene: &str, im: u64, inst: u64) -> Option<&'a GtRecord> {
-    let canon = unipose9d::eval::record::canonical_scene_id;
+    let canon = unipose9d::tools::eval::record::canonical_scene_id;
     gts.iter()
         .find(|g| canon(&g.scene_id) == canon(scene) && g.im_id == im && g.inst_id == inst)
 }
 
 fn truth_out(g: &GtRecord, est: Option<&Pose9D>) -> TruthOut {
-    use unipose9d::eval::protocols::EvalConfig;
-    use unipose9d::eval::protocols::omni6d::score_object;
+    use unipose9d::tools::eval::protocols::EvalConfig;
+    use unipose9d::tools::eval::protocols::omni6d::score_object;
     let score = est.map(|p| {
-        let pb = unipose9d::eval::OrientedBox::new(p.rotation, p.translation, p.size);
+        let pb = unipose9d::tools::eval::OrientedBox::new(p.rotation, p.translation, p.size);
         let sc = score_object(&EvalConfig::default(), g, &pb, true);
         let ds = (p.size - glam::DVec3::from_array(g.size))
             .abs()
@@ -289,32 +289,32 @@ fn config(args: &EstimateArgs) -> anyhow::Result<EstimatorConfig> {
 }
 
 fn write_overlay(path: &Path, frame: &Frame, poses: &[Pose9D]) -> anyhow::Result<()> {
-    let img = unipose9d::overlay::draw_poses(&frame.rgb, &frame.intrinsics, poses);
+    let img = unipose9d::tools::overlay::draw_poses(&frame.rgb, &frame.intrinsics, poses);
     let buf = image::RgbImage::from_raw(img.width as u32, img.height as u32, img.data)
         .context("overlay buffer")?;
     buf.save(path)
         .with_context(|| format!("cannot write overlay {}", path.display()))
 }
 
-/// Writes the rerun recording of `--rrd` (entities: `unipose9d::viz`).
+/// Writes the rerun recording of `--rrd` (entities: `unipose9d::tools::viz`).
 #[cfg(feature = "viz")]
 fn write_rrd(
     path: &Path,
     frame: &Frame,
     masks: &[Mask],
     objects: &[ObjectOut],
-    opts: &unipose9d::viz::RrdOptions,
+    opts: &unipose9d::tools::viz::RrdOptions,
 ) -> anyhow::Result<()> {
-    let objs: Vec<unipose9d::viz::VizObject> = masks
+    let objs: Vec<unipose9d::tools::viz::VizObject> = masks
         .iter()
         .zip(objects)
-        .map(|(mask, o)| unipose9d::viz::VizObject {
+        .map(|(mask, o)| unipose9d::tools::viz::VizObject {
             mask,
             camera_from_object: o.camera_from_object,
             class: o.truth.as_ref().map(|t| t.class_name.clone()),
         })
         .collect();
-    unipose9d::viz::write_rrd(path, frame, &objs, opts)
+    unipose9d::tools::viz::write_rrd(path, frame, &objs, opts)
         .with_context(|| format!("cannot write rerun recording {}", path.display()))
 }
 
@@ -350,7 +350,7 @@ struct Job {
 
 /// `--frame`: one frame of a BOP dataset, all its objects, its ground truth.
 fn bop_job(args: &EstimateArgs, dir: &Path) -> anyhow::Result<Job> {
-    use unipose9d::dataset::{Dataset, DatasetOptions, Format};
+    use unipose9d::tools::dataset::{Dataset, DatasetOptions, Format};
     let ds = Dataset::open(dir, Format::Bop, &DatasetOptions::default())?;
     let rec = ds
         .frames
@@ -383,12 +383,12 @@ fn bop_job(args: &EstimateArgs, dir: &Path) -> anyhow::Result<Job> {
     let masks = (0..rec.objects.len())
         .map(|i| rec.load_mask(i, frame.width(), frame.height()))
         .collect::<Result<Vec<_>, _>>()?;
-    let (gts, _) = unipose9d::eval::dataset_gt::gt_records(&ds, "frame", None);
+    let (gts, _) = unipose9d::tools::eval::dataset_gt::gt_records(&ds, "frame", None);
     let truth: Vec<GtRecord> = rec
         .objects
         .iter()
         .filter_map(|o| {
-            let inst = unipose9d::eval::dataset_gt::instance_id(o);
+            let inst = unipose9d::tools::eval::dataset_gt::instance_id(o);
             find_gt(&gts, &rec.scene_id.to_string(), rec.im_id, inst).cloned()
         })
         .collect();
@@ -520,7 +520,7 @@ pub fn run(args: EstimateArgs) -> anyhow::Result<()> {
     }
     #[cfg(feature = "viz")]
     if let Some(p) = &args.rrd {
-        let opts = unipose9d::viz::RrdOptions {
+        let opts = unipose9d::tools::viz::RrdOptions {
             frame_index: i64::try_from(image_id).unwrap_or(i64::MAX),
             max_depth: est.config().preprocess.max_depth,
         };

@@ -4,13 +4,13 @@
 use std::path::PathBuf;
 
 use anyhow::{Context, bail};
-use unipose9d::dataset::{Dataset, DatasetOptions, Format};
-use unipose9d::eval::dataset_gt::{gt_records, load_class_map};
-use unipose9d::eval::protocols::{EvalConfig, Protocol, evaluate};
-use unipose9d::eval::record::{
+use unipose9d::tools::dataset::{Dataset, DatasetOptions, Format};
+use unipose9d::tools::eval::dataset_gt::{gt_records, load_class_map};
+use unipose9d::tools::eval::protocols::{EvalConfig, Protocol, evaluate};
+use unipose9d::tools::eval::record::{
     GtRecord, PredictionRecord, SCHEMA_VERSION, canonical_scene_id, read_jsonl,
 };
-use unipose9d::eval::{IouMode, plot};
+use unipose9d::tools::eval::{IouMode, plot};
 
 #[derive(clap::ValueEnum, Clone, Copy, Debug)]
 pub enum ProtocolArg {

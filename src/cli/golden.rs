@@ -6,7 +6,7 @@ use std::path::PathBuf;
 
 use anyhow::{Context, bail};
 use clap::Args;
-use unipose9d::conformance::{case_dirs, run_case_with_weights};
+use unipose9d::tools::conformance::{case_dirs, run_case_with_weights};
 
 #[derive(Args)]
 pub struct GoldenArgs {

@@ -5,7 +5,7 @@ use std::path::PathBuf;
 use std::time::Instant;
 
 use anyhow::Context;
-use unipose9d::synth::{NocsFormat, RgbFormat, SynthConfig, generate};
+use unipose9d::tools::synth::{NocsFormat, RgbFormat, SynthConfig, generate};
 
 #[derive(clap::Args, Debug)]
 pub struct SynthArgs {

@@ -11,8 +11,10 @@ pub mod loader;
 pub mod network;
 pub mod ops;
 pub mod pointnet;
+pub mod precision;
 pub mod reslayer;
 pub mod visual;
 
 pub use config::{ModelConfig, PointNetConfig, VitConfig};
 pub use network::{NetworkInputs, NetworkStages, UniPose9DNet};
+pub use precision::Precision;

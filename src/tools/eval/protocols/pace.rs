@@ -18,11 +18,11 @@ use serde::{Deserialize, Serialize};
 
 use super::nocs::{ApCurves, accumulate, gt_class_tables};
 use super::{EvalConfig, InputStats, assemble, pct};
-use crate::eval::ap::{ApGrid, ClassAp, mean};
-use crate::eval::iou::{IouMode, iou};
-use crate::eval::plot::PlotSpec;
-use crate::eval::record::{GtRecord, PredictionRecord};
-use crate::eval::rotation::translation_error_m;
+use crate::tools::eval::ap::{ApGrid, ClassAp, mean};
+use crate::tools::eval::iou::{IouMode, iou};
+use crate::tools::eval::plot::PlotSpec;
+use crate::tools::eval::record::{GtRecord, PredictionRecord};
+use crate::tools::eval::rotation::translation_error_m;
 
 /// The paper's PACE columns, as fractions.
 #[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]

@@ -31,10 +31,10 @@ use std::time::Instant;
 
 use rayon::prelude::*;
 
-use crate::dataset::detections::{self, Detection};
-use crate::dataset::{Dataset, FrameRecord, MaskSource};
 use crate::estimator::{Estimate, Estimator};
-use crate::eval::record::{PredictionRecord, canonical_scene_id};
+use crate::tools::dataset::detections::{self, Detection};
+use crate::tools::dataset::{Dataset, FrameRecord, MaskSource};
+use crate::tools::eval::record::{PredictionRecord, canonical_scene_id};
 use crate::{Error, Result};
 
 /// Key of one object in a results file: (canonical scene id, image id, instance id).
@@ -280,7 +280,7 @@ pub fn plan(ds: &Dataset, opts: &BatchOptions) -> Result<Plan> {
                 .objects
                 .iter()
                 .map(|o| ObjectJob {
-                    inst_id: crate::eval::dataset_gt::instance_id(o),
+                    inst_id: crate::tools::eval::dataset_gt::instance_id(o),
                     obj_id: Some(o.obj_id),
                     class_name: o.category.clone(),
                     det_score: None,
@@ -602,7 +602,7 @@ pub fn merge(out: &Path, inputs: &[PathBuf]) -> Result<usize> {
     }
     let recs: Vec<PredictionRecord> = all.into_values().collect();
     let tmp = out.with_extension("jsonl.tmp");
-    crate::eval::record::write_jsonl(&tmp, &recs)?;
+    crate::tools::eval::record::write_jsonl(&tmp, &recs)?;
     std::fs::rename(&tmp, out).map_err(|e| Error::io(out, e))?;
     Ok(recs.len())
 }

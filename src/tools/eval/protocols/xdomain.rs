@@ -11,9 +11,9 @@ use serde::{Deserialize, Serialize};
 
 use super::omni6d::{AccCurves, ObjectErrors, object_errors};
 use super::{EvalConfig, InputStats, num, pct};
-use crate::eval::ap::{fraction, median};
-use crate::eval::plot::PlotSpec;
-use crate::eval::record::{GtRecord, PredictionRecord};
+use crate::tools::eval::ap::{fraction, median};
+use crate::tools::eval::plot::PlotSpec;
+use crate::tools::eval::record::{GtRecord, PredictionRecord};
 
 /// The paper's cross-domain columns.
 #[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]

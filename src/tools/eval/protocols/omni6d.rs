@@ -18,11 +18,11 @@ use std::collections::BTreeMap;
 use serde::{Deserialize, Serialize};
 
 use super::{EvalConfig, InputStats, assemble, mean_curve, num, pct};
-use crate::eval::ap::{auc_midpoint, fraction, mean, vus_midpoint};
-use crate::eval::iou::{IouMode, OrientedBox, iou};
-use crate::eval::plot::{PlotSpec, Series};
-use crate::eval::record::{GtRecord, PredictionRecord};
-use crate::eval::rotation::translation_error_m;
+use crate::tools::eval::ap::{auc_midpoint, fraction, mean, vus_midpoint};
+use crate::tools::eval::iou::{IouMode, OrientedBox, iou};
+use crate::tools::eval::plot::{PlotSpec, Series};
+use crate::tools::eval::record::{GtRecord, PredictionRecord};
+use crate::tools::eval::rotation::translation_error_m;
 
 /// The paper's Omni6DPose columns, as fractions, plus mean errors.
 #[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]

@@ -219,8 +219,8 @@ pub struct ContinuousSymmetry {
 
 impl ModelInfo {
     /// The symmetry group in the evaluator's form.
-    pub fn symmetry(&self) -> crate::eval::Symmetry {
-        crate::eval::Symmetry {
+    pub fn symmetry(&self) -> crate::tools::eval::Symmetry {
+        crate::tools::eval::Symmetry {
             discrete: self
                 .symmetries_discrete
                 .iter()

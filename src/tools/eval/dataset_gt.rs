@@ -1,11 +1,11 @@
-//! Ground truth for the evaluator from a [`crate::dataset::Dataset`] (BOP or NOCS layout).
+//! Ground truth for the evaluator from a [`crate::tools::dataset::Dataset`] (BOP or NOCS layout).
 //!
 //! - Box: BOP poses place the model origin, so the box centre is `R·(min + size/2) + t` with the
 //!   model's `models_info.json` box (metres); NOCS poses (the `_gt.json` sidecar) are already
 //!   box-centred. Extents: the object's `size`.
 //! - Symmetry: BOP `models_info.json` symmetries; NOCS: none (the NOCS protocol applies its
 //!   class rule: bottle, bowl, can, handle-less mug).
-//! - Ids: `scene_id` = [`crate::dataset::FrameRecord::scene_id`], `inst_id` = [`instance_id`].
+//! - Ids: `scene_id` = [`crate::tools::dataset::FrameRecord::scene_id`], `inst_id` = [`instance_id`].
 //! - Class: a `{obj_id: name}` map if given, else the object's category, else `obj_<id>`.
 
 use std::collections::BTreeMap;
@@ -14,7 +14,7 @@ use glam::DVec3;
 
 use super::record::{GtRecord, SCHEMA_VERSION};
 use super::rotation::{Symmetry, mat3_from_rows, mat3_to_rows};
-use crate::dataset::{Dataset, Format, ObjectRecord};
+use crate::tools::dataset::{Dataset, Format, ObjectRecord};
 
 /// The instance id a prediction record must carry for `obj`: the NOCS mask instance id, or the
 /// BOP ground-truth index (position in `scene_gt.json`, the `_{index:06}` of the mask file).

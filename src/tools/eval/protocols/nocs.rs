@@ -13,11 +13,11 @@ use std::collections::BTreeMap;
 use serde::{Deserialize, Serialize};
 
 use super::{EvalConfig, Frame, InputStats, assemble, mean_curve, pct};
-use crate::eval::ap::{ApAccumulator, ApGrid, ClassAp, FrameClass, mean};
-use crate::eval::iou::{IouMode, OrientedBox, iou, iou_max_over_y_rotations};
-use crate::eval::plot::{PlotSpec, Series};
-use crate::eval::record::{GtRecord, PredictionRecord};
-use crate::eval::rotation::{rotation_error_deg, translation_error_m, y_axis_error_deg};
+use crate::tools::eval::ap::{ApAccumulator, ApGrid, ClassAp, FrameClass, mean};
+use crate::tools::eval::iou::{IouMode, OrientedBox, iou, iou_max_over_y_rotations};
+use crate::tools::eval::plot::{PlotSpec, Series};
+use crate::tools::eval::record::{GtRecord, PredictionRecord};
+use crate::tools::eval::rotation::{rotation_error_deg, translation_error_m, y_axis_error_deg};
 
 /// The paper's NOCS columns for one class (or the mean), as fractions.
 #[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]

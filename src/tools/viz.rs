@@ -16,7 +16,7 @@
 //!   the same valid points the estimator samples from (SPEC §2);
 //! - `world/objects/<i>/box`: the estimated box (`Boxes3D`: centre = `translation`, half sizes =
 //!   `size / 2`, rotation = `rotation` as a quaternion), labelled `object <i>` (plus the class when
-//!   known), coloured like the PNG overlay ([`crate::overlay::BOX_COLOURS`]);
+//!   known), coloured like the PNG overlay ([`crate::tools::overlay::BOX_COLOURS`]);
 //! - `world/objects/<i>/axes`: the object's x, y, z axes from the box centre (`Arrows3D`, red,
 //!   green, blue, half the longest side long, as in the overlay).
 //!
@@ -32,7 +32,7 @@ use rerun::{
 
 use crate::geometry::Pose9D;
 use crate::io::{Frame, Mask};
-use crate::overlay::BOX_COLOURS;
+use crate::tools::overlay::BOX_COLOURS;
 use crate::{Error, Result};
 
 /// Rerun application id of the recordings.

@@ -14,8 +14,8 @@ use serde::{Deserialize, Serialize};
 
 use super::omni6d::object_errors;
 use super::{EvalConfig, InputStats, num, pct};
-use crate::eval::ap::{fraction, median};
-use crate::eval::record::{GtRecord, PredictionRecord};
+use crate::tools::eval::ap::{fraction, median};
+use crate::tools::eval::record::{GtRecord, PredictionRecord};
 
 /// One row of the accuracy table.
 #[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]

@@ -1,0 +1,122 @@
+//! The estimator's settings: preprocessing, pairs, sampler, RANSAC, seed and precision, with
+//! the `paper` and `fast` presets (`docs/ARCHITECTURE.md`).
+
+use std::path::Path;
+
+use serde::{Deserialize, Serialize};
+
+use crate::geometry::RansacConfig;
+use crate::model::Precision;
+use crate::preprocess::PreprocessConfig;
+use crate::sampler::SamplerConfig;
+use crate::{Error, Result};
+
+/// Everything the estimator does besides the network weights. `Default` = the paper / SPEC.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct EstimatorConfig {
+    /// SPEC §2. `image_size` is replaced by the weights' model config at load time.
+    pub preprocess: PreprocessConfig,
+    /// Pairs per object `T` (2048, SPEC §6).
+    pub num_pairs: usize,
+    /// SPEC §7.
+    pub sampler: SamplerConfig,
+    /// SPEC §8.
+    pub ransac: RansacConfig,
+    /// Seed of the per-object generators ([`crate::estimator`] module docs).
+    pub seed: u64,
+    /// Precision of the network's large matrix products (`f32`, the default, or `bf16`).
+    pub precision: Precision,
+}
+
+impl Default for EstimatorConfig {
+    fn default() -> Self {
+        EstimatorConfig {
+            preprocess: PreprocessConfig::default(),
+            num_pairs: 2048,
+            sampler: SamplerConfig::default(),
+            ransac: RansacConfig::default(),
+            seed: 0,
+            precision: Precision::F32,
+        }
+    }
+}
+
+impl EstimatorConfig {
+    /// The paper's setting (same as `Default`).
+    pub fn paper() -> Self {
+        Self::default()
+    }
+    /// A preview setting: 1024 pairs, 8 × 2 sampler steps, 128 hypotheses per hop.
+    pub fn fast() -> Self {
+        EstimatorConfig {
+            num_pairs: 1024,
+            sampler: SamplerConfig::fast(),
+            ransac: RansacConfig::fast(),
+            ..Self::default()
+        }
+    }
+    /// The preset called `name` (`paper` or `fast`).
+    pub fn preset(name: &str) -> Result<Self> {
+        match name {
+            "paper" | "default" => Ok(Self::paper()),
+            "fast" => Ok(Self::fast()),
+            _ => Err(Error::Config {
+                message: format!("unknown estimator preset {name:?} (paper, fast)"),
+            }),
+        }
+    }
+    /// Reads a JSON config file (fields left out take the defaults); errors name the file.
+    pub fn from_json_file(path: impl AsRef<Path>) -> Result<Self> {
+        let path = path.as_ref();
+        let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
+        let cfg: Self = serde_json::from_str(&text)
+            .map_err(|e| Error::bad_file(path, format!("not a valid estimator config: {e}")))?;
+        cfg.validate()?;
+        Ok(cfg)
+    }
+    /// Checks every part.
+    pub fn validate(&self) -> Result<()> {
+        self.preprocess.validate()?;
+        self.sampler.validate()?;
+        self.ransac.validate()?;
+        if self.num_pairs < 2 {
+            return Err(Error::Config {
+                message: format!("num_pairs must be ≥ 2, got {}", self.num_pairs),
+            });
+        }
+        if self.precision == Precision::Bf16 {
+            return Err(Error::Config {
+                message: "precision bf16 is not available in this build (f32 only)".into(),
+            });
+        }
+        if self.preprocess.num_points < 2 {
+            return Err(Error::Config {
+                message: "preprocess.num_points must be ≥ 2 to form pairs".into(),
+            });
+        }
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn config_roundtrip_and_presets() {
+        let c = EstimatorConfig::fast();
+        let s = serde_json::to_string(&c).unwrap();
+        assert_eq!(serde_json::from_str::<EstimatorConfig>(&s).unwrap(), c);
+        assert_eq!(
+            serde_json::from_str::<EstimatorConfig>("{}").unwrap(),
+            EstimatorConfig::default()
+        );
+        assert!(EstimatorConfig::preset("nope").is_err());
+        let bad = EstimatorConfig {
+            num_pairs: 1,
+            ..EstimatorConfig::default()
+        };
+        assert!(bad.validate().is_err());
+    }
+}

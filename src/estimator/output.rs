@@ -1,0 +1,68 @@
+//! What the estimator returns per object: the pose, its support and timings, and (for
+//! conformance) every draw and intermediate result.
+
+use serde::{Deserialize, Serialize};
+
+use crate::geometry::{HopReport, Pose9D, PoseSolution};
+
+/// Wall-clock seconds per stage for one object. `sampler_s` is the time of the batched sampler,
+/// shared by all objects of the call.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct StageTimings {
+    pub preprocess_s: f64,
+    /// Network up to pair features and box sizes (this object).
+    pub encode_s: f64,
+    /// GM-ODE over all pairs of all objects of the call.
+    pub sampler_s: f64,
+    /// Calibration and N-hop RANSAC (this object).
+    pub pose_s: f64,
+}
+
+/// One object's result.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Estimate {
+    /// Rotation, translation (m) and box size (m), object → camera.
+    pub camera_from_object: Pose9D,
+    /// Inlier pairs of the best set over the kept pairs.
+    pub inlier_ratio: f64,
+    /// Too little support (see [`RansacConfig::weak_ratio`]).
+    pub weak: bool,
+    /// Per-hop threshold, inliers and winning hypothesis.
+    pub hops: Vec<HopReport>,
+    /// Hop that produced the best set.
+    pub best_hop: Option<usize>,
+    /// Pairs kept by calibration / dropped.
+    pub kept_pairs: usize,
+    pub dropped_pairs: usize,
+    /// Valid depth points in the mask (before sampling).
+    pub valid_points: usize,
+    pub timings: StageTimings,
+}
+
+/// Every draw of one object (module docs), for replay.
+#[derive(Clone, Debug, PartialEq, Default, Serialize, Deserialize)]
+pub struct Draws {
+    /// Indices into the row-major list of valid points (length N).
+    pub point_indices: Vec<usize>,
+    /// Pairs of sampled-point indices (length T), `i1 ≠ i2`.
+    pub pairs: Vec<[usize; 2]>,
+    /// Initial noise, `T × 6` row-major.
+    pub noise: Vec<f32>,
+    /// RANSAC hypotheses `[hops][H]` over the kept pairs.
+    pub hypotheses: Vec<Vec<[usize; 2]>>,
+}
+
+/// Intermediate results of one object, for conformance.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Trace {
+    /// The draws used (generated or replayed).
+    pub draws: Draws,
+    /// Per-pair box sizes `[T][3]` (m).
+    pub box_size: Vec<[f32; 3]>,
+    /// Final NOCS `[T][6]` (`[x̂_i1 ⊕ x̂_i2]`).
+    pub nocs: Vec<[f32; 6]>,
+    /// This object's sampler states after every network step (`num_steps + 1` of `T × 6`).
+    pub sampler_steps: Vec<Vec<f32>>,
+    /// The geometry solver's full result.
+    pub solution: PoseSolution,
+}
