@@ -9,8 +9,8 @@ use std::hint::black_box;
 
 use criterion::{Criterion, criterion_group, criterion_main};
 use glam::{DMat3, DVec3, EulerRot};
-use unipose9d::eval::iou::{IouMode, iou, iou_max_over_y_rotations};
 use unipose9d::geometry::Pose9D;
+use unipose9d::tools::eval::iou::{IouMode, iou, iou_max_over_y_rotations};
 
 fn boxes() -> (Pose9D, Pose9D) {
     (

@@ -162,11 +162,6 @@ pub fn valid_pixels(frame: &Frame, mask: &Mask, cfg: &PreprocessConfig) -> Resul
     Ok(out)
 }
 
-/// [`crate::rng::below`] on 64-bit words (kept for the estimator until it calls `rng` itself).
-pub fn below<R: Rng + ?Sized>(rng: &mut R, n: usize) -> usize {
-    crate::rng::below(rng, n, Word::U64)
-}
-
 /// Draws `n` indices into `[0, m)`: without replacement when `m ≥ n`, else with (module docs).
 pub fn sample_indices<R: Rng + ?Sized>(rng: &mut R, m: usize, n: usize) -> Vec<usize> {
     if m == 0 {

@@ -1,12 +1,13 @@
 //! Metric tests against hand-computed cases and properties (issue 6 "Must show").
+#![cfg(feature = "tools")]
 
 use glam::{DMat3, DQuat, DVec3, EulerRot};
 use proptest::prelude::*;
-use unipose9d::eval::ap::{ApAccumulator, ApGrid, FrameClass, ap_from_matches};
-use unipose9d::eval::iou::{IouMode, iou, iou_exact, iou_max_over_y_rotations};
-use unipose9d::eval::rotation::{rotation_error_deg, y_axis_error_deg};
 use unipose9d::geometry::Symmetry;
 use unipose9d::geometry::{Pose9D, mat3_rows};
+use unipose9d::tools::eval::ap::{ApAccumulator, ApGrid, FrameClass, ap_from_matches};
+use unipose9d::tools::eval::iou::{IouMode, iou, iou_exact, iou_max_over_y_rotations};
+use unipose9d::tools::eval::rotation::{rotation_error_deg, y_axis_error_deg};
 
 fn cube(c: DVec3) -> Pose9D {
     Pose9D::new(DMat3::IDENTITY, c, DVec3::ONE)

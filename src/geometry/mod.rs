@@ -22,7 +22,10 @@ pub mod synthetic;
 
 pub use calibration::{CalibratedPairs, PairInput, calibrate_pairs};
 pub use kabsch::{Rigid, Similarity, horn_rotation, kabsch, kabsch_fast, umeyama};
-pub use nhop::{HopReport, PoseSolution, draw_hypotheses, solve_pairs, solve_pairs_replay};
+pub use nhop::{
+    HopReport, PoseSolution, draw_hypotheses, solve_calibrated_replay, solve_pairs,
+    solve_pairs_replay,
+};
 pub use pose::{NocsNormalization, NocsRt, Pose9D, mat3_from_rows, mat3_rows, rotation_angle};
 pub use ransac::RansacConfig;
 pub use symmetry::Symmetry;

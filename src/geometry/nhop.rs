@@ -96,7 +96,19 @@ pub fn solve_pairs_replay<P: Point3>(
 ) -> Result<PoseSolution> {
     config.validate()?;
     let c = calibrate_pairs(input, config.min_nocs_distance)?;
-    check_usable(&c)?;
+    solve_calibrated_replay(&c, config, draws)
+}
+
+/// As [`solve_pairs_replay`] on pairs already calibrated with `config.min_nocs_distance`
+/// ([`calibrate_pairs`]), so a caller that needs the kept-pair count to draw the hypotheses
+/// calibrates once.
+pub fn solve_calibrated_replay(
+    c: &CalibratedPairs,
+    config: &RansacConfig,
+    draws: &[Vec<[usize; 2]>],
+) -> Result<PoseSolution> {
+    config.validate()?;
+    check_usable(c)?;
     if draws.len() != config.hops {
         return Err(Error::ShapeMismatch {
             message: format!(
@@ -128,7 +140,7 @@ pub fn solve_pairs_replay<P: Point3>(
             }
         }
     }
-    run(&c, config, draws)
+    run(c, config, draws)
 }
 
 /// Draws `config.hops × config.hypotheses` hypotheses (pairs of distinct kept-pair indices in

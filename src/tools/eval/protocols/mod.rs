@@ -259,15 +259,19 @@ impl Report {
         s
     }
 
-    /// The plots of this report.
+    /// The plots of this report, their titles naming the protocol and the dataset.
     pub fn plots(&self) -> Vec<PlotSpec> {
-        match self {
-            Report::Nocs(r) => r.plots(),
-            Report::Pace(r) => r.plots(),
-            Report::Omni6d(r) => r.plots(),
-            Report::Xdomain(r) => r.plots(),
-            Report::Accuracy(_) => Vec::new(),
+        let (mut plots, protocol, dataset) = match self {
+            Report::Nocs(r) => (r.plots(), "NOCS", &r.dataset),
+            Report::Pace(r) => (r.plots(), "PACE", &r.dataset),
+            Report::Omni6d(r) => (r.plots(), "Omni6DPose", &r.dataset),
+            Report::Xdomain(r) => (r.plots(), "Cross-domain", &r.dataset),
+            Report::Accuracy(_) => return Vec::new(),
+        };
+        for p in &mut plots {
+            p.title = format!("{protocol}{}: {}", dataset_suffix(dataset), p.title);
         }
+        plots
     }
 }
 
