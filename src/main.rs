@@ -35,6 +35,8 @@ enum Command {
     Batch(cli::batch::BatchArgs),
     /// Join batch results files (shards) into one, sorted by key; the last duplicate wins.
     Merge(cli::batch::MergeArgs),
+    /// Time the paper-config network (golden weights, sample frame) on this CPU, stage by stage.
+    Bench(cli::bench::BenchArgs),
 }
 
 fn main() -> anyhow::Result<()> {
@@ -49,5 +51,6 @@ fn main() -> anyhow::Result<()> {
         Command::Estimate(args) => cli::estimate::run(args),
         Command::Batch(args) => cli::batch::run(args),
         Command::Merge(args) => cli::batch::merge(args),
+        Command::Bench(args) => cli::bench::run(args),
     }
 }

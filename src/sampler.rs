@@ -16,6 +16,7 @@
 //! Formulas follow `notes/gmflow_math.py` (GMFlow `FlowEulerODE` sampler, `output_mode = "mean"`),
 //! restated in `docs/ARCHITECTURE.md` ("Sampler").
 
+use crate::model::kernels::best_isa;
 use crate::rng::Rng;
 use crate::{Error, Result};
 use rayon::prelude::*;
@@ -277,24 +278,53 @@ struct Gm {
     logstd: f64,
 }
 
-/// Per-item sampler state.
-struct ItemState {
-    x: Vec<f64>,
-    /// Order 2: the previous step's (uncorrected) x0-GM and the `x` it was predicted at.
-    prev: Option<(Gm, Vec<f64>)>,
-}
+/// Order 2: an item's previous (uncorrected) x0-GM and the `x` it was predicted at.
+type PrevStep = Option<(Gm, Vec<f64>)>;
 
 /// Order-2 scalars of one step: `(h, previous (t, h), ca)`.
 type Order2Step = (f64, Option<(f64, f64)>, f64);
 
 /// Scalars shared by all items for one step.
 struct StepCtx<'a> {
+    /// `σ_j0 … σ_(j0 + num_substeps)`: this step's substep boundaries.
     sigmas: &'a [f64],
-    j0: usize,
-    num_substeps: usize,
     t: f64,
     /// Order 2: this step's `h`, the previous step's `(t, h)` and `ca`.
     order2: Option<Order2Step>,
+}
+
+/// Items per rayon task of the mixture update (an item is about a microsecond of work).
+const ITEMS_PER_TASK: usize = 64;
+
+/// One worker's buffers for [`step_items`]: an item's x0-GM means `[K·C]`, log-weights and
+/// weights `[K]`, `x_b`, `x0` and `ν` `[C]`.
+struct Scratch {
+    means: Vec<f64>,
+    logw: Vec<f64>,
+    w: Vec<f64>,
+    xb: Vec<f64>,
+    x0: Vec<f64>,
+    nu: Vec<f64>,
+}
+
+impl Scratch {
+    fn new(k: usize, c: usize) -> Self {
+        Scratch {
+            means: vec![0.0; k * c],
+            logw: vec![0.0; k],
+            w: vec![0.0; k],
+            xb: vec![0.0; c],
+            x0: vec![0.0; c],
+            nu: vec![0.0; c],
+        }
+    }
+}
+
+/// The u-GM rows of a block of items, as the head returned them.
+struct GmRows<'a> {
+    means: &'a [f32],
+    logw: &'a [f32],
+    logstd: &'a [f32],
 }
 
 /// Runs the GM-ODE (SPEC §7) from `x_init` (`[B, C]` row-major, B = `x_init.len() / channels`).
@@ -325,19 +355,17 @@ pub fn sample<H: GmHead + ?Sized>(
     let batch = x_init.len() / channels;
     let n = cfg.total_substeps();
     let (times, sigmas) = flow_schedule(n, cfg.shift);
-    let mut items: Vec<ItemState> = x_init
-        .chunks_exact(channels)
-        .map(|c| ItemState {
-            x: c.iter().map(|&v| f64::from(v)).collect(),
-            prev: None,
-        })
-        .collect();
+    let mut xs: Vec<f64> = x_init.iter().map(|&v| f64::from(v)).collect();
+    let mut prev: Vec<PrevStep> = vec![None; batch];
     let mut xf = x_init.to_vec();
     let mut trajectory = record.then(|| Trajectory {
         sigmas: sigmas.clone(),
         net_times: Vec::with_capacity(cfg.num_steps),
         states: vec![xf.clone()],
     });
+    let sc = cfg.num_substeps * channels;
+    // x after each substep, per item: [B, num_substeps, C].
+    let mut subs = vec![0f64; batch * sc];
     let mut prev_th: Option<(f64, f64)> = None;
     for i in 0..cfg.num_steps {
         let j0 = i * cfg.num_substeps;
@@ -353,42 +381,34 @@ pub fn sample<H: GmHead + ?Sized>(
             (h, prev_th, cfg.order2_ca)
         });
         let ctx = StepCtx {
-            sigmas: &sigmas,
-            j0,
-            num_substeps: cfg.num_substeps,
+            sigmas: &sigmas[j0..=j0 + cfg.num_substeps],
             t,
             order2,
         };
         let k = gm_u.components;
-        let kc = k * channels;
-        let sc = cfg.num_substeps * channels;
-        // x after each substep, per item: [B, num_substeps, C].
-        let mut subs = vec![0f64; batch * sc];
-        items
-            .par_iter_mut()
-            .zip(subs.par_chunks_mut(sc))
+        let per = ITEMS_PER_TASK;
+        xs.par_chunks_mut(per * channels)
+            .zip(subs.par_chunks_mut(per * sc))
+            .zip(prev.par_chunks_mut(per))
             .enumerate()
-            .for_each(|(b, (item, rec))| {
-                let gm = Gm {
-                    means: gm_u.means[b * kc..(b + 1) * kc]
-                        .iter()
-                        .map(|&v| f64::from(v))
-                        .collect(),
-                    logw: gm_u.logw[b * k..(b + 1) * k]
-                        .iter()
-                        .map(|&v| f64::from(v))
-                        .collect(),
-                    logstd: f64::from(gm_u.logstd[b]),
-                };
-                step_item(item, gm, &ctx, rec);
-            });
+            .for_each_init(
+                || Scratch::new(k, channels),
+                |scr, (blk, ((xb, rec), pv))| {
+                    let b0 = blk * per;
+                    let b1 = b0 + xb.len() / channels;
+                    let rows = GmRows {
+                        means: &gm_u.means[b0 * k * channels..b1 * k * channels],
+                        logw: &gm_u.logw[b0 * k..b1 * k],
+                        logstd: &gm_u.logstd[b0..b1],
+                    };
+                    step_items(&rows, xb, pv, &ctx, rec, scr);
+                },
+            );
         if let Some((h, _, _)) = order2 {
             prev_th = Some((t, h));
         }
-        for (b, item) in items.iter().enumerate() {
-            for (c, &v) in item.x.iter().enumerate() {
-                xf[b * channels + c] = v as f32;
-            }
+        for (f, &v) in xf.iter_mut().zip(&xs) {
+            *f = v as f32;
         }
         if let Some(tr) = trajectory.as_mut() {
             tr.net_times.push(t);
@@ -407,43 +427,152 @@ pub fn sample<H: GmHead + ?Sized>(
     Ok(SampleOutput { x: xf, trajectory })
 }
 
-/// One network step for one item: u → x0, optional order-2 correction, then the substeps.
-/// `rec` receives `x` after each substep (`[num_substeps, C]`).
-fn step_item(item: &mut ItemState, gm_u: Gm, ctx: &StepCtx, rec: &mut [f64]) {
-    let c = item.x.len();
-    let sb = ctx.sigmas[ctx.j0];
-    // u → x0 (SPEC §6): μ_x0 = x_t − σ μ_u, logstd_x0 = logstd_u + ln max(σ, 1e-6).
-    let mut gm = Gm {
-        means: gm_u
+/// Runs [`step_items_body`] compiled for the best instruction set (the loops over components
+/// vectorize; every build runs the same IEEE operations, so the result is the same).
+fn step_items(
+    gm_u: &GmRows,
+    xs: &mut [f64],
+    prev: &mut [PrevStep],
+    ctx: &StepCtx,
+    rec: &mut [f64],
+    scr: &mut Scratch,
+) {
+    step_items_mv(best_isa(), gm_u, xs, prev, ctx, rec, scr);
+}
+
+crate::model::kernels::simd::multiversion!(
+    fn step_items_mv(
+        gm_u: &GmRows,
+        xs: &mut [f64],
+        prev: &mut [PrevStep],
+        ctx: &StepCtx,
+        rec: &mut [f64],
+        scr: &mut Scratch,
+    ) => step_items_body
+);
+
+/// One network step for a block of items (`xs` `[b, C]`, `prev` `[b]`): u → x0, the optional
+/// order-2 correction, then the substeps. `rec` receives `x` after each substep
+/// (`[b, num_substeps, C]`).
+#[inline(always)]
+fn step_items_body(
+    gm_u: &GmRows,
+    xs: &mut [f64],
+    prev: &mut [PrevStep],
+    ctx: &StepCtx,
+    rec: &mut [f64],
+    scr: &mut Scratch,
+) {
+    let c = scr.xb.len();
+    let k = scr.w.len();
+    let subs = ctx.sigmas.len() - 1;
+    let sb = ctx.sigmas[0];
+    let ls_shift = sb.max(EPS).ln();
+    for (b, x) in xs.chunks_exact_mut(c).enumerate() {
+        // u → x0 (SPEC §6): μ_x0 = x_t − σ μ_u, logstd_x0 = logstd_u + ln max(σ, 1e-6).
+        scr.xb.copy_from_slice(x);
+        for (m, mu) in scr
             .means
-            .chunks_exact(c)
-            .flat_map(|m| m.iter().zip(&item.x).map(|(mu, x)| x - sb * mu))
-            .collect(),
-        logw: gm_u.logw,
-        logstd: gm_u.logstd + sb.max(EPS).ln(),
-    };
-    let x_b = item.x.clone();
-    if let Some((h, prev_th, ca)) = ctx.order2 {
-        let raw = gm.clone();
-        if let (Some((prev_gm, prev_x)), Some((prev_t, prev_h))) = (item.prev.as_ref(), prev_th) {
-            gm = second_order(&gm, prev_gm, &x_b, prev_x, ctx.t, prev_t, h, prev_h, ca);
+            .chunks_exact_mut(c)
+            .zip(gm_u.means[b * k * c..(b + 1) * k * c].chunks_exact(c))
+        {
+            for ((m, mu), xb) in m.iter_mut().zip(mu).zip(&scr.xb) {
+                *m = xb - sb * f64::from(*mu);
+            }
         }
-        item.prev = Some((raw, x_b.clone()));
+        for (l, &v) in scr.logw.iter_mut().zip(&gm_u.logw[b * k..(b + 1) * k]) {
+            *l = f64::from(v);
+        }
+        let mut logstd = f64::from(gm_u.logstd[b]) + ls_shift;
+        if let Some((h, prev_th, ca)) = ctx.order2 {
+            let raw = Gm {
+                means: scr.means.clone(),
+                logw: scr.logw.clone(),
+                logstd,
+            };
+            if let (Some((prev_gm, prev_x)), Some((prev_t, prev_h))) = (prev[b].as_ref(), prev_th)
+            {
+                let g = second_order(&raw, prev_gm, &scr.xb, prev_x, ctx.t, prev_t, h, prev_h, ca);
+                scr.means.copy_from_slice(&g.means);
+                scr.logw.copy_from_slice(&g.logw);
+                logstd = g.logstd;
+            }
+            prev[b] = Some((raw, scr.xb.clone()));
+        }
+        for s in 0..subs {
+            let (sig, sig_to) = (ctx.sigmas[s], ctx.sigmas[s + 1]);
+            if s == 0 {
+                gm_mean_into(&scr.means, &scr.logw, &mut scr.w, &mut scr.x0);
+            } else {
+                posterior_mean_into(
+                    (&scr.means, &scr.logw, logstd),
+                    x,
+                    &scr.xb,
+                    (sig, sb),
+                    (&mut scr.w, &mut scr.nu),
+                    &mut scr.x0,
+                );
+            }
+            for (x, x0) in x.iter_mut().zip(&scr.x0) {
+                *x += (*x - x0) / sig * (sig_to - sig);
+            }
+            let o = (b * subs + s) * c;
+            rec[o..o + c].copy_from_slice(x);
+        }
     }
-    let mut x0 = vec![0.0; c];
-    for s in 0..ctx.num_substeps {
-        let j = ctx.j0 + s;
-        let (sig, sig_to) = (ctx.sigmas[j], ctx.sigmas[j + 1]);
-        if s == 0 {
-            gm_mean(&gm, &mut x0);
-        } else {
-            posterior_mean(&gm, &item.x, &x_b, sig, sb, &mut x0);
-        }
-        for (x, x0) in item.x.iter_mut().zip(&x0) {
-            *x += (*x - x0) / sig * (sig_to - sig);
-        }
-        rec[s * c..(s + 1) * c].copy_from_slice(&item.x);
+}
+
+/// Branch-free `e^x` in f64, within 2 ulp of the exact value on `[-708, 709]`; `0` below, clamped
+/// above, NaN in gives NaN out. Plain multiplies and adds (no `mul_add`), so every instruction
+/// set computes it bitwise the same; loops that call it vectorize.
+#[inline(always)]
+fn exp_f64(x: f64) -> f64 {
+    const HI: f64 = 709.0;
+    const LO: f64 = -708.0;
+    const MAGIC: f64 = 6_755_399_441_055_744.0; // 1.5 · 2^52: adding it rounds to an integer
+    const LN2_HI: f64 = 6.931_471_803_691_238e-1; // fdlibm's split of ln 2 (HI's low bits zero)
+    const LN2_LO: f64 = 1.908_214_929_270_587_7e-10;
+    // 1/k! for k = 13 … 2 (Taylor polynomial; remainder < 5e-18 on |r| ≤ ln2/2).
+    const C: [f64; 12] = [
+        1.605_904_383_682_161_3e-10,
+        2.087_675_698_786_81e-9,
+        2.505_210_838_544_172e-8,
+        2.755_731_922_398_589e-7,
+        2.755_731_922_398_589_3e-6,
+        2.480_158_730_158_73e-5,
+        1.984_126_984_126_984e-4,
+        1.388_888_888_888_889e-3,
+        8.333_333_333_333_333e-3,
+        4.166_666_666_666_666_4e-2,
+        0.166_666_666_666_666_66,
+        0.5,
+    ];
+    let xc = if x > HI { HI } else { x };
+    let xc = if xc < LO { LO } else { xc };
+    let t = xc * std::f64::consts::LOG2_E + MAGIC;
+    let n = t - MAGIC;
+    let r = (xc - n * LN2_HI) - n * LN2_LO;
+    let mut p = C[0];
+    for &ck in &C[1..] {
+        p = p * r + ck;
     }
+    p = p * r + 1.0;
+    p = p * r + 1.0;
+    let scale = f64::from_bits(
+        t.to_bits()
+            .wrapping_sub(MAGIC.to_bits())
+            .wrapping_add(1023)
+            .wrapping_shl(52),
+    );
+    let y = p * scale;
+    if x < LO { 0.0 } else { y }
+}
+
+/// `w = softmax(l)` ([`softmax_self`]).
+#[inline(always)]
+fn softmax_into(l: &[f64], w: &mut [f64]) {
+    w.copy_from_slice(l);
+    softmax_self(w);
 }
 
 fn log_softmax_in_place(v: &mut [f64]) {
@@ -452,7 +581,7 @@ fn log_softmax_in_place(v: &mut [f64]) {
         // All −∞ (or a +∞/NaN logit): leave as is; the caller's result becomes non-finite.
         return;
     }
-    let lse = m + v.iter().map(|x| (x - m).exp()).sum::<f64>().ln();
+    let lse = m + v.iter().map(|x| exp_f64(x - m)).sum::<f64>().ln();
     for x in v.iter_mut() {
         *x -= lse;
     }
@@ -466,54 +595,99 @@ fn softmax_in_place(v: &mut [f64]) {
     }
 }
 
-/// Mixture mean `Σ_k softmax(logw)_k μ_k`.
-fn gm_mean(gm: &Gm, out: &mut [f64]) {
+/// Mixture mean `Σ_k softmax(logw)_k μ_k` (`means` `[K, C]`), with `w` `[K]` as scratch.
+#[inline(always)]
+fn gm_mean_into(means: &[f64], logw: &[f64], w: &mut [f64], out: &mut [f64]) {
     let c = out.len();
-    let mut w = gm.logw.clone();
-    softmax_in_place(&mut w);
+    softmax_into(logw, w);
     out.fill(0.0);
-    for (wk, m) in w.iter().zip(gm.means.chunks_exact(c)) {
+    for (wk, m) in w.iter().zip(means.chunks_exact(c)) {
         for (o, mv) in out.iter_mut().zip(m) {
             *o += wk * mv;
         }
     }
 }
 
-/// GM posterior mean (SPEC §7 `post_mean`): `E[x0 | x]` at σ from the x0-GM predicted at
-/// `(x_src, σ_src)` (LakonLab `gmflow_posterior_mean`).
-fn posterior_mean(gm: &Gm, x: &[f64], x_src: &[f64], sigma: f64, sigma_src: f64, out: &mut [f64]) {
+/// Mixture mean `Σ_k softmax(logw)_k μ_k`.
+fn gm_mean(gm: &Gm, out: &mut [f64]) {
+    let mut w = vec![0.0; gm.logw.len()];
+    gm_mean_into(&gm.means, &gm.logw, &mut w, out);
+}
+
+/// GM posterior mean (SPEC §7 `post_mean`): `E[x0 | x]` at σ from the x0-GM `(means [K, C],
+/// logw [K], logstd)` predicted at `(x_src, σ_src)` (LakonLab `gmflow_posterior_mean`);
+/// `(w [K], ν [C])` are scratch.
+#[inline(always)]
+fn posterior_mean_into(
+    (means, logw, logstd): (&[f64], &[f64], f64),
+    x: &[f64],
+    x_src: &[f64],
+    (sigma, sigma_src): (f64, f64),
+    (w, nu): (&mut [f64], &mut [f64]),
+    out: &mut [f64],
+) {
     let c = x.len();
     let s = sigma.max(EPS);
     let sb = sigma_src.max(EPS);
     let (r, rb) = ((1.0 - s) / s, (1.0 - sb) / sb);
     let zeta = r * r - rb * rb;
-    let nu: Vec<f64> = x
-        .iter()
-        .zip(x_src)
-        .map(|(xt, xs)| r * xt / s - rb * xs / sb)
-        .collect();
-    let var = (2.0 * gm.logstd).exp();
+    for ((n, xt), xs) in nu.iter_mut().zip(x).zip(x_src) {
+        *n = r * xt / s - rb * xs / sb;
+    }
+    let var = (2.0 * logstd).exp();
     let denom = (var * zeta + 1.0).max(EPS);
-    let mut l: Vec<f64> = gm
-        .logw
-        .iter()
-        .zip(gm.means.chunks_exact(c))
-        .map(|(lw, m)| {
-            lw + m
-                .iter()
-                .zip(&nu)
-                .map(|(mu, nu)| mu * (nu - 0.5 * zeta * mu))
-                .sum::<f64>()
-                / denom
-        })
-        .collect();
-    softmax_in_place(&mut l);
+    for ((l, lw), m) in w.iter_mut().zip(logw).zip(means.chunks_exact(c)) {
+        let mut d = 0.0;
+        for (mu, nu) in m.iter().zip(nu.iter()) {
+            d += mu * (nu - 0.5 * zeta * mu);
+        }
+        *l = lw + d / denom;
+    }
+    softmax_self(w);
     out.fill(0.0);
-    for (wk, m) in l.iter().zip(gm.means.chunks_exact(c)) {
-        for ((o, mu), nu) in out.iter_mut().zip(m).zip(&nu) {
+    for (wk, m) in w.iter().zip(means.chunks_exact(c)) {
+        for ((o, mu), nu) in out.iter_mut().zip(m).zip(nu.iter()) {
             *o += wk * (var * nu + mu) / denom;
         }
     }
+}
+
+/// Softmax in place. A non-finite maximum (all −∞, or a +∞) takes the general path
+/// ([`softmax_in_place`]); a NaN anywhere makes every weight NaN.
+#[inline(always)]
+fn softmax_self(w: &mut [f64]) {
+    let mut m = f64::NEG_INFINITY;
+    for &v in w.iter() {
+        m = if v > m { v } else { m };
+    }
+    if !m.is_finite() {
+        softmax_in_place(w);
+        return;
+    }
+    for v in w.iter_mut() {
+        *v = exp_f64(*v - m);
+    }
+    let mut sum = 0.0;
+    for &v in w.iter() {
+        sum += v;
+    }
+    for v in w.iter_mut() {
+        *v /= sum;
+    }
+}
+
+/// [`posterior_mean_into`] with its own scratch.
+fn posterior_mean(gm: &Gm, x: &[f64], x_src: &[f64], sigma: f64, sigma_src: f64, out: &mut [f64]) {
+    let mut w = vec![0.0; gm.logw.len()];
+    let mut nu = vec![0.0; x.len()];
+    posterior_mean_into(
+        (&gm.means, &gm.logw, gm.logstd),
+        x,
+        x_src,
+        (sigma, sigma_src),
+        (&mut w, &mut nu),
+        out,
+    );
 }
 
 /// `gm_to_iso_gaussian`: mixture mean and the isotropic variance

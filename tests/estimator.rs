@@ -187,3 +187,40 @@ fn per_object_seeds_batch_like_single_calls() {
         Err(Error::ShapeMismatch { .. })
     ));
 }
+
+#[test]
+fn poses_are_bitwise_the_same_on_1_2_and_3_threads() {
+    // Several objects per call (objects run in parallel, each network product splits over the
+    // pool): every pose, NOCS and sampler state must not depend on the thread count.
+    let f = frame();
+    let m = masks();
+    let est = estimator();
+    let run = |threads: usize| {
+        rayon::ThreadPoolBuilder::new()
+            .num_threads(threads)
+            .build()
+            .unwrap()
+            .install(|| est.estimate_traced(&f, &m))
+    };
+    let one = run(1);
+    for threads in [2, 3] {
+        let other = run(threads);
+        assert_eq!(one.len(), other.len());
+        for (k, (a, b)) in one.iter().zip(&other).enumerate() {
+            match (a, b) {
+                (Ok((ea, ta)), Ok((eb, tb))) => {
+                    assert_eq!(
+                        ea.camera_from_object, eb.camera_from_object,
+                        "object {k}, {threads} threads"
+                    );
+                    assert_eq!(ea.hops, eb.hops, "object {k}, {threads} threads");
+                    assert_eq!(ta.nocs, tb.nocs, "object {k}, {threads} threads");
+                    assert_eq!(ta.sampler_steps, tb.sampler_steps);
+                    assert_eq!(ta.box_size, tb.box_size);
+                }
+                (Err(a), Err(b)) => assert_eq!(a.to_string(), b.to_string()),
+                _ => panic!("object {k}: 1 thread {a:?}, {threads} threads {b:?}"),
+            }
+        }
+    }
+}

@@ -1,6 +1,7 @@
 //! Subcommands of the `unipose9d` binary, one module each.
 
 pub mod batch;
+pub mod bench;
 pub mod convert;
 pub mod estimate;
 pub mod eval;

@@ -122,6 +122,16 @@ impl LinearWeight {
     }
 }
 
+/// The packed `f32` form of a weight, for callers that run the packed kernel on their own
+/// slices (the PointNet's fused neighbourhood chain): `Some` only while the fast kernels are on
+/// and the weight is held packed.
+pub fn packed_f32(w: &LinearWeight) -> Option<&PackedMatrix> {
+    match &*w.0 {
+        WeightRepr::Packed(p) if fast_kernels() => Some(p),
+        _ => None,
+    }
+}
+
 /// `act(residual + (x · wᵀ + b))`, each part optional (one fused pass in the fast path).
 pub fn linear_fused(
     x: &Tensor,

@@ -11,7 +11,9 @@ use candle_core::{Module, Result, Tensor};
 use candle_nn::VarBuilder;
 
 use super::config::PointNetConfig;
-use super::ops;
+use super::kernels::best_isa;
+use super::kernels::packed::{self, Epilogue, PackedMatrix};
+use super::ops::{self, Act};
 use super::reslayer::{Lin, ResLayer, forward_chain, res_chain};
 
 /// Neighbourhood rows per chunk of the per-radius chain (see [`PointNet::forward_stages`]).
@@ -20,33 +22,75 @@ const CHUNK_ROWS: usize = 4096;
 /// Indices `[N·K]` of the first `k` points within `radius` of each point, in index order, padded
 /// with the first one found (SPEC §4). The squared distance is compared with `radius²` in f32.
 pub fn ball_query(points: &[[f32; 3]], radius: f32, k: usize) -> Vec<usize> {
+    ball_query_multi(points, &[(radius, k)]).remove(0)
+}
+
+/// [`ball_query`] for several `(radius, k)` at once: one scan over the points per point (each
+/// squared distance computed once), parallel over points. The same indices as separate calls.
+pub fn ball_query_multi(points: &[[f32; 3]], balls: &[(f32, usize)]) -> Vec<Vec<usize>> {
+    use rayon::prelude::*;
     let n = points.len();
-    let r2 = radius * radius;
-    let mut out = vec![0usize; n * k];
-    for (i, p) in points.iter().enumerate() {
-        let row = &mut out[i * k..(i + 1) * k];
-        let mut found = 0;
-        for (j, q) in points.iter().enumerate() {
-            let dx = q[0] - p[0];
-            let dy = q[1] - p[1];
-            let dz = q[2] - p[2];
-            if dx * dx + dy * dy + dz * dz < r2 {
-                row[found] = j;
-                found += 1;
-                if found == k {
+    let r2: Vec<f32> = balls.iter().map(|&(r, _)| r * r).collect();
+    let width: usize = balls.iter().map(|&(_, k)| k).sum();
+    // Row i of `all` holds every ball's slots of point i, ball after ball.
+    let mut all = vec![0usize; n * width];
+    if width > 0 {
+        all.par_chunks_mut(width).enumerate().for_each(|(i, row)| {
+            let p = points[i];
+            let mut found = [0usize; 8];
+            let mut found_vec;
+            let found: &mut [usize] = if balls.len() <= found.len() {
+                &mut found[..balls.len()]
+            } else {
+                found_vec = vec![0usize; balls.len()];
+                &mut found_vec
+            };
+            let mut open = balls.iter().filter(|&&(_, k)| k > 0).count();
+            for (j, q) in points.iter().enumerate() {
+                if open == 0 {
                     break;
                 }
+                let dx = q[0] - p[0];
+                let dy = q[1] - p[1];
+                let dz = q[2] - p[2];
+                let d2 = dx * dx + dy * dy + dz * dz;
+                let mut off = 0;
+                for (b, &(_, k)) in balls.iter().enumerate() {
+                    if found[b] < k && d2 < r2[b] {
+                        row[off + found[b]] = j;
+                        found[b] += 1;
+                        if found[b] == k {
+                            open -= 1;
+                        }
+                    }
+                    off += k;
+                }
             }
-        }
-        // The point itself is always within the ball, so found ≥ 1 for finite input; a non-finite
-        // point finds nothing and uses itself.
-        if found == 0 {
-            row[0] = i;
-            found = 1;
-        }
-        let first = row[0];
-        for slot in row.iter_mut().skip(found) {
-            *slot = first;
+            let mut off = 0;
+            for (b, &(_, k)) in balls.iter().enumerate() {
+                let slots = &mut row[off..off + k];
+                // The point itself is always within the ball, so found ≥ 1 for finite input; a
+                // non-finite point finds nothing and uses itself.
+                if k > 0 {
+                    if found[b] == 0 {
+                        slots[0] = i;
+                        found[b] = 1;
+                    }
+                    let first = slots[0];
+                    for slot in slots.iter_mut().skip(found[b]) {
+                        *slot = first;
+                    }
+                }
+                off += k;
+            }
+        });
+    }
+    let mut out: Vec<Vec<usize>> = balls.iter().map(|&(_, k)| Vec::with_capacity(n * k)).collect();
+    for row in all.chunks_exact(width.max(1)).take(n) {
+        let mut off = 0;
+        for (o, &(_, k)) in out.iter_mut().zip(balls) {
+            o.extend_from_slice(&row[off..off + k]);
+            off += k;
         }
     }
     out
@@ -64,6 +108,142 @@ pub fn grouped_local(points: &[[f32; 3]], idx: &[usize], k: usize, radius: f32) 
         }
     }
     out
+}
+
+/// Neighbourhood rows per task of the fused per-radius chain: the chunk's activations
+/// (`rows × 128` floats, four buffers) stay in the core's L2 cache.
+const FUSED_CHUNK_ROWS: usize = 1024;
+
+/// One Linear of a [`FusedChain`]: the packed weight and its bias.
+struct FusedLin<'a> {
+    w: &'a PackedMatrix,
+    bias: Vec<f32>,
+}
+
+impl<'a> FusedLin<'a> {
+    fn new(l: &'a Lin) -> Result<Option<Self>> {
+        let Some(w) = ops::packed_f32(&l.weight) else {
+            return Ok(None);
+        };
+        if l.bias.dtype() != candle_core::DType::F32 {
+            return Ok(None);
+        }
+        Ok(Some(FusedLin {
+            w,
+            bias: l.bias.to_vec1::<f32>()?,
+        }))
+    }
+
+    /// `out = act(residual + (x · Wᵀ + b))` on `rows` rows (the packed kernel's fused epilogue, as
+    /// [`ops::linear_fused`] runs it).
+    fn run(&self, x: &[f32], rows: usize, residual: Option<&[f32]>, act: Act, out: &mut [f32]) {
+        let ep = Epilogue {
+            accumulate: false,
+            bias: Some(&self.bias),
+            residual,
+            act,
+        };
+        packed::matmul_fused(best_isa(), x, rows, self.w, &mut out[..rows * self.w.n()], &ep);
+    }
+}
+
+/// A per-radius ResLayer chain on packed weights, run on slices: each task gathers a chunk of
+/// neighbourhoods' local coordinates, runs every layer on buffers it reuses and max-pools over
+/// the neighbours, so nothing but the `[N, 128]` result leaves the task. Each Linear is the same
+/// kernel call with the same epilogue as [`ResLayer`]'s tensor path, and the max is exact, so
+/// the result is bitwise the same as that path's (and independent of the thread count).
+struct FusedChain<'a> {
+    /// Per layer: `(fc0, fc1, fc2)`, `fc0` only when the widths differ.
+    layers: Vec<(Option<FusedLin<'a>>, FusedLin<'a>, FusedLin<'a>)>,
+    width_max: usize,
+    width_out: usize,
+}
+
+impl<'a> FusedChain<'a> {
+    /// `None` when a weight is not held packed (candle ops chosen, another dtype).
+    fn new(layers: &'a [ResLayer]) -> Result<Option<Self>> {
+        let mut out = Vec::with_capacity(layers.len());
+        let mut width_max = 3;
+        for l in layers {
+            let fc0 = match &l.fc0 {
+                Some(f) => match FusedLin::new(f)? {
+                    Some(f) => Some(f),
+                    None => return Ok(None),
+                },
+                None => None,
+            };
+            let (Some(fc1), Some(fc2)) = (FusedLin::new(&l.fc1)?, FusedLin::new(&l.fc2)?) else {
+                return Ok(None);
+            };
+            width_max = width_max.max(l.d_in).max(l.d_out);
+            out.push((fc0, fc1, fc2));
+        }
+        let width_out = layers.last().map_or(3, |l| l.d_out);
+        Ok(Some(FusedChain {
+            layers: out,
+            width_max,
+            width_out,
+        }))
+    }
+
+    /// `[N, width_out]` row-major: the max over each point's `k` neighbours of the chain applied
+    /// to `(p_j − p_i) / r` (`idx` `[N·k]` from the ball query).
+    fn forward_max(&self, pts: &[[f32; 3]], idx: &[usize], k: usize, r: f32) -> Vec<f32> {
+        use rayon::prelude::*;
+        let n = pts.len();
+        let c = self.width_out;
+        let per_chunk = (FUSED_CHUNK_ROWS / k.max(1)).max(1);
+        let rows_max = per_chunk * k;
+        let mut out = vec![0f32; n * c];
+        if n == 0 || k == 0 || c == 0 {
+            return out;
+        }
+        let buf = || -> [Vec<f32>; 4] { std::array::from_fn(|_| vec![0f32; rows_max * self.width_max]) };
+        out.par_chunks_mut(per_chunk * c).enumerate().for_each_init(buf, |bufs, (ci, o)| {
+            let p0 = ci * per_chunk;
+            let np = o.len() / c;
+            let rows = np * k;
+            let [cur, a1, skip, next] = bufs;
+            // Local coordinates (p_j − p_i) / r of the chunk's neighbourhoods, [rows, 3].
+            for (pi, i) in (p0..p0 + np).enumerate() {
+                let p = pts[i];
+                for (s, &j) in idx[i * k..(i + 1) * k].iter().enumerate() {
+                    let q = pts[j];
+                    let row = &mut cur[(pi * k + s) * 3..(pi * k + s + 1) * 3];
+                    for ch in 0..3 {
+                        row[ch] = (q[ch] - p[ch]) / r;
+                    }
+                }
+            }
+            let mut d = 3;
+            for (fc0, fc1, fc2) in &self.layers {
+                let x = &cur[..rows * d];
+                fc1.run(x, rows, None, Act::Relu, a1);
+                let w = fc1.w.n();
+                let residual: &[f32] = match fc0 {
+                    Some(f) => {
+                        f.run(x, rows, None, Act::None, skip);
+                        &skip[..rows * w]
+                    }
+                    None => x,
+                };
+                fc2.run(&a1[..rows * w], rows, Some(residual), Act::None, next);
+                std::mem::swap(cur, next);
+                d = w;
+            }
+            // Max over each point's k rows.
+            for (pi, orow) in o.chunks_exact_mut(c).enumerate() {
+                orow.copy_from_slice(&cur[pi * k * c..(pi * k + 1) * c]);
+                for s in 1..k {
+                    let row = &cur[(pi * k + s) * c..(pi * k + s + 1) * c];
+                    for (m, &v) in orow.iter_mut().zip(row) {
+                        *m = if v > *m { v } else { *m };
+                    }
+                }
+            }
+        });
+        out
+    }
 }
 
 /// Every stage of the PointNet (conformance names in brackets).
@@ -125,18 +305,26 @@ impl PointNet {
             .map(|r| [r[0], r[1], r[2]])
             .collect();
         let n = pts.len();
-        let mut radius = Vec::with_capacity(self.radii.len());
-        let mut ball = Vec::with_capacity(self.radii.len());
-        for (layers, (&r, &k)) in self
+        let balls: Vec<(f32, usize)> = self
+            .cfg
             .radii
             .iter()
-            .zip(self.cfg.radii.iter().zip(&self.cfg.neighbours))
-        {
-            let r = r as f32;
-            let idx = ball_query(&pts, r, k);
+            .zip(&self.cfg.neighbours)
+            .map(|(&r, &k)| (r as f32, k))
+            .collect();
+        let indices = ball_query_multi(&pts, &balls);
+        let mut radius = Vec::with_capacity(self.radii.len());
+        let mut ball = Vec::with_capacity(self.radii.len());
+        for (layers, (&(r, k), idx)) in self.radii.iter().zip(balls.iter().zip(&indices)) {
             let idx64: Vec<i64> = idx.iter().map(|&i| i as i64).collect();
             ball.push(Tensor::from_vec(idx64, (n, k), points.device())?);
-            let local = grouped_local(&pts, &idx, k, r);
+            if let Some(chain) = FusedChain::new(layers)? {
+                let c = chain.width_out;
+                let feat = chain.forward_max(&pts, idx, k, r);
+                radius.push(Tensor::from_vec(feat, (n, c), points.device())?);
+                continue;
+            }
+            let local = grouped_local(&pts, idx, k, r);
             // The N·K neighbourhood rows go through the chain in chunks of whole points, so the
             // intermediate activations (rows × 128) stay in cache instead of streaming N·K × 128
             // floats through memory per layer; rows are independent, so this is the same function.

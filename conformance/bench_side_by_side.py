@@ -1,0 +1,270 @@
+"""Side-by-side CPU timings of the engine and the PyTorch reference, in one run, and
+docs/PERFORMANCE.md regenerated from them.
+
+For each thread count (default 1 and 2), in this order:
+  1. torch f32: the reference network's stages and the GM-ODE sampler (golden ViT-S/14 weights, the
+     inputs of the vits14_224 case with T = 2048 pairs);
+  2. torch bf16 autocast (`torch.autocast("cpu", torch.bfloat16)`) on the same calls;
+  3. `unipose9d bench --json` (f32, then bf16; a precision the engine refuses is reported as such).
+The reference's numpy RANSAC is timed once per thread count and reported apart: it is not a peer
+of the engine's pose recovery, and not a network stage.
+
+    cd conformance && PYTHONPATH=. .venv/bin/python bench_side_by_side.py \
+        --engine ../target/release/unipose9d [--threads 1,2] [--repeats 5] [--out ../docs/PERFORMANCE.md]
+
+Run it on a quiet machine (nothing else using the cores); ratios are engine / torch time, < 1
+means the engine is faster.
+"""
+from __future__ import annotations
+
+import argparse
+import contextlib
+import datetime
+import json
+import os
+import platform
+import statistics
+import subprocess
+import sys
+import time
+
+import numpy as np
+import torch
+
+from unipose9d_ref import config, golden_init
+from unipose9d_ref import model as M
+from unipose9d_ref import pipeline as PL
+from unipose9d_ref.scene import make_frame
+
+import dump_cases  # noqa: E402  (inputs are built exactly like the golden cases)
+
+STAGES = [
+    ("dinov2", "DINOv2-S/14 224 px"),
+    ("visual", "visual branch (DINOv2 + refine + sample + W_v)"),
+    ("pointnet", "PointNet N = 1024 (with ball query)"),
+    ("pair_encoder", "pair encoder T = 2048"),
+    ("box_head", "box head T = 2048"),
+    ("nocs_eval", "NOCS head, one evaluation"),
+    ("sampler", "sampler 16 × 2 (16 NOCS evaluations + mixture)"),
+    ("network_sampler", "network + sampler, 1 object"),
+]
+
+
+def timeit(fn, repeats: int, warmup: int = 1):
+    for _ in range(warmup):
+        fn()
+    ts = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        fn()
+        ts.append((time.perf_counter() - t0) * 1e3)
+    return {"ms_median": statistics.median(ts), "ms_min": min(ts)}
+
+
+@torch.inference_mode()
+def torch_stages(threads: int, repeats: int, bf16: bool) -> dict:
+    torch.set_num_threads(threads)
+    cfg = config.vits14()
+    model = M.UniPose9D(cfg).eval()
+    golden_init.init_golden_(model, 1)
+    frame = make_frame(101)
+    n, t = 1024, 2048
+    inp, params = dump_cases.network_inputs(frame, n, t, 102, (224, 224))
+    crop, pts, uv = inp["input.crop"], inp["input.points"], inp["input.uv"]
+    pairs, x_t, tt = inp["input.pairs"], inp["input.x_t"], inp["input.t"]
+    noise = torch.randn(t, 6, generator=torch.Generator().manual_seed(0))
+    ctx = (lambda: torch.autocast("cpu", dtype=torch.bfloat16)) if bf16 else contextlib.nullcontext
+    with ctx():
+        vis = M.run_visual(model, crop, uv, params)
+        pn = M.run_pointnet(model, pts)
+        pf = torch.cat([vis["visual.proj"], pn["pointnet.proj"]], dim=1)
+        r = M.roi_scale(pts)
+        pair_feat = M.run_pairs(model, pts, pf, r, pairs)
+
+    def network_sampler():
+        v = M.run_visual(model, crop, uv, params)
+        g = M.run_pointnet(model, pts)
+        f = torch.cat([v["visual.proj"], g["pointnet.proj"]], dim=1)
+        pfe = M.run_pairs(model, pts, f, M.roi_scale(pts), pairs)
+        b = M.run_stack(model.box_head, pfe)
+        x, _ = PL.gm_ode_sample(model, pfe, noise)
+        return x, b
+
+    fns = {
+        "dinov2": lambda: model.visual.backbone(crop),
+        "visual": lambda: M.run_visual(model, crop, uv, params),
+        "pointnet": lambda: M.run_pointnet(model, pts),
+        "pair_encoder": lambda: M.run_pairs(model, pts, pf, r, pairs),
+        "box_head": lambda: M.run_stack(model.box_head, pair_feat),
+        "nocs_eval": lambda: M.run_nocs_head(model, pair_feat, x_t, tt),
+        "sampler": lambda: PL.gm_ode_sample(model, pair_feat, noise),
+        "network_sampler": network_sampler,
+    }
+    out = {}
+    with ctx():
+        for k, f in fns.items():
+            reps = max(1, repeats // 2) if k in ("sampler", "network_sampler") else repeats
+            out[k] = timeit(f, reps)
+    if not bf16:
+        nocs, _ = PL.gm_ode_sample(model, pair_feat, noise)
+        box = M.run_stack(model.box_head, pair_feat)
+        pts_np, pairs_np = pts.numpy(), pairs.numpy()
+        keep, _, _, _ = PL.calibrate(pts_np, pairs_np, nocs.numpy())
+        hyp = PL.draw_hypotheses(int(keep.sum()), 3, 512, np.random.default_rng(0))
+        out["numpy_ransac"] = timeit(
+            lambda: PL.recover_pose(pts_np, pairs_np, nocs.numpy(), box.numpy(), hyp), max(1, repeats // 2))
+    return out
+
+
+def engine_bench(engine: str, threads: int, repeats: int, precision: str, objects: str) -> dict:
+    cmd = [engine, "bench", "--json", "--threads", str(threads), "--repeats", str(repeats),
+           "--precision", precision, "--objects", objects]
+    p = subprocess.run(cmd, capture_output=True, text=True, cwd=os.path.dirname(os.path.abspath(__file__)) + "/..")
+    if p.returncode != 0:
+        return {"error": (p.stderr.strip().splitlines() or ["exit %d" % p.returncode])[-1]}
+    return json.loads(p.stdout)
+
+
+def engine_row(rep: dict) -> dict:
+    """key -> median ms (with network_sampler = the 1-object end-to-end call)."""
+    if "error" in rep:
+        return {}
+    out = {s["key"]: s["ms_median"] for s in rep["stages"]}
+    one = [e for e in rep["end_to_end"] if e["objects"] == 1]
+    if one:
+        out["network_sampler"] = one[0]["ms_per_object"]
+    return out
+
+
+def fmt(v, digits=1):
+    return "—" if v is None else f"{v:.{digits}f}"
+
+
+def ratio(a, b):
+    return None if a is None or b is None or b == 0 else a / b
+
+
+def write_markdown(path: str, runs: list, meta: dict):
+    lines = [
+        "# Performance",
+        "",
+        "Generated by `conformance/bench_side_by_side.py` (do not edit by hand): the engine's "
+        "`unipose9d bench --json` and the PyTorch reference, measured side by side in one run on "
+        "the same machine, one thread count after the other. Paper config: ViT-S/14 224 px, "
+        "N = 1024 points, T = 2048 pairs, GM-ODE 16 × 2, 3 hops × 512 hypotheses; golden ViT-S/14 "
+        "weights (timing depends only on the shapes).",
+        "",
+        f"- Run: {meta['date']}, {meta['machine']}; torch {meta['torch']} "
+        f"(CPU capability {meta['cpu_capability']}); engine {meta['engine']}, ISA {meta['isa']}.",
+        "- Times are medians in ms. Torch bf16 = `torch.autocast(\"cpu\", torch.bfloat16)` over "
+        "the same calls (network + sampler). GFLOP counts 2 per multiply-add from the shapes; "
+        "*floor* is that GFLOP at the engine's measured f32 FMA peak of the same threads "
+        "(`peak`, register-only FMA chains).",
+        "- The engine's *network + sampler, 1 object* is one whole `Estimator::estimate` call "
+        "(with preprocessing and pose recovery, a few ms); torch's is the network and the sampler "
+        "without the reference's numpy RANSAC, which is listed apart below.",
+        "",
+    ]
+    for run in runs:
+        th = run["threads"]
+        ef, eb = engine_row(run["engine_f32"]), engine_row(run["engine_bf16"])
+        tf, tb = run["torch_f32"], run["torch_bf16"]
+        peak = run["engine_f32"].get("peak_gflops")
+        gflop = {s["key"]: s["gflop"] for s in run["engine_f32"].get("stages", [])}
+        if "sampler" in gflop:
+            one = [e for e in run["engine_f32"]["end_to_end"] if e["objects"] == 1]
+            gflop["network_sampler"] = one[0]["gflop"] if one else None
+        lines += [
+            f"## {th} thread{'s' if th > 1 else ''} (measured f32 peak {fmt(peak, 0)} GFLOP/s)",
+            "",
+            "| stage | GFLOP | engine f32 | engine bf16 | torch f32 | torch bf16 | floor at peak | "
+            "engine f32 / torch f32 | threads |",
+            "| --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: |",
+        ]
+        for key, label in STAGES:
+            g = gflop.get(key)
+            floor = g / peak * 1e3 if g and peak else None
+            t32 = tf.get(key, {}).get("ms_median")
+            t16 = tb.get(key, {}).get("ms_median")
+            lines.append(
+                f"| {label} | {fmt(g, 2)} | {fmt(ef.get(key))} | {fmt(eb.get(key))} | {fmt(t32)} | "
+                f"{fmt(t16)} | {fmt(floor)} | {fmt(ratio(ef.get(key), t32), 2)} | {th} |")
+        lines += [
+            "",
+            f"Reference numpy RANSAC (calibration + 3 hops × 512 + Kabsch, f64), not a peer: "
+            f"{fmt(tf.get('numpy_ransac', {}).get('ms_median'))} ms.",
+            "",
+            "| objects | engine f32 ms / object | × 1 object | engine bf16 ms / object | peak RSS MB (f32) |",
+            "| ---: | ---: | ---: | ---: | ---: |",
+        ]
+        e1 = None
+        bf = {e["objects"]: e for e in run["engine_bf16"].get("end_to_end", [])}
+        for e in run["engine_f32"].get("end_to_end", []):
+            if e["objects"] == 1:
+                e1 = e["ms_per_object"]
+            b = bf.get(e["objects"])
+            lines.append(
+                f"| {e['objects']} | {fmt(e['ms_per_object'])} | {fmt(ratio(e['ms_per_object'], e1), 2)} | "
+                f"{fmt(b['ms_per_object'] if b else None)} | {fmt(e['peak_rss_mb'], 0)} |")
+        for prec in ("f32", "bf16"):
+            err = run[f"engine_{prec}"].get("error")
+            if err:
+                lines += ["", f"Engine {prec}: not run ({err})."]
+        lines.append("")
+    with open(path, "w") as f:
+        f.write("\n".join(lines))
+
+
+def main():
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--engine", default="../target/release/unipose9d")
+    ap.add_argument("--threads", default="1,2")
+    ap.add_argument("--repeats", type=int, default=5)
+    ap.add_argument("--objects", default="1,4,16")
+    ap.add_argument("--out", default="../docs/PERFORMANCE.md")
+    ap.add_argument("--json-out", default=None, help="also write every raw number here")
+    args = ap.parse_args()
+    runs = []
+    meta = {}
+    for th in [int(x) for x in args.threads.split(",")]:
+        print(f"[{th} threads] torch f32", file=sys.stderr)
+        tf = torch_stages(th, args.repeats, bf16=False)
+        print(f"[{th} threads] torch bf16 autocast", file=sys.stderr)
+        tb = torch_stages(th, args.repeats, bf16=True)
+        print(f"[{th} threads] engine f32", file=sys.stderr)
+        ef = engine_bench(args.engine, th, args.repeats, "f32", args.objects)
+        print(f"[{th} threads] engine bf16", file=sys.stderr)
+        eb = engine_bench(args.engine, th, args.repeats, "bf16", args.objects)
+        runs.append({"threads": th, "torch_f32": tf, "torch_bf16": tb, "engine_f32": ef, "engine_bf16": eb})
+        meta = {
+            "date": datetime.datetime.now(datetime.timezone.utc).strftime("%Y-%m-%d %H:%M UTC"),
+            "machine": f"{platform.machine()}, {os.cpu_count()} logical CPUs",
+            "torch": torch.__version__,
+            "cpu_capability": torch.backends.cpu.get_cpu_capability(),
+            "engine": ef.get("engine", "?"),
+            "isa": ef.get("isa", "?"),
+        }
+        ratios(th, tf, tb, ef, eb)
+    if args.json_out:
+        with open(args.json_out, "w") as f:
+            json.dump({"meta": meta, "runs": runs}, f, indent=2)
+    write_markdown(args.out, runs, meta)
+    print(f"wrote {args.out}", file=sys.stderr)
+
+
+def ratios(th, tf, tb, ef, eb):
+    e32, e16 = engine_row(ef), engine_row(eb)
+    print(f"\n{th} threads: ms (engine f32 | engine bf16 | torch f32 | torch bf16) and engine/torch ratios")
+    for key, label in STAGES:
+        a, b = e32.get(key), e16.get(key)
+        c, d = tf.get(key, {}).get("ms_median"), tb.get(key, {}).get("ms_median")
+        print(f"  {label:<50} {fmt(a):>8} {fmt(b):>8} {fmt(c):>8} {fmt(d):>8}   "
+              f"f32 {fmt(ratio(a, c), 2):>5}  bf16 {fmt(ratio(b, d), 2):>5}")
+    print(f"  numpy RANSAC (reference, apart): {fmt(tf.get('numpy_ransac', {}).get('ms_median'))} ms")
+    for e in ef.get("end_to_end", []):
+        print(f"  engine f32 {e['objects']:>2} objects: {e['ms_per_object']:.1f} ms / object, "
+              f"peak RSS {fmt(e['peak_rss_mb'], 0)} MB")
+
+
+if __name__ == "__main__":
+    main()
