@@ -20,6 +20,7 @@ use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use anyhow::{Context, bail};
+use candle_core::Module;
 use serde::Serialize;
 use unipose9d::estimator::{Estimator, EstimatorConfig, draw_pairs, network_inputs};
 use unipose9d::io::{Frame, Mask, load_mask};
