@@ -88,15 +88,16 @@ fn bench_json_reports_every_stage_and_object_count() {
 
 #[test]
 fn bench_refuses_bad_arguments_without_panicking() {
-    for (args, needle) in [
-        (&["--objects", "0"][..], "--objects"),
-        (&["--repeats", "0"][..], "--repeats"),
-        (&["--precision", "fp8"][..], "f32 or bf16"),
-        (&["--sample", "/nonexistent/sample"][..], "/nonexistent/sample"),
+    // Exit 1: refused by the command; 2: by the argument parser.
+    for (args, needle, code) in [
+        (&["--objects", "0"][..], "--objects", 1),
+        (&["--repeats", "0"][..], "--repeats", 1),
+        (&["--precision", "fp8"][..], "fp8", 2),
+        (&["--sample", "/nonexistent/sample"][..], "/nonexistent/sample", 1),
     ] {
         let o = bench(args);
         let err = String::from_utf8_lossy(&o.stderr);
-        assert_eq!(o.status.code(), Some(1), "{args:?}: {err}");
+        assert_eq!(o.status.code(), Some(code), "{args:?}: {err}");
         assert!(err.contains(needle), "{args:?}: {err}");
         assert!(!err.contains("panicked"), "{args:?}: {err}");
         assert!(o.stdout.is_empty(), "{args:?}");

@@ -25,7 +25,7 @@ use serde::Serialize;
 use unipose9d::estimator::{Estimator, EstimatorConfig, draw_pairs, network_inputs};
 use unipose9d::io::{Frame, Mask, load_mask};
 use unipose9d::model::golden_init::golden_network;
-use unipose9d::model::{ModelConfig, UniPose9DNet};
+use unipose9d::model::{ModelConfig, Precision, UniPose9DNet};
 use unipose9d::rng::{ChaCha8Rng, SeedableRng};
 use unipose9d::sampler::{self, GmOutput};
 
@@ -36,7 +36,7 @@ pub struct BenchArgs {
     pub objects: Vec<usize>,
     /// Numeric precision of the large matrix products: f32 or bf16.
     #[arg(long, default_value = "f32")]
-    pub precision: String,
+    pub precision: Precision,
     /// Worker threads of the benchmark's pool (default: the core count).
     #[arg(long)]
     pub threads: Option<usize>,
@@ -105,28 +105,18 @@ pub fn run(args: BenchArgs) -> anyhow::Result<()> {
     if args.objects.is_empty() || args.objects.contains(&0) {
         bail!("--objects needs counts ≥ 1, got {:?}", args.objects);
     }
-    let precision = parse_precision(&args.precision)?;
     let threads = args.threads.unwrap_or(0);
     let pool = rayon::ThreadPoolBuilder::new()
         .num_threads(threads)
         .build()
         .context("cannot start the worker threads")?;
-    let report = pool.install(|| bench(&args, &precision))?;
+    let report = pool.install(|| bench(&args))?;
     if args.json {
         println!("{}", serde_json::to_string_pretty(&report)?);
     } else {
         print_table(&report);
     }
     Ok(())
-}
-
-/// The precision names `bench` accepts.
-fn parse_precision(s: &str) -> anyhow::Result<String> {
-    match s {
-        "f32" => Ok(s.to_string()),
-        "bf16" => bail!("--precision bf16: this build has no bf16 tier yet (f32 only)"),
-        _ => bail!("--precision must be f32 or bf16, got {s:?}"),
-    }
 }
 
 /// The sample folder: as given, or (for the default) the one in the source tree this binary was
@@ -176,12 +166,16 @@ fn time_ms<T>(
     Ok((ts[ts.len() / 2], ts[0]))
 }
 
-fn bench(args: &BenchArgs, precision: &str) -> anyhow::Result<BenchReport> {
+fn bench(args: &BenchArgs) -> anyhow::Result<BenchReport> {
     let (frame, masks) = load_sample(&sample_dir(&args.sample))?;
     let cfg = ModelConfig::vits14();
-    let net = golden_network(&cfg, 1).context("golden weights")?;
-    let est_cfg = EstimatorConfig::paper();
-    let est = Estimator::from_network(net.clone(), est_cfg.clone())?;
+    let est_cfg = EstimatorConfig {
+        precision: args.precision,
+        ..EstimatorConfig::paper()
+    };
+    let est = Estimator::from_network(golden_network(&cfg, 1).context("golden weights")?, est_cfg.clone())
+        .with_context(|| format!("--precision {}", args.precision))?;
+    let net = est.network();
     let peak = peak_gflops();
     let flops = StageFlops::new(&cfg, est_cfg.preprocess.num_points, est_cfg.num_pairs);
     let num_steps = est_cfg.sampler.num_steps;
@@ -268,7 +262,8 @@ fn bench(args: &BenchArgs, precision: &str) -> anyhow::Result<BenchReport> {
             Ok(head.forward_split(&pair_part, &time, &x_t)?)
         })?,
     );
-    let gm_head = |x: &[f32], t: f64| -> unipose9d::Result<GmOutput> { eval_head(&net, &pair_part, x, t) };
+    let gm_head =
+        |x: &[f32], t: f64| -> unipose9d::Result<GmOutput> { eval_head(net, &pair_part, x, t) };
     push(
         "sampler",
         "sampler (16 × 2, network + mixture)",
@@ -301,7 +296,7 @@ fn bench(args: &BenchArgs, precision: &str) -> anyhow::Result<BenchReport> {
     }
     Ok(BenchReport {
         engine: format!("unipose9d {}", env!("CARGO_PKG_VERSION")),
-        precision: precision.to_string(),
+        precision: args.precision.to_string(),
         threads: rayon::current_num_threads(),
         isa: format!("{:?}", unipose9d::model::kernels::best_isa()),
         peak_gflops: peak,

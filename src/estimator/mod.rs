@@ -2,12 +2,13 @@
 //! out (paper §3, Fig. 2; SPEC §2, §6–§9).
 //!
 //! [`Estimator::load`] reads the weights once (memory-mapped safetensors, `docs/WEIGHTS.md`);
-//! [`Estimator::estimate`] then runs, for every mask of a frame:
+//! [`Estimator::estimate`] then runs, for every mask of a frame (objects in parallel over the
+//! rayon pool, each object's stages in order):
 //! 1. preprocessing ([`crate::preprocess`], SPEC §2): valid points, `N` sampled points, ROI crop;
 //! 2. the network up to the pair features and box sizes ([`UniPose9DNet::encode`], once per
 //!    object), with `T` random pairs;
-//! 3. the GM-ODE sampler ([`crate::sampler`], SPEC §7) over **all pairs of all objects at once**:
-//!    the NOCS head's pair columns are computed once per pair, φ(t) once per step
+//! 3. the GM-ODE sampler ([`crate::sampler`], SPEC §7) over the object's pairs: the NOCS head's
+//!    pair columns are computed once per pair, φ(t) once per step
 //!    ([`crate::model::heads::NocsHead::forward_split`]);
 //! 4. scale calibration and N-hop RANSAC Kabsch–Umeyama per object ([`crate::geometry`], SPEC §8).
 //!
@@ -29,7 +30,7 @@
 //! inputs instead ("replay", for the golden cases).
 //!
 //! The module is split by job: [`config`] (the settings and presets), [`output`] (what comes
-//! out), `run` (the four stages over all objects of a call) and `tensors` (the host ↔ tensor
+//! out), `run` (the four stages of each object of a call) and `tensors` (the host ↔ tensor
 //! conversions and the NOCS head as the sampler sees it).
 
 mod config;
@@ -87,6 +88,11 @@ impl Estimator {
         &self.config
     }
 
+    /// The network it runs (for per-stage benchmarks, `unipose9d bench`).
+    pub fn network(&self) -> &UniPose9DNet {
+        &self.net
+    }
+
     /// The network configuration from the weights.
     pub fn model_config(&self) -> &ModelConfig {
         &self.model_config
@@ -111,7 +117,7 @@ impl Estimator {
 
     /// As [`Estimator::estimate`], object `k` drawing from `ChaCha8Rng::seed_from_u64(seeds[k])`
     /// on stream 0, i.e. exactly what `estimate_with_seed(frame, &[masks[k]], seeds[k])` gives
-    /// for that object alone — but with all objects batched through the sampler. The batch
+    /// for that object alone (bitwise), with the objects run in parallel in one call. The batch
     /// runner uses it to keep per-object determinism (`tools::batch::object_seed`).
     pub fn estimate_with_seeds(
         &self,

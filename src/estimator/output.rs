@@ -5,14 +5,14 @@ use serde::{Deserialize, Serialize};
 
 use crate::geometry::{HopReport, Pose9D, PoseSolution};
 
-/// Wall-clock seconds per stage for one object. `sampler_s` is the time of the batched sampler,
-/// shared by all objects of the call.
+/// Wall-clock seconds per stage for one object (objects of one call run in parallel, so their
+/// times overlap).
 #[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
 pub struct StageTimings {
     pub preprocess_s: f64,
     /// Network up to pair features and box sizes (this object).
     pub encode_s: f64,
-    /// GM-ODE over all pairs of all objects of the call.
+    /// GM-ODE over this object's pairs.
     pub sampler_s: f64,
     /// Calibration and N-hop RANSAC (this object).
     pub pose_s: f64,

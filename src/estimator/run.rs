@@ -1,6 +1,6 @@
-//! The four stages over every object of one call: per object preprocess, draws and encode;
-//! the GM-ODE sampler once over the pairs of all objects; per object calibration and N-hop
-//! RANSAC (module docs of [`crate::estimator`]).
+//! The four stages of every object of one call: preprocess, draws and encode; the GM-ODE
+//! sampler over the object's pairs; calibration and N-hop RANSAC. Objects run in parallel
+//! (module docs of [`crate::estimator`]).
 
 use std::time::Instant;
 
@@ -27,6 +27,12 @@ struct Stage1 {
 }
 
 impl Estimator {
+    /// Every object runs all four stages on its own, objects in parallel over the pool (each
+    /// object's products still split over idle threads). Running the sampler per object keeps
+    /// its activations (`T × 512` per layer) in cache and the memory bounded by the objects in
+    /// flight, where one sampler over all pairs streamed `16·T × 512` activations through memory
+    /// per layer; the packed kernel's results do not depend on the rows per call, so this is the
+    /// same arithmetic.
     pub(super) fn run(
         &self,
         sources: Vec<Source<'_>>,
@@ -34,56 +40,16 @@ impl Estimator {
         seeds: &[(u64, u64)],
         record: bool,
     ) -> Vec<Result<(Estimate, Option<Trace>)>> {
-        // Stages 1–2 per object: preprocess, draws, encode.
-        let stage1: Vec<Result<Stage1>> = sources
-            .into_iter()
+        sources
+            .into_par_iter()
             .zip(draws)
             .enumerate()
-            .map(|(k, (src, d))| self.stage1(seeds[k], src, d))
-            .collect();
-        // Stage 3: the sampler over every pair of every object that got this far.
-        let ok: Vec<&Stage1> = stage1.iter().filter_map(|s| s.as_ref().ok()).collect();
-        let t0 = Instant::now();
-        let sampled = self.sample_all(&ok, record);
-        let sampler_s = t0.elapsed().as_secs_f64();
-        let (nocs_all, steps) = match sampled {
-            Ok(v) => v,
-            Err(e) => {
-                let msg = e.to_string();
-                return stage1
-                    .into_iter()
-                    .map(|s| {
-                        s.and_then(|_| {
-                            Err(Error::invalid(
-                                "sampler",
-                                format!("batched sampler failed: {msg}"),
-                            ))
-                        })
-                    })
-                    .collect();
-            }
-        };
-        // Stage 4 per object, in parallel.
-        let mut offsets = Vec::with_capacity(stage1.len());
-        let mut off = 0;
-        for s in &stage1 {
-            offsets.push(off);
-            if let Ok(s) = s {
-                off += s.pair_index.len();
-            }
-        }
-        stage1
-            .into_par_iter()
-            .zip(offsets)
-            .map(|(s, off)| {
-                let s = s?;
-                let t = s.pair_index.len();
-                let nocs = &nocs_all[off * 6..(off + t) * 6];
-                let obj_steps = steps
-                    .iter()
-                    .map(|st| st[off * 6..(off + t) * 6].to_vec())
-                    .collect();
-                self.stage4(s, nocs, obj_steps, sampler_s, record)
+            .map(|(k, (src, d))| {
+                let s = self.stage1(seeds[k], src, d)?;
+                let t0 = Instant::now();
+                let (nocs, steps) = self.sample_object(&s, record)?;
+                let sampler_s = t0.elapsed().as_secs_f64();
+                self.stage4(s, &nocs, steps, sampler_s, record)
             })
             .collect()
     }
@@ -172,25 +138,22 @@ impl Estimator {
         })
     }
 
-    /// The sampler over the concatenated pairs; returns the final NOCS and (when recording) the
+    /// The sampler over one object's pairs; returns the final NOCS and (when recording) the
     /// state after every network step.
-    fn sample_all(&self, objs: &[&Stage1], record: bool) -> Result<(Vec<f32>, Vec<Vec<f32>>)> {
-        if objs.is_empty() {
-            return Ok((Vec::new(), Vec::new()));
-        }
-        let feats: Vec<&Tensor> = objs.iter().map(|s| &s.encoded_pairs).collect();
-        let pair_feat = Tensor::cat(&feats, 0)?;
-        let noise: Vec<f32> = objs
-            .iter()
-            .flat_map(|s| s.draws.noise.iter().copied())
-            .collect();
+    fn sample_object(&self, obj: &Stage1, record: bool) -> Result<(Vec<f32>, Vec<Vec<f32>>)> {
         let head = NetHead {
             net: &self.net,
-            pair: self.net.nocs_head.pair_part(&pair_feat)?,
+            pair: self.net.nocs_head.pair_part(&obj.encoded_pairs)?,
             components: self.model_config.gm_components,
             channels: self.model_config.nocs_channels,
         };
-        let out = sampler::sample(&head, &noise, head.channels, &self.config.sampler, record)?;
+        let out = sampler::sample(
+            &head,
+            &obj.draws.noise,
+            head.channels,
+            &self.config.sampler,
+            record,
+        )?;
         let steps = match out.trajectory {
             Some(Trajectory { states, .. }) => states
                 .into_iter()
