@@ -224,6 +224,7 @@ def main():
     ap.add_argument("--out", default="../docs/PERFORMANCE.md")
     ap.add_argument("--json-out", default=None, help="also write every raw number here")
     args = ap.parse_args()
+    args.engine = os.path.abspath(args.engine)
     runs = []
     meta = {}
     for th in [int(x) for x in args.threads.split(",")]:
