@@ -121,7 +121,19 @@ def engine_bench(engine: str, threads: int, repeats: int, precision: str, object
            "--precision", precision, "--objects", objects]
     p = subprocess.run(cmd, capture_output=True, text=True, cwd=os.path.dirname(os.path.abspath(__file__)) + "/..")
     if p.returncode != 0:
-        return {"error": (p.stderr.strip().splitlines() or ["exit %d" % p.returncode])[-1]}
+        lines = p.stderr.strip().splitlines()
+        # anyhow prints "Error: …" then its causes; keep those, not a backtrace.
+        keep, causes = [], False
+        for ln in lines:
+            if ln.startswith("Error:"):
+                keep.append(ln)
+            elif ln.startswith("Caused by:"):
+                causes = True
+            elif causes and ln.startswith("    ") and ln.strip():
+                keep.append(ln.strip())
+            elif causes:
+                break
+        return {"error": ": ".join(keep) or (lines or ["exit %d" % p.returncode])[-1]}
     return json.loads(p.stdout)
 
 
@@ -223,8 +235,21 @@ def main():
     ap.add_argument("--objects", default="1,4,16")
     ap.add_argument("--out", default="../docs/PERFORMANCE.md")
     ap.add_argument("--json-out", default=None, help="also write every raw number here")
+    ap.add_argument("--from-json", default=None, help="only rewrite --out from a --json-out file "
+                    "(re-asking the engine why a refused precision was refused)")
     args = ap.parse_args()
     args.engine = os.path.abspath(args.engine)
+    if args.from_json:
+        with open(args.from_json) as f:
+            saved = json.load(f)
+        for run in saved["runs"]:
+            for prec in ("f32", "bf16"):
+                if "error" in run[f"engine_{prec}"]:
+                    run[f"engine_{prec}"] = engine_bench(args.engine, run["threads"], 1, prec, "1")
+                    if "error" not in run[f"engine_{prec}"]:
+                        sys.exit(f"engine {prec} runs now: measure again instead of re-rendering")
+        write_markdown(args.out, saved["runs"], saved["meta"])
+        return
     runs = []
     meta = {}
     for th in [int(x) for x in args.threads.split(",")]:
