@@ -490,8 +490,7 @@ fn step_items_body(
                 logw: scr.logw.clone(),
                 logstd,
             };
-            if let (Some((prev_gm, prev_x)), Some((prev_t, prev_h))) = (prev[b].as_ref(), prev_th)
-            {
+            if let (Some((prev_gm, prev_x)), Some((prev_t, prev_h))) = (prev[b].as_ref(), prev_th) {
                 let g = second_order(&raw, prev_gm, &scr.xb, prev_x, ctx.t, prev_t, h, prev_h, ca);
                 scr.means.copy_from_slice(&g.means);
                 scr.logw.copy_from_slice(&g.logw);

@@ -25,11 +25,7 @@ fn bench_json_reports_every_stage_and_object_count() {
         "--threads",
         "2",
     ]);
-    assert!(
-        o.status.success(),
-        "{}",
-        String::from_utf8_lossy(&o.stderr)
-    );
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let r: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
     assert_eq!(r["precision"], "f32");
     assert_eq!(r["threads"], 2);
@@ -93,7 +89,11 @@ fn bench_refuses_bad_arguments_without_panicking() {
         (&["--objects", "0"][..], "--objects", 1),
         (&["--repeats", "0"][..], "--repeats", 1),
         (&["--precision", "fp8"][..], "fp8", 2),
-        (&["--sample", "/nonexistent/sample"][..], "/nonexistent/sample", 1),
+        (
+            &["--sample", "/nonexistent/sample"][..],
+            "/nonexistent/sample",
+            1,
+        ),
     ] {
         let o = bench(args);
         let err = String::from_utf8_lossy(&o.stderr);

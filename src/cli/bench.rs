@@ -173,8 +173,11 @@ fn bench(args: &BenchArgs) -> anyhow::Result<BenchReport> {
         precision: args.precision,
         ..EstimatorConfig::paper()
     };
-    let est = Estimator::from_network(golden_network(&cfg, 1).context("golden weights")?, est_cfg.clone())
-        .with_context(|| format!("--precision {}", args.precision))?;
+    let est = Estimator::from_network(
+        golden_network(&cfg, 1).context("golden weights")?,
+        est_cfg.clone(),
+    )
+    .with_context(|| format!("--precision {}", args.precision))?;
     let net = est.network();
     let peak = peak_gflops();
     let flops = StageFlops::new(&cfg, est_cfg.preprocess.num_points, est_cfg.num_pairs);
@@ -182,12 +185,8 @@ fn bench(args: &BenchArgs) -> anyhow::Result<BenchReport> {
 
     // One object's inputs, drawn as the estimator draws them.
     let mut rng = ChaCha8Rng::seed_from_u64(est_cfg.seed);
-    let prep = unipose9d::preprocess::preprocess(
-        &frame,
-        &masks[0],
-        &est.config().preprocess,
-        &mut rng,
-    )?;
+    let prep =
+        unipose9d::preprocess::preprocess(&frame, &masks[0], &est.config().preprocess, &mut rng)?;
     let pairs = draw_pairs(&mut rng, prep.points.len(), est_cfg.num_pairs);
     let noise = sampler::standard_normals(&mut rng, est_cfg.num_pairs * 6);
     let inputs = network_inputs(&prep, &pairs)?;
@@ -248,11 +247,8 @@ fn bench(args: &BenchArgs) -> anyhow::Result<BenchReport> {
     );
     let head = &net.nocs_head;
     let pair_part = head.pair_part(&enc.pair_feat)?;
-    let x_t = candle_core::Tensor::from_slice(
-        &noise,
-        (est_cfg.num_pairs, 6),
-        &candle_core::Device::Cpu,
-    )?;
+    let x_t =
+        candle_core::Tensor::from_slice(&noise, (est_cfg.num_pairs, 6), &candle_core::Device::Cpu)?;
     push(
         "nocs_eval",
         "nocs head, one evaluation",
@@ -269,7 +265,13 @@ fn bench(args: &BenchArgs) -> anyhow::Result<BenchReport> {
         "sampler (16 × 2, network + mixture)",
         flops.nocs_eval * num_steps as f64,
         time_ms(w, r, || {
-            Ok(sampler::sample(&gm_head, &noise, 6, &est_cfg.sampler, false)?)
+            Ok(sampler::sample(
+                &gm_head,
+                &noise,
+                6,
+                &est_cfg.sampler,
+                false,
+            )?)
         })?,
     );
 

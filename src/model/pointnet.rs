@@ -85,7 +85,10 @@ pub fn ball_query_multi(points: &[[f32; 3]], balls: &[(f32, usize)]) -> Vec<Vec<
             }
         });
     }
-    let mut out: Vec<Vec<usize>> = balls.iter().map(|&(_, k)| Vec::with_capacity(n * k)).collect();
+    let mut out: Vec<Vec<usize>> = balls
+        .iter()
+        .map(|&(_, k)| Vec::with_capacity(n * k))
+        .collect();
     for row in all.chunks_exact(width.max(1)).take(n) {
         let mut off = 0;
         for (o, &(_, k)) in out.iter_mut().zip(balls) {
@@ -143,7 +146,14 @@ impl<'a> FusedLin<'a> {
             residual,
             act,
         };
-        packed::matmul_fused(best_isa(), x, rows, self.w, &mut out[..rows * self.w.n()], &ep);
+        packed::matmul_fused(
+            best_isa(),
+            x,
+            rows,
+            self.w,
+            &mut out[..rows * self.w.n()],
+            &ep,
+        );
     }
 }
 
@@ -198,50 +208,53 @@ impl<'a> FusedChain<'a> {
         if n == 0 || k == 0 || c == 0 {
             return out;
         }
-        let buf = || -> [Vec<f32>; 4] { std::array::from_fn(|_| vec![0f32; rows_max * self.width_max]) };
-        out.par_chunks_mut(per_chunk * c).enumerate().for_each_init(buf, |bufs, (ci, o)| {
-            let p0 = ci * per_chunk;
-            let np = o.len() / c;
-            let rows = np * k;
-            let [cur, a1, skip, next] = bufs;
-            // Local coordinates (p_j − p_i) / r of the chunk's neighbourhoods, [rows, 3].
-            for (pi, i) in (p0..p0 + np).enumerate() {
-                let p = pts[i];
-                for (s, &j) in idx[i * k..(i + 1) * k].iter().enumerate() {
-                    let q = pts[j];
-                    let row = &mut cur[(pi * k + s) * 3..(pi * k + s + 1) * 3];
-                    for ch in 0..3 {
-                        row[ch] = (q[ch] - p[ch]) / r;
+        let buf =
+            || -> [Vec<f32>; 4] { std::array::from_fn(|_| vec![0f32; rows_max * self.width_max]) };
+        out.par_chunks_mut(per_chunk * c)
+            .enumerate()
+            .for_each_init(buf, |bufs, (ci, o)| {
+                let p0 = ci * per_chunk;
+                let np = o.len() / c;
+                let rows = np * k;
+                let [cur, a1, skip, next] = bufs;
+                // Local coordinates (p_j − p_i) / r of the chunk's neighbourhoods, [rows, 3].
+                for (pi, i) in (p0..p0 + np).enumerate() {
+                    let p = pts[i];
+                    for (s, &j) in idx[i * k..(i + 1) * k].iter().enumerate() {
+                        let q = pts[j];
+                        let row = &mut cur[(pi * k + s) * 3..(pi * k + s + 1) * 3];
+                        for ch in 0..3 {
+                            row[ch] = (q[ch] - p[ch]) / r;
+                        }
                     }
                 }
-            }
-            let mut d = 3;
-            for (fc0, fc1, fc2) in &self.layers {
-                let x = &cur[..rows * d];
-                fc1.run(x, rows, None, Act::Relu, a1);
-                let w = fc1.w.n();
-                let residual: &[f32] = match fc0 {
-                    Some(f) => {
-                        f.run(x, rows, None, Act::None, skip);
-                        &skip[..rows * w]
-                    }
-                    None => x,
-                };
-                fc2.run(&a1[..rows * w], rows, Some(residual), Act::None, next);
-                std::mem::swap(cur, next);
-                d = w;
-            }
-            // Max over each point's k rows.
-            for (pi, orow) in o.chunks_exact_mut(c).enumerate() {
-                orow.copy_from_slice(&cur[pi * k * c..(pi * k + 1) * c]);
-                for s in 1..k {
-                    let row = &cur[(pi * k + s) * c..(pi * k + s + 1) * c];
-                    for (m, &v) in orow.iter_mut().zip(row) {
-                        *m = if v > *m { v } else { *m };
+                let mut d = 3;
+                for (fc0, fc1, fc2) in &self.layers {
+                    let x = &cur[..rows * d];
+                    fc1.run(x, rows, None, Act::Relu, a1);
+                    let w = fc1.w.n();
+                    let residual: &[f32] = match fc0 {
+                        Some(f) => {
+                            f.run(x, rows, None, Act::None, skip);
+                            &skip[..rows * w]
+                        }
+                        None => x,
+                    };
+                    fc2.run(&a1[..rows * w], rows, Some(residual), Act::None, next);
+                    std::mem::swap(cur, next);
+                    d = w;
+                }
+                // Max over each point's k rows.
+                for (pi, orow) in o.chunks_exact_mut(c).enumerate() {
+                    orow.copy_from_slice(&cur[pi * k * c..(pi * k + 1) * c]);
+                    for s in 1..k {
+                        let row = &cur[(pi * k + s) * c..(pi * k + s + 1) * c];
+                        for (m, &v) in orow.iter_mut().zip(row) {
+                            *m = if v > *m { v } else { *m };
+                        }
                     }
                 }
-            }
-        });
+            });
         out
     }
 }
