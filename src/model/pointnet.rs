@@ -223,8 +223,8 @@ impl<'a> FusedChain<'a> {
                     for (s, &j) in idx[i * k..(i + 1) * k].iter().enumerate() {
                         let q = pts[j];
                         let row = &mut cur[(pi * k + s) * 3..(pi * k + s + 1) * 3];
-                        for ch in 0..3 {
-                            row[ch] = (q[ch] - p[ch]) / r;
+                        for ((o, qc), pc) in row.iter_mut().zip(q).zip(p) {
+                            *o = (qc - pc) / r;
                         }
                     }
                 }
