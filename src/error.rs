@@ -59,14 +59,59 @@ pub enum Error {
     /// A weights or checkpoint file could not be interpreted.
     #[error("{}: bad weights file: {message}", path.display())]
     BadWeights { path: PathBuf, message: String },
-    /// An error from the candle tensor library.
+    /// A tensor computation failed (the backend's message; its error type stays private).
     #[error(transparent)]
-    Candle(#[from] candle_core::Error),
+    Tensor(TensorError),
+    /// The network could not be built from a weights file that passed the name and shape checks.
+    #[error("{}: cannot build the network: {source}", path.display())]
+    NetworkBuild {
+        path: PathBuf,
+        #[source]
+        source: TensorError,
+    },
 
     // ---------------------------------------------------------------- configuration
     /// A configuration value is out of range or inconsistent.
     #[error("invalid config: {message}")]
     Config { message: String },
+
+    // ---------------------------------------------------------------- batched stages
+    /// A stage run once for all objects of a call failed; every object of the call carries it.
+    #[error("{stage} failed for all objects of the call: {source}")]
+    Shared {
+        stage: &'static str,
+        #[source]
+        source: std::sync::Arc<Error>,
+    },
+}
+
+/// An error of the tensor backend, wrapped so that the backend's type is not part of the API.
+/// Its message is the backend's; `source()` goes on down the backend's chain.
+#[derive(Debug)]
+pub struct TensorError(candle_core::Error);
+
+impl std::fmt::Display for TensorError {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        self.0.fmt(f)
+    }
+}
+
+impl std::error::Error for TensorError {
+    fn source(&self) -> Option<&(dyn std::error::Error + 'static)> {
+        self.0.source()
+    }
+}
+
+impl From<candle_core::Error> for TensorError {
+    fn from(e: candle_core::Error) -> Self {
+        TensorError(e)
+    }
+}
+
+impl From<candle_core::Error> for Error {
+    fn from(e: candle_core::Error) -> Self {
+        Error::Tensor(TensorError(e))
+    }
 }
 
 impl Error {

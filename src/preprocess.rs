@@ -15,7 +15,7 @@
 //! while `low64(m) < (2^64 − n) mod n`, redraw; the result is `high64(m)`.
 //! Explicit indices can be supplied instead ([`preprocess_with_indices`], "replay", SPEC §9).
 
-use crate::io::{Frame, Mask, RgbImage};
+use crate::io::{Frame, FrameView, Mask, MaskView, RgbImage, RgbView};
 use crate::rng::Rng;
 use crate::{Error, Result};
 use serde::{Deserialize, Serialize};
@@ -101,9 +101,14 @@ impl Roi {
 
     /// The square around a mask's set pixels; an error if the mask is empty.
     pub fn from_mask(mask: &Mask) -> Result<Self> {
+        Self::from_mask_view(&mask.view()?)
+    }
+
+    /// As [`Roi::from_mask`] for a borrowed mask.
+    pub fn from_mask_view(mask: &MaskView<'_>) -> Result<Self> {
         mask.bbox()
             .map(Self::from_bbox)
-            .ok_or_else(|| Error::invalid(format!("mask {}", mask.source), "the mask is empty"))
+            .ok_or_else(|| Error::invalid(format!("mask {}", mask.source()), "the mask is empty"))
     }
 }
 
@@ -135,21 +140,33 @@ pub struct Preprocessed {
 /// The valid pixels `(u, v)` of a mask (depth in `(0, max_depth]`), in row-major order.
 /// Errors: mask/frame size mismatch, empty mask, fewer than `cfg.min_points` valid points.
 pub fn valid_pixels(frame: &Frame, mask: &Mask, cfg: &PreprocessConfig) -> Result<Vec<[u32; 2]>> {
+    valid_pixels_view(&frame.view()?, &mask.view()?, cfg)
+}
+
+/// As [`valid_pixels`] for borrowed views.
+pub fn valid_pixels_view(
+    frame: &FrameView<'_>,
+    mask: &MaskView<'_>,
+    cfg: &PreprocessConfig,
+) -> Result<Vec<[u32; 2]>> {
     frame.check_mask(mask)?;
-    let w = frame.width();
+    let depth = frame.depth();
     let mut out = Vec::new();
     let mut any = false;
-    for (i, (&m, &z)) in mask.data.iter().zip(&frame.depth.data).enumerate() {
-        if m {
-            any = true;
-            if z > 0.0 && z <= cfg.max_depth {
-                out.push([(i % w) as u32, (i / w) as u32]);
+    for v in 0..frame.height() {
+        for u in 0..frame.width() {
+            if mask.get(u, v) {
+                any = true;
+                let z = depth.metres_at(u, v);
+                if z > 0.0 && z <= cfg.max_depth {
+                    out.push([u as u32, v as u32]);
+                }
             }
         }
     }
     if !any {
         return Err(Error::invalid(
-            format!("mask {}", mask.source),
+            format!("mask {}", mask.source()),
             "the mask is empty",
         ));
     }
@@ -271,36 +288,68 @@ pub fn resize_bilinear(
 /// The ROI crop of SPEC §2.3, before normalisation: the `side × side` square at (`x0`, `y0`) of
 /// the RGB image as floats 0..255, zero outside the image and outside the mask, resized to
 /// `size × size` (CHW).
-pub fn crop_resized(rgb: &RgbImage, mask: &Mask, roi: Roi, size: usize) -> Vec<f32> {
-    let (w, h) = (rgb.width as i64, rgb.height as i64);
+/// Errors: a buffer whose length does not match its size, or a mask of another size.
+pub fn crop_resized(rgb: &RgbImage, mask: &Mask, roi: Roi, size: usize) -> Result<Vec<f32>> {
+    let (rgb, mask) = (rgb.view()?, mask.view()?);
+    check_same_size(&rgb, &mask)?;
+    Ok(crop_resized_view(&rgb, &mask, roi, size))
+}
+
+/// As [`crop_resized`] for borrowed views of the same size.
+pub fn crop_resized_view(
+    rgb: &RgbView<'_>,
+    mask: &MaskView<'_>,
+    roi: Roi,
+    size: usize,
+) -> Vec<f32> {
+    let (w, h) = (rgb.width() as i64, rgb.height() as i64);
     resize_bilinear_with(3, roi.side, roi.side, size, size, |c, y, x| {
         let (u, v) = (roi.x0 + x as i64, roi.y0 + y as i64);
         if u < 0 || v < 0 || u >= w || v >= h {
             return 0.0;
         }
-        let i = v as usize * rgb.width + u as usize;
-        if mask.data[i] {
-            rgb.data[i * 3 + c] as f32
+        let (u, v) = (u as usize, v as usize);
+        if mask.get(u, v) {
+            rgb.at(u, v, c) as f32
         } else {
             0.0
         }
     })
 }
 
-/// The normalised ROI crop (CHW, `3 × S × S`) and its square for a mask (SPEC §2.3):
-/// [`crop_resized`], then `/255`, minus mean, over std per channel.
-pub fn roi_crop(rgb: &RgbImage, mask: &Mask, cfg: &PreprocessConfig) -> Result<(Vec<f32>, Roi)> {
-    cfg.validate()?;
-    if (mask.width, mask.height) != (rgb.width, rgb.height) {
+fn check_same_size(rgb: &RgbView<'_>, mask: &MaskView<'_>) -> Result<()> {
+    if (mask.width(), mask.height()) != (rgb.width(), rgb.height()) {
         return Err(Error::ShapeMismatch {
             message: format!(
                 "mask {} is {}x{} but RGB {} is {}x{}",
-                mask.source, mask.width, mask.height, rgb.source, rgb.width, rgb.height
+                mask.source(),
+                mask.width(),
+                mask.height(),
+                rgb.source(),
+                rgb.width(),
+                rgb.height()
             ),
         });
     }
-    let roi = Roi::from_mask(mask)?;
-    let mut crop = crop_resized(rgb, mask, roi, cfg.image_size);
+    Ok(())
+}
+
+/// The normalised ROI crop (CHW, `3 × S × S`) and its square for a mask (SPEC §2.3):
+/// [`crop_resized`], then `/255`, minus mean, over std per channel.
+pub fn roi_crop(rgb: &RgbImage, mask: &Mask, cfg: &PreprocessConfig) -> Result<(Vec<f32>, Roi)> {
+    roi_crop_view(&rgb.view()?, &mask.view()?, cfg)
+}
+
+/// As [`roi_crop`] for borrowed views.
+pub fn roi_crop_view(
+    rgb: &RgbView<'_>,
+    mask: &MaskView<'_>,
+    cfg: &PreprocessConfig,
+) -> Result<(Vec<f32>, Roi)> {
+    cfg.validate()?;
+    check_same_size(rgb, mask)?;
+    let roi = Roi::from_mask_view(mask)?;
+    let mut crop = crop_resized_view(rgb, mask, roi, cfg.image_size);
     normalize(&mut crop, cfg);
     Ok((crop, roi))
 }
@@ -347,8 +396,18 @@ pub fn preprocess<R: Rng + ?Sized>(
     cfg: &PreprocessConfig,
     rng: &mut R,
 ) -> Result<Preprocessed> {
+    preprocess_view(&frame.view()?, &mask.view()?, cfg, rng)
+}
+
+/// As [`preprocess`] for borrowed views.
+pub fn preprocess_view<R: Rng + ?Sized>(
+    frame: &FrameView<'_>,
+    mask: &MaskView<'_>,
+    cfg: &PreprocessConfig,
+    rng: &mut R,
+) -> Result<Preprocessed> {
     cfg.validate()?;
-    let valid = valid_pixels(frame, mask, cfg)?;
+    let valid = valid_pixels_view(frame, mask, cfg)?;
     let indices = sample_indices(rng, valid.len(), cfg.num_points);
     finish(frame, mask, cfg, &valid, indices)
 }
@@ -361,8 +420,18 @@ pub fn preprocess_with_indices(
     cfg: &PreprocessConfig,
     indices: &[usize],
 ) -> Result<Preprocessed> {
+    preprocess_view_with_indices(&frame.view()?, &mask.view()?, cfg, indices)
+}
+
+/// As [`preprocess_with_indices`] for borrowed views.
+pub fn preprocess_view_with_indices(
+    frame: &FrameView<'_>,
+    mask: &MaskView<'_>,
+    cfg: &PreprocessConfig,
+    indices: &[usize],
+) -> Result<Preprocessed> {
     cfg.validate()?;
-    let valid = valid_pixels(frame, mask, cfg)?;
+    let valid = valid_pixels_view(frame, mask, cfg)?;
     if indices.is_empty() {
         return Err(Error::invalid("point indices", "no indices given"));
     }
@@ -371,7 +440,7 @@ pub fn preprocess_with_indices(
             "point indices",
             format!(
                 "index {bad} is out of range: mask {} has {} valid points",
-                mask.source,
+                mask.source(),
                 valid.len()
             ),
         ));
@@ -380,22 +449,22 @@ pub fn preprocess_with_indices(
 }
 
 fn finish(
-    frame: &Frame,
-    mask: &Mask,
+    frame: &FrameView<'_>,
+    mask: &MaskView<'_>,
     cfg: &PreprocessConfig,
     valid: &[[u32; 2]],
     indices: Vec<usize>,
 ) -> Result<Preprocessed> {
-    let k = &frame.intrinsics;
+    let k = frame.intrinsics();
     let mut points = Vec::with_capacity(indices.len());
     let mut uv = Vec::with_capacity(indices.len());
     for &i in &indices {
         let [u, v] = valid[i];
-        let z = frame.depth.at(u as usize, v as usize);
+        let z = frame.depth().metres_at(u as usize, v as usize);
         points.push(k.back_project(u as f64, v as f64, z));
         uv.push([u as f32, v as f32]);
     }
-    let (crop, roi) = roi_crop(&frame.rgb, mask, cfg)?;
+    let (crop, roi) = roi_crop_view(frame.rgb(), mask, cfg)?;
     Ok(Preprocessed {
         crop,
         image_size: cfg.image_size,

@@ -494,6 +494,6 @@ fn golden_preprocess_case() {
         y0: out.y0,
         side: out.side,
     };
-    let square = unipose9d::preprocess::crop_resized(&frame.rgb, &mask, roi, out.side);
+    let square = unipose9d::preprocess::crop_resized(&frame.rgb, &mask, roi, out.side).unwrap();
     check("preprocess.roi", &square, 0.0);
 }

@@ -85,14 +85,17 @@ pub(crate) fn check_depth_scale(depth_scale: f64, source: &str) -> Result<()> {
 /// Converts raw depth units to metres: 0 and 65535 → 0 (no reading), else `v · scale / 1000`.
 pub(crate) fn units_to_metres(raw: impl Iterator<Item = u16>, depth_scale: f64) -> Vec<f32> {
     let k = (depth_scale / 1000.0) as f32;
-    raw.map(|v| {
-        if v == 0 || v == u16::MAX {
-            0.0
-        } else {
-            v as f32 * k
-        }
-    })
-    .collect()
+    raw.map(|v| units_to_metres_k(v, k)).collect()
+}
+
+/// One raw depth value in metres, `k` = metres per unit as `f32`: 0 and 65535 → 0.
+#[inline]
+pub(crate) fn units_to_metres_k(v: u16, k: f32) -> f32 {
+    if v == 0 || v == u16::MAX {
+        0.0
+    } else {
+        v as f32 * k
+    }
 }
 
 /// Decodes a depth PNG. `allow_rgb` accepts the NOCS CAMERA 3-channel 8-bit encoding
@@ -142,6 +145,23 @@ pub fn decode_depth_png(bytes: &[u8], depth_scale: f64) -> Result<DepthMap> {
 pub fn load_depth_png(path: impl AsRef<Path>, depth_scale: f64) -> Result<DepthMap> {
     let path = path.as_ref();
     decode_depth_png_named(&read_file(path)?, depth_scale, &source_of(path), false)
+}
+
+/// Loads a 16-bit single-channel depth PNG as raw units: `(width, height, values)`, row-major,
+/// no scaling (for callers that hand the engine a `u16` buffer, [`super::DepthView::units`]).
+pub fn load_depth_units(path: impl AsRef<Path>) -> Result<(usize, usize, Vec<u16>)> {
+    let path = path.as_ref();
+    let source = source_of(path);
+    match decode_image(&read_file(path)?, &source)? {
+        DynamicImage::ImageLuma16(g) => Ok((g.width() as usize, g.height() as usize, g.into_raw())),
+        other => Err(Error::bad_file(
+            source,
+            format!(
+                "depth PNG must be 16-bit single-channel, found {:?}",
+                other.color()
+            ),
+        )),
+    }
 }
 
 /// Loads a depth PNG; with `allow_nocs_rgb` also the NOCS CAMERA 3-channel 8-bit encoding

@@ -15,15 +15,17 @@
 mod image;
 mod intrinsics;
 pub mod npy;
+mod view;
 
 pub use self::image::{
     decode_depth_png, decode_mask, decode_mask_id, decode_rgb, load_depth, load_depth_png,
-    load_depth_png_with, load_mask, load_mask_id, load_rgb, read_file,
+    load_depth_png_with, load_depth_units, load_mask, load_mask_id, load_rgb, read_file,
 };
 pub use self::intrinsics::{
     CameraEntry, load_intrinsics, load_scene_camera, parse_camera_entry, parse_intrinsics,
     parse_scene_camera,
 };
+pub use self::view::{DepthView, FrameView, MaskView, RgbView};
 
 use crate::{Error, Result};
 use serde::{Deserialize, Serialize};

@@ -158,8 +158,40 @@ pub fn read_header(path: &Path) -> Result<Header> {
     }
     let mut buf = vec![0u8; n as usize];
     f.read_exact(&mut buf).map_err(|e| Error::io(path, e))?;
+    parse_header(&buf, path)
+}
+
+/// The header of a whole safetensors file held in memory; `name` stands for the file in errors.
+pub fn header_from_bytes(bytes: &[u8], name: &Path) -> Result<Header> {
+    let bad = |m: String| Error::BadWeights {
+        path: name.to_path_buf(),
+        message: m,
+    };
+    let n = bytes
+        .get(..8)
+        .map(|b| u64::from_le_bytes([b[0], b[1], b[2], b[3], b[4], b[5], b[6], b[7]]))
+        .ok_or_else(|| bad("too short for a safetensors header".into()))?;
+    let end = usize::try_from(n)
+        .ok()
+        .and_then(|n| n.checked_add(8))
+        .filter(|&e| e <= bytes.len())
+        .ok_or_else(|| {
+            bad(format!(
+                "header length {n} does not fit the file ({} bytes)",
+                bytes.len()
+            ))
+        })?;
+    parse_header(&bytes[8..end], name)
+}
+
+/// Parses the JSON header (the bytes after the 8-byte length).
+fn parse_header(buf: &[u8], path: &Path) -> Result<Header> {
+    let bad = |m: String| Error::BadWeights {
+        path: path.to_path_buf(),
+        message: m,
+    };
     let json: serde_json::Map<String, serde_json::Value> =
-        serde_json::from_slice(&buf).map_err(|e| bad(format!("header is not JSON: {e}")))?;
+        serde_json::from_slice(buf).map_err(|e| bad(format!("header is not JSON: {e}")))?;
     let mut h = Header::default();
     for (k, v) in json {
         if k == "__metadata__" {
@@ -226,6 +258,28 @@ pub fn check_tensors(
 /// the file's metadata.
 pub fn load_network(path: &Path, cfg: Option<&ModelConfig>) -> Result<(UniPose9DNet, ModelConfig)> {
     let header = read_header(path)?;
+    build_network(header, path, cfg, || MmapWeights::open(path))
+}
+
+/// As [`load_network`] for a safetensors file held in memory for the whole run (e.g. weights
+/// compiled into the binary with `include_bytes!`); `name` stands for the file in errors.
+pub fn load_network_from_static(
+    bytes: &'static [u8],
+    name: &Path,
+    cfg: Option<&ModelConfig>,
+) -> Result<(UniPose9DNet, ModelConfig)> {
+    let header = header_from_bytes(bytes, name)?;
+    build_network(header, name, cfg, || {
+        MmapWeights::new(WeightBytes::Static(bytes), name)
+    })
+}
+
+fn build_network(
+    header: Header,
+    path: &Path,
+    cfg: Option<&ModelConfig>,
+    open: impl FnOnce() -> Result<MmapWeights>,
+) -> Result<(UniPose9DNet, ModelConfig)> {
     let cfg = match cfg {
         Some(c) => c.clone(),
         None => header.config(path)?.ok_or_else(|| Error::BadWeights {
@@ -257,10 +311,10 @@ pub fn load_network(path: &Path, cfg: Option<&ModelConfig>) -> Result<(UniPose9D
             problems,
         });
     }
-    let vb = VarBuilder::from_backend(Box::new(MmapWeights::open(path)?), DType::F32, Device::Cpu);
-    let net = UniPose9DNet::new(vb, &cfg).map_err(|e| Error::BadWeights {
+    let vb = VarBuilder::from_backend(Box::new(open()?), DType::F32, Device::Cpu);
+    let net = UniPose9DNet::new(vb, &cfg).map_err(|e| Error::NetworkBuild {
         path: path.to_path_buf(),
-        message: e.to_string(),
+        source: e.into(),
     })?;
     Ok((net, cfg))
 }
@@ -269,7 +323,7 @@ pub fn load_network(path: &Path, cfg: Option<&ModelConfig>) -> Result<(UniPose9D
 /// (`madvise(MADV_DONTNEED)`) as soon as the tensor has been copied out, so the process never
 /// holds the mapped file and the network's copy of the weights at the same time.
 struct MmapWeights {
-    mmap: memmap2::Mmap,
+    mmap: WeightBytes,
     data_start: usize,
     meta: safetensors::tensor::Metadata,
     path: std::path::PathBuf,
@@ -281,8 +335,12 @@ impl MmapWeights {
         // SAFETY: the mapping is read-only and only read while the file is not being modified
         // (the same contract as candle's `from_mmaped_safetensors`).
         let mmap = unsafe { memmap2::Mmap::map(&f) }.map_err(|e| Error::io(path, e))?;
+        Self::new(WeightBytes::Mapped(mmap), path)
+    }
+
+    fn new(mmap: WeightBytes, path: &Path) -> Result<Self> {
         let (n, meta) =
-            safetensors::SafeTensors::read_metadata(&mmap).map_err(|e| Error::BadWeights {
+            safetensors::SafeTensors::read_metadata(&mmap[..]).map_err(|e| Error::BadWeights {
                 path: path.to_path_buf(),
                 message: e.to_string(),
             })?;
@@ -333,11 +391,28 @@ impl MmapWeights {
         };
         // SAFETY: DONTNEED on a read-only file mapping only drops clean pages; a later read of the
         // same range (a neighbouring tensor sharing a page) faults them back in from the file.
-        let _ = unsafe {
-            self.mmap
-                .unchecked_advise_range(memmap2::UncheckedAdvice::DontNeed, b, e - b)
-        };
+        if let WeightBytes::Mapped(m) = &self.mmap {
+            let _ =
+                unsafe { m.unchecked_advise_range(memmap2::UncheckedAdvice::DontNeed, b, e - b) };
+        }
         candle_core::Tensor::from_vec(v, info.shape.as_slice(), &Device::Cpu)
+    }
+}
+
+/// The bytes of a safetensors file: a read-only memory map, or a buffer that lives for the
+/// whole run.
+enum WeightBytes {
+    Mapped(memmap2::Mmap),
+    Static(&'static [u8]),
+}
+
+impl std::ops::Deref for WeightBytes {
+    type Target = [u8];
+    fn deref(&self) -> &[u8] {
+        match self {
+            WeightBytes::Mapped(m) => m,
+            WeightBytes::Static(b) => b,
+        }
     }
 }
 
