@@ -20,18 +20,49 @@
 //! Conventions: OpenCV camera frame, metres, radians; poses map object to camera and are named
 //! `camera_from_object`.
 
+/// Declares modules that are crate-private in the library built with default features and
+/// public with the `tools` feature, where the conformance tooling, the golden tests, the benches
+/// and the CLI reach the internals (kernels, preprocessing steps, sampler, generators).
+macro_rules! internal_mod {
+    ($($(#[$attr:meta])* $name:ident),* $(,)?) => {$(
+        #[cfg(feature = "tools")]
+        $(#[$attr])*
+        pub mod $name;
+        #[cfg(not(feature = "tools"))]
+        #[allow(dead_code, unused_imports)]
+        $(#[$attr])*
+        pub(crate) mod $name;
+    )*};
+}
+
 // The inference core, in the order a frame flows through it.
 pub mod error;
 pub mod estimator;
 pub mod geometry;
 pub mod io;
 pub mod model;
-pub mod preprocess;
-pub mod rng;
-pub mod sampler;
+internal_mod!(preprocess);
+internal_mod!(rng);
+internal_mod!(sampler);
 
 // Tooling: datasets, batch, eval, synthetic data, conformance, overlays (`tools` feature).
 #[cfg(feature = "tools")]
 pub mod tools;
 
-pub use error::{Error, Result};
+pub use error::{Error, Result, TensorError};
+pub use estimator::{Estimate, Estimator, EstimatorConfig, ObjectRecord, StageTimings};
+pub use geometry::{Pose9D, RansacConfig};
+pub use io::{
+    DepthMap, DepthView, Frame, FrameView, Intrinsics, Mask, MaskView, RgbImage, RgbView,
+};
+pub use model::{ModelConfig, Precision};
+pub use preprocess::PreprocessConfig;
+pub use sampler::SamplerConfig;
+
+/// What a caller needs in one import: `use unipose9d::prelude::*;` (`docs/EMBEDDING.md`).
+pub mod prelude {
+    pub use crate::{
+        DepthView, Error, Estimate, Estimator, EstimatorConfig, Frame, FrameView, Intrinsics, Mask,
+        MaskView, Pose9D, Result, RgbView,
+    };
+}

@@ -9,6 +9,8 @@
 //!
 //! Header generation reads this file: the `///` comments, `pub const` codes, the `#[repr(C)]`
 //! struct and the `extern "C"` signatures, with the Rust types mapped one to one onto C types.
+// The C names (`unipose9d_pose`, `unipose9d_estimator`) are the ABI's.
+#![allow(non_camel_case_types)]
 
 use std::cell::RefCell;
 use std::ffi::{CStr, CString, c_char};

@@ -144,12 +144,13 @@ fn sample_poses_equal_the_library_and_failures_are_per_object() {
         None,
     )
     .unwrap();
-    let masks: Vec<unipose9d::Mask> = ["mask_0.png", "mask_1.png"]
-        .iter()
-        .map(|m| unipose9d::io::load_mask(root().join("samples/synth").join(m)).unwrap())
-        .collect();
+    // Object k draws from stream k, so the empty mask stays in the middle here too.
+    let load = |m: &str| unipose9d::io::load_mask(root().join("samples/synth").join(m)).unwrap();
+    let blank = unipose9d::Mask::from_raw(s.w as usize, s.h as usize, vec![false; empty.len()]);
+    let masks = [load("mask_0.png"), blank.unwrap(), load("mask_1.png")];
     let want = lib.estimate(&frame, &masks);
-    for (o, w) in [&out[0], &out[2]].iter().zip(&want) {
+    assert!(want[1].is_err());
+    for (o, w) in [(&out[0], &want[0]), (&out[2], &want[2])] {
         let w = w.as_ref().unwrap();
         assert_eq!(o.ok, 1);
         let p = &w.camera_from_object;

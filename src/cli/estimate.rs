@@ -9,7 +9,7 @@ use std::time::Instant;
 
 use anyhow::{Context, bail};
 use serde::Serialize;
-use unipose9d::estimator::{Estimate, Estimator, EstimatorConfig};
+use unipose9d::estimator::{Estimator, EstimatorConfig, ObjectRecord};
 use unipose9d::geometry::Pose9D;
 use unipose9d::io::{self, Frame, Intrinsics, Mask};
 use unipose9d::tools::eval::GtRecord;
@@ -115,21 +115,12 @@ struct Inputs {
     height: usize,
 }
 
+/// One object: the library's record (shared with the Python binding's `to_dict()`) and, with
+/// ground truth, the comparison.
 #[derive(Serialize)]
 struct ObjectOut {
-    index: usize,
-    mask: String,
-    ok: bool,
-    #[serde(skip_serializing_if = "Option::is_none")]
-    error: Option<String>,
-    #[serde(skip_serializing_if = "Option::is_none")]
-    camera_from_object: Option<Pose9D>,
-    #[serde(skip_serializing_if = "Option::is_none")]
-    matrix4: Option<[[f64; 4]; 4]>,
-    #[serde(skip_serializing_if = "Option::is_none")]
-    quaternion_wxyz: Option<[f64; 4]>,
-    #[serde(skip_serializing_if = "Option::is_none")]
-    estimate: Option<Estimate>,
+    #[serde(flatten)]
+    record: ObjectRecord,
     #[serde(skip_serializing_if = "Option::is_none")]
     truth: Option<TruthOut>,
 }
@@ -231,8 +222,11 @@ fn print_comparison(objects: &[ObjectOut]) {
     let v3 = |v: [f64; 3], k: f64| format!("({:7.3} {:7.3} {:7.3})", v[0] * k, v[1] * k, v[2] * k);
     for o in objects {
         let Some(t) = &o.truth else { continue };
-        println!("object {} ({}, {}):", o.index, t.class_name, o.mask);
-        match &o.camera_from_object {
+        println!(
+            "object {} ({}, {}):",
+            o.record.index, t.class_name, o.record.mask
+        );
+        match &o.record.camera_from_object {
             Some(p) => {
                 println!(
                     "  estimate      t = {} m  size = {} cm",
@@ -310,7 +304,7 @@ fn write_rrd(
         .zip(objects)
         .map(|(mask, o)| unipose9d::tools::viz::VizObject {
             mask,
-            camera_from_object: o.camera_from_object,
+            camera_from_object: o.record.camera_from_object,
             class: o.truth.as_ref().map(|t| t.class_name.clone()),
         })
         .collect();
@@ -460,35 +454,15 @@ pub fn run(args: EstimateArgs) -> anyhow::Result<()> {
         .into_iter()
         .zip(&masks)
         .enumerate()
-        .map(|(index, (r, m))| match r {
-            Ok(e) => {
-                let p = e.camera_from_object;
-                poses.push(p);
-                ObjectOut {
-                    truth: gt_of(index, Some(&p)),
-                    index,
-                    mask: m.source.clone(),
-                    ok: true,
-                    error: None,
-                    camera_from_object: Some(p),
-                    matrix4: Some(p.matrix4_rows()),
-                    quaternion_wxyz: Some(p.quaternion_wxyz()),
-                    estimate: Some(e),
-                }
+        .map(|(index, (r, m))| {
+            let record = ObjectRecord::new(index, &m.source, &r);
+            match &r {
+                Ok(e) => poses.push(e.camera_from_object),
+                Err(e) => failures.push(format!("object {index} (mask {}): {e}", m.source)),
             }
-            Err(e) => {
-                failures.push(format!("object {index} (mask {}): {e}", m.source));
-                ObjectOut {
-                    truth: gt_of(index, None),
-                    index,
-                    mask: m.source.clone(),
-                    ok: false,
-                    error: Some(e.to_string()),
-                    camera_from_object: None,
-                    matrix4: None,
-                    quaternion_wxyz: None,
-                    estimate: None,
-                }
+            ObjectOut {
+                truth: gt_of(index, record.camera_from_object.as_ref()),
+                record,
             }
         })
         .collect();

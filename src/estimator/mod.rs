@@ -38,47 +38,148 @@ mod run;
 mod tensors;
 
 use std::path::Path;
+use std::sync::Arc;
 
-use crate::io::{Frame, Mask};
+use crate::io::{Frame, FrameView, Mask, MaskView};
 use crate::model::{ModelConfig, UniPose9DNet};
 use crate::preprocess::Preprocessed;
 use crate::{Error, Result};
 
 pub use config::EstimatorConfig;
-pub use output::{Draws, Estimate, StageTimings, Trace};
+pub use output::{Draws, Estimate, ObjectRecord, StageTimings, Trace};
+#[cfg(feature = "tools")]
 pub use run::draw_pairs;
+#[cfg(feature = "tools")]
 pub use tensors::network_inputs;
 
-/// A loaded model plus its configuration. `Send + Sync`: one estimator can serve many threads.
-#[derive(Clone, Debug)]
+/// A loaded model plus its configuration and its own thread pool. `Send + Sync`: one
+/// estimator can serve many threads; clones share the weights and the pool.
+///
+/// ```
+/// use unipose9d::prelude::*;
+///
+/// let config = EstimatorConfig { num_pairs: 256, threads: Some(1), ..EstimatorConfig::fast() };
+/// let estimator = Estimator::load("weights/unipose9d.safetensors", config)?;
+/// let frame = Frame::load(
+///     "samples/synth/rgb.png",
+///     "samples/synth/depth.png",
+///     1.0, // millimetres per depth unit
+///     "samples/synth/intrinsics.json",
+///     None,
+/// )?;
+/// let masks = [unipose9d::io::load_mask("samples/synth/mask_0.png")?, Mask::from_bbox(320, 240, 0, 0, 0, 0)];
+/// let results = estimator.estimate(&frame, &masks);
+/// let pose: &Pose9D = &results[0].as_ref().expect("a pose").camera_from_object;
+/// assert!(pose.translation.z > 0.0 && pose.size.min_element() > 0.0);
+/// assert!(matches!(results[1], Err(Error::InvalidInput { .. }))); // the empty mask
+/// # Ok::<(), unipose9d::Error>(())
+/// ```
+#[derive(Clone)]
 pub struct Estimator {
-    net: UniPose9DNet,
+    net: Arc<UniPose9DNet>,
     model_config: ModelConfig,
     config: EstimatorConfig,
+    pool: Arc<rayon::ThreadPool>,
+}
+
+impl std::fmt::Debug for Estimator {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Estimator")
+            .field("model_config", &self.model_config)
+            .field("config", &self.config)
+            .field("threads", &self.pool.current_num_threads())
+            .finish_non_exhaustive()
+    }
 }
 
 /// What feeds the pipeline for one object.
 enum Source<'a> {
-    Frame(&'a Frame, &'a Mask),
+    Frame(FrameView<'a>, MaskView<'a>),
+    /// Only the golden replay (`tools`) feeds preprocessed objects.
+    #[cfg_attr(not(feature = "tools"), allow(dead_code))]
     Prepared(Preprocessed),
+    /// The input was rejected before any work (a bad frame or mask buffer).
+    Invalid(Error),
+}
+
+/// Views of owned inputs; an inconsistent `Frame` or `Mask` (public fields set by hand) becomes
+/// that object's error.
+fn owned_sources<'a>(frame: &'a Frame, masks: &'a [Mask]) -> Vec<Source<'a>> {
+    masks
+        .iter()
+        .map(|m| match (frame.view(), m.view()) {
+            (Ok(f), Ok(m)) => Source::Frame(f, m),
+            (Err(e), _) | (_, Err(e)) => Source::Invalid(e),
+        })
+        .collect()
+}
+
+fn view_sources<'a>(frame: &FrameView<'a>, masks: &[MaskView<'a>]) -> Vec<Source<'a>> {
+    masks
+        .iter()
+        .map(|m| Source::Frame(*frame, m.clone()))
+        .collect()
+}
+
+/// The estimator's own pool: `threads` workers, or rayon's default count.
+fn build_pool(threads: Option<usize>) -> Result<Arc<rayon::ThreadPool>> {
+    rayon::ThreadPoolBuilder::new()
+        .num_threads(threads.unwrap_or(0))
+        .thread_name(|i| format!("unipose9d-{i}"))
+        .build()
+        .map(Arc::new)
+        .map_err(|e| Error::Config {
+            message: format!("cannot start the estimator's thread pool: {e}"),
+        })
 }
 
 impl Estimator {
     /// Loads the weights (safetensors with the model config in its metadata, `docs/WEIGHTS.md`).
     pub fn load(weights: impl AsRef<Path>, config: EstimatorConfig) -> Result<Self> {
         let (net, model_config) = crate::model::loader::load_network(weights.as_ref(), None)?;
-        Self::from_network(net, config).inspect(|e| debug_assert_eq!(e.model_config, model_config))
+        Self::from_net(net, config).inspect(|e| debug_assert_eq!(e.model_config, model_config))
     }
 
-    /// Wraps an already built network (e.g. golden weights from [`crate::model::golden_init`]).
-    pub fn from_network(net: UniPose9DNet, mut config: EstimatorConfig) -> Result<Self> {
+    /// As [`Estimator::load`] for a safetensors file that lives in memory for the whole run
+    /// (e.g. `include_bytes!`); `name` stands for the file in errors.
+    pub fn from_static_bytes(
+        weights: &'static [u8],
+        name: &str,
+        config: EstimatorConfig,
+    ) -> Result<Self> {
+        let (net, _) =
+            crate::model::loader::load_network_from_static(weights, Path::new(name), None)?;
+        Self::from_net(net, config)
+    }
+
+    /// Runs this estimator on `pool` (shared with other work) instead of its own pool.
+    pub fn with_thread_pool(mut self, pool: Arc<rayon::ThreadPool>) -> Self {
+        self.pool = pool;
+        self
+    }
+
+    /// Worker threads of the estimator's pool.
+    pub fn threads(&self) -> usize {
+        self.pool.current_num_threads()
+    }
+
+    /// Wraps an already built network (e.g. golden weights from `model::golden_init`; `tools`
+    /// feature).
+    #[cfg(feature = "tools")]
+    pub fn from_network(net: UniPose9DNet, config: EstimatorConfig) -> Result<Self> {
+        Self::from_net(net, config)
+    }
+
+    fn from_net(net: UniPose9DNet, mut config: EstimatorConfig) -> Result<Self> {
         let model_config = net.cfg.clone();
         config.preprocess.image_size = model_config.image_size;
         config.validate()?;
+        let pool = build_pool(config.threads)?;
         Ok(Estimator {
-            net,
+            net: Arc::new(net),
             model_config,
             config,
+            pool,
         })
     }
 
@@ -92,9 +193,69 @@ impl Estimator {
         &self.model_config
     }
 
-    /// One pose per mask, drawing everything from the configured seed (module docs).
+    /// One pose per mask, drawing everything from the configured seed (module docs). Inputs
+    /// are checked first: a frame or mask whose buffers do not match their sizes, or non-finite
+    /// intrinsics, give every affected object a typed error (never a panic).
     pub fn estimate(&self, frame: &Frame, masks: &[Mask]) -> Vec<Result<Estimate>> {
         self.estimate_with_seed(frame, masks, self.config.seed)
+    }
+
+    /// One pose per mask of a borrowed frame (camera buffers used in place, `docs/EMBEDDING.md`),
+    /// drawing from the configured seed.
+    ///
+    /// ```
+    /// use unipose9d::prelude::*;
+    /// # let estimator = Estimator::load("weights/unipose9d.safetensors",
+    /// #     EstimatorConfig { num_pairs: 64, threads: Some(1), ..EstimatorConfig::fast() })?;
+    /// let (w, h) = (64, 48);
+    /// let rgb = vec![90u8; w * h * 3];
+    /// let depth = vec![700u16; w * h]; // a flat wall at 0.7 m, millimetres
+    /// let mut mask = vec![0u8; w * h];
+    /// for v in 10..30 { for u in 20..40 { mask[v * w + u] = 255; } }
+    /// let k = Intrinsics { fx: 60.0, fy: 60.0, cx: 32.0, cy: 24.0 };
+    /// let frame = FrameView::new(
+    ///     RgbView::new(&rgb, w, h, 3 * w)?,
+    ///     DepthView::units(&depth, w, h, w, 1.0)?,
+    ///     k,
+    /// )?;
+    /// let masks = [MaskView::from_bytes(&mask, w, h, w)?];
+    /// let results = estimator.estimate_view(&frame, &masks);
+    /// assert_eq!(results.len(), 1);
+    /// // A mask of another size is that object's error, not a panic.
+    /// let small = [MaskView::from_bytes(&mask[..w * 10], w, 10, w)?];
+    /// assert!(matches!(estimator.estimate_view(&frame, &small)[0], Err(Error::ShapeMismatch { .. })));
+    /// # Ok::<(), unipose9d::Error>(())
+    /// ```
+    pub fn estimate_view(
+        &self,
+        frame: &FrameView<'_>,
+        masks: &[MaskView<'_>],
+    ) -> Vec<Result<Estimate>> {
+        self.estimate_view_with_seed(frame, masks, self.config.seed)
+    }
+
+    /// As [`Estimator::estimate_view`] with another seed.
+    pub fn estimate_view_with_seed(
+        &self,
+        frame: &FrameView<'_>,
+        masks: &[MaskView<'_>],
+        seed: u64,
+    ) -> Vec<Result<Estimate>> {
+        let draws = vec![None; masks.len()];
+        let sources = view_sources(frame, masks);
+        strip(self.run(sources, draws, &streams(seed, masks.len()), false))
+    }
+
+    /// The four stages on the estimator's pool.
+    fn run(
+        &self,
+        sources: Vec<Source<'_>>,
+        draws: Vec<Option<Draws>>,
+        seeds: &[(u64, u64)],
+        record: bool,
+    ) -> Vec<Result<(Estimate, Option<Trace>)>> {
+        self.pool
+            .install(|| self.run_stages(sources, draws, seeds, record))
     }
 
     /// As [`Estimator::estimate`] with another seed.
@@ -104,7 +265,7 @@ impl Estimator {
         masks: &[Mask],
         seed: u64,
     ) -> Vec<Result<Estimate>> {
-        let sources = masks.iter().map(|m| Source::Frame(frame, m)).collect();
+        let sources = owned_sources(frame, masks);
         let draws = vec![None; masks.len()];
         strip(self.run(sources, draws, &streams(seed, masks.len()), false))
     }
@@ -124,7 +285,7 @@ impl Estimator {
                 message: format!("{} masks but {} seeds", masks.len(), seeds.len()),
             });
         }
-        let sources = masks.iter().map(|m| Source::Frame(frame, m)).collect();
+        let sources = owned_sources(frame, masks);
         let draws = vec![None; masks.len()];
         let seeds: Vec<(u64, u64)> = seeds.iter().map(|&s| (s, 0)).collect();
         Ok(strip(self.run(sources, draws, &seeds, false)))
@@ -134,7 +295,7 @@ impl Estimator {
     /// replay to the same result through [`Estimator::estimate_replay`]).
     pub fn estimate_traced(&self, frame: &Frame, masks: &[Mask]) -> Vec<Result<(Estimate, Trace)>> {
         let n = masks.len();
-        let sources = masks.iter().map(|m| Source::Frame(frame, m)).collect();
+        let sources = owned_sources(frame, masks);
         let draws = vec![None; masks.len()];
         traced(self.run(sources, draws, &streams(self.config.seed, n), true))
     }
@@ -153,7 +314,7 @@ impl Estimator {
             });
         }
         let n = masks.len();
-        let sources = masks.iter().map(|m| Source::Frame(frame, m)).collect();
+        let sources = owned_sources(frame, masks);
         let draws = draws.iter().cloned().map(Some).collect();
         Ok(traced(self.run(
             sources,
@@ -164,7 +325,8 @@ impl Estimator {
     }
 
     /// Replay from already preprocessed objects (the golden cases carry the network inputs);
-    /// `draws[k].point_indices` is ignored.
+    /// `draws[k].point_indices` is ignored (`tools` feature).
+    #[cfg(feature = "tools")]
     pub fn estimate_prepared(
         &self,
         prepared: Vec<Preprocessed>,

@@ -3,6 +3,7 @@
 
 use serde::{Deserialize, Serialize};
 
+use crate::Result;
 use crate::geometry::{HopReport, Pose9D, PoseSolution};
 
 /// Wall-clock seconds per stage for one object. `sampler_s` is the time of the batched sampler,
@@ -65,4 +66,57 @@ pub struct Trace {
     pub sampler_steps: Vec<Vec<f32>>,
     /// The geometry solver's full result.
     pub solution: PoseSolution,
+}
+
+/// One object of the `unipose9d estimate` JSON (`objects[k]`, `docs/CLI.md`): written by the CLI
+/// and returned by the Python binding's `Estimate.to_dict()`, so the two cannot drift apart.
+/// `mask` names the mask (a path, `path#id`, `<buffer>`); the pose fields are absent when the
+/// object failed, `error` when it did not.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct ObjectRecord {
+    pub index: usize,
+    pub mask: String,
+    pub ok: bool,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub error: Option<String>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub camera_from_object: Option<Pose9D>,
+    /// `camera_from_object` as a row-major 4×4 (size not applied).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub matrix4: Option<[[f64; 4]; 4]>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub quaternion_wxyz: Option<[f64; 4]>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub estimate: Option<Estimate>,
+}
+
+impl ObjectRecord {
+    /// The record of object `index` (mask named `mask`) from its result.
+    pub fn new(index: usize, mask: &str, result: &Result<Estimate>) -> Self {
+        match result {
+            Ok(e) => {
+                let p = e.camera_from_object;
+                ObjectRecord {
+                    index,
+                    mask: mask.to_string(),
+                    ok: true,
+                    error: None,
+                    camera_from_object: Some(p),
+                    matrix4: Some(p.matrix4_rows()),
+                    quaternion_wxyz: Some(p.quaternion_wxyz()),
+                    estimate: Some(e.clone()),
+                }
+            }
+            Err(e) => ObjectRecord {
+                index,
+                mask: mask.to_string(),
+                ok: false,
+                error: Some(e.to_string()),
+                camera_from_object: None,
+                matrix4: None,
+                quaternion_wxyz: None,
+                estimate: None,
+            },
+        }
+    }
 }

@@ -27,7 +27,7 @@ struct Stage1 {
 }
 
 impl Estimator {
-    pub(super) fn run(
+    pub(super) fn run_stages(
         &self,
         sources: Vec<Source<'_>>,
         draws: Vec<Option<Draws>>,
@@ -49,15 +49,16 @@ impl Estimator {
         let (nocs_all, steps) = match sampled {
             Ok(v) => v,
             Err(e) => {
-                let msg = e.to_string();
+                // One failure of the shared stage, with its source, for every object in it.
+                let e = std::sync::Arc::new(e);
                 return stage1
                     .into_iter()
                     .map(|s| {
                         s.and_then(|_| {
-                            Err(Error::invalid(
-                                "sampler",
-                                format!("batched sampler failed: {msg}"),
-                            ))
+                            Err(Error::Shared {
+                                stage: "the batched sampler",
+                                source: e.clone(),
+                            })
                         })
                     })
                     .collect();
@@ -101,15 +102,16 @@ impl Estimator {
         let mut draws = replay.clone().unwrap_or_default();
         let prep = match src {
             Source::Prepared(p) => p,
+            Source::Invalid(e) => return Err(e),
             Source::Frame(frame, mask) => match &replay {
-                Some(d) => preprocess::preprocess_with_indices(
-                    frame,
-                    mask,
+                Some(d) => preprocess::preprocess_view_with_indices(
+                    &frame,
+                    &mask,
                     &cfg.preprocess,
                     &d.point_indices,
                 )?,
                 None => {
-                    let p = preprocess::preprocess(frame, mask, &cfg.preprocess, &mut rng)?;
+                    let p = preprocess::preprocess_view(&frame, &mask, &cfg.preprocess, &mut rng)?;
                     draws.point_indices = p.point_indices.clone();
                     p
                 }

@@ -1,20 +1,27 @@
 //! The network as candle modules (paper §3.2–3.3; SPEC §3–§6). Weight names: `docs/WEIGHTS.md`.
 
-pub mod checkpoint;
 pub mod config;
-pub mod dinov2;
-pub mod golden_init;
-pub mod heads;
-pub mod interpolate;
-pub mod kernels;
-pub mod loader;
-pub mod network;
-pub mod ops;
-pub mod pointnet;
 pub mod precision;
-pub mod reslayer;
-pub mod visual;
+// The network itself is crate-private without the `tools` feature (`crate::internal_mod`).
+internal_mod!(
+    checkpoint,
+    dinov2,
+    golden_init,
+    heads,
+    interpolate,
+    kernels,
+    loader,
+    network,
+    ops,
+    pointnet,
+    reslayer,
+    visual,
+);
 
 pub use config::{ModelConfig, PointNetConfig, VitConfig};
+#[cfg(feature = "tools")]
 pub use network::{NetworkInputs, NetworkStages, UniPose9DNet};
+#[cfg(not(feature = "tools"))]
+#[allow(unused_imports)]
+pub(crate) use network::{NetworkInputs, NetworkStages, UniPose9DNet};
 pub use precision::Precision;
