@@ -18,7 +18,7 @@ venv="$(cd "$venv" && pwd)"
 "$venv/bin/python" -m pip install -q maturin numpy pytest
 # The dev profile reuses the dependencies `cargo test` compiled (a user's `pip install ./python`
 # builds the optimised release profile).
-MATURIN_PEP517_ARGS="--profile dev" "$venv/bin/python" -m pip install -q --no-build-isolation ./python
+PATH="$venv/bin:$PATH" MATURIN_PEP517_ARGS="--profile dev" "$venv/bin/python" -m pip install -q --no-build-isolation ./python
 export UNIPOSE9D_CLI="$PWD/target/debug/unipose9d" UNIPOSE9D_CAPI_DIR="$PWD/target/debug"
 set +e
 "$venv/bin/python" -m pytest -q python/tests
