@@ -48,11 +48,17 @@ typedef struct unipose9d_estimator unipose9d_estimator;
 // Loads an estimator: `weights_path` is a safetensors file (`docs/WEIGHTS.md`);
 // `config_json` is NULL for the paper's settings or an EstimatorConfig JSON object (fields left
 // out keep their defaults; `"threads": n` sets the worker threads). Returns NULL on error.
+//
+// # Safety
+// Each pointer is NULL or a NUL-terminated string.
 unipose9d_estimator *unipose9d_estimator_new(
     const char *weights_path,
     const char *config_json);
 
 // Frees an estimator from `unipose9d_estimator_new`; NULL is ignored.
+//
+// # Safety
+// `estimator` is NULL or from `unipose9d_estimator_new`, not freed before.
 void unipose9d_estimator_free(
     unipose9d_estimator *estimator);
 
@@ -63,6 +69,9 @@ void unipose9d_estimator_free(
 // `masks`: `n_masks` pointers to `width` × `height` bytes each (nonzero = object, rows packed);
 // `out`: `n_masks` poses, written in mask order. Returns the number of objects that got a pose
 // (failed objects have `ok = 0`, their messages in `unipose9d_last_error()`), or a negative code.
+//
+// # Safety
+// Each pointer is NULL or valid for the sizes above; `estimator` is from `unipose9d_estimator_new`.
 int32_t unipose9d_estimate_rgbd(
     const unipose9d_estimator *estimator,
     uint32_t width,
@@ -90,6 +99,9 @@ const char *unipose9d_version(void);
 // Reads an 8-bit RGB image file (PNG or JPEG) into `out` (`width` × `height` × 3 bytes, rows
 // packed). With `out` NULL and `capacity` 0 only the size is returned. Returns the number of
 // bytes, or a negative code.
+//
+// # Safety
+// `path` is NULL or a NUL-terminated string; `out` is NULL or holds `capacity` bytes; `width`, `height` are NULL or writable.
 int64_t unipose9d_read_rgb(
     const char *path,
     uint8_t *out,
@@ -99,6 +111,9 @@ int64_t unipose9d_read_rgb(
 
 // Reads a 16-bit depth PNG's raw units into `out` (`width` × `height` values, rows packed); see
 // `unipose9d_read_rgb`. Returns the number of values, or a negative code.
+//
+// # Safety
+// As `unipose9d_read_rgb`, with `capacity` in values.
 int64_t unipose9d_read_depth(
     const char *path,
     uint16_t *out,
@@ -108,6 +123,9 @@ int64_t unipose9d_read_depth(
 
 // Reads a mask PNG into `out` as 0/1 bytes (`width` × `height`, nonzero pixel = object); see
 // `unipose9d_read_rgb`. Returns the number of bytes, or a negative code.
+//
+// # Safety
+// As `unipose9d_read_rgb`.
 int64_t unipose9d_read_mask(
     const char *path,
     uint8_t *out,
@@ -117,6 +135,9 @@ int64_t unipose9d_read_mask(
 
 // Reads intrinsics JSON (fx/fy/cx/cy, a 3×3 K) into `out` as fx, fy, cx, cy. Returns 0, or a
 // negative code.
+//
+// # Safety
+// `path` is NULL or a NUL-terminated string; `out` is NULL or holds 4 doubles.
 int32_t unipose9d_read_intrinsics(
     const char *path,
     double *out);

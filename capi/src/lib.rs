@@ -126,7 +126,8 @@ unsafe fn rows_arg<'a, T>(
         return Err(null(what));
     }
     let size = std::mem::size_of::<T>();
-    if stride_bytes % size != 0 || !(p as usize).is_multiple_of(std::mem::align_of::<T>()) {
+    if !stride_bytes.is_multiple_of(size) || !(p as usize).is_multiple_of(std::mem::align_of::<T>())
+    {
         return Err(Fail(
             UNIPOSE9D_ERR_INVALID,
             format!("{what}: stride {stride_bytes} bytes or the pointer is not aligned to {size}"),
@@ -156,6 +157,9 @@ unsafe fn rows_arg<'a, T>(
 /// Loads an estimator: `weights_path` is a safetensors file (`docs/WEIGHTS.md`);
 /// `config_json` is NULL for the paper's settings or an EstimatorConfig JSON object (fields left
 /// out keep their defaults; `"threads": n` sets the worker threads). Returns NULL on error.
+///
+/// # Safety
+/// Each pointer is NULL or a NUL-terminated string.
 #[unsafe(no_mangle)]
 pub unsafe extern "C" fn unipose9d_estimator_new(
     weights_path: *const c_char,
@@ -180,6 +184,9 @@ pub unsafe extern "C" fn unipose9d_estimator_new(
 }
 
 /// Frees an estimator from `unipose9d_estimator_new`; NULL is ignored.
+///
+/// # Safety
+/// `estimator` is NULL or from `unipose9d_estimator_new`, not freed before.
 #[unsafe(no_mangle)]
 pub unsafe extern "C" fn unipose9d_estimator_free(estimator: *mut unipose9d_estimator) {
     guard(
@@ -202,6 +209,9 @@ pub unsafe extern "C" fn unipose9d_estimator_free(estimator: *mut unipose9d_esti
 /// `masks`: `n_masks` pointers to `width` × `height` bytes each (nonzero = object, rows packed);
 /// `out`: `n_masks` poses, written in mask order. Returns the number of objects that got a pose
 /// (failed objects have `ok = 0`, their messages in `unipose9d_last_error()`), or a negative code.
+///
+/// # Safety
+/// Each pointer is NULL or valid for the sizes above; `estimator` is from `unipose9d_estimator_new`.
 #[unsafe(no_mangle)]
 pub unsafe extern "C" fn unipose9d_estimate_rgbd(
     estimator: *const unipose9d_estimator,
@@ -340,6 +350,9 @@ unsafe fn deliver<T: Copy>(
 /// Reads an 8-bit RGB image file (PNG or JPEG) into `out` (`width` × `height` × 3 bytes, rows
 /// packed). With `out` NULL and `capacity` 0 only the size is returned. Returns the number of
 /// bytes, or a negative code.
+///
+/// # Safety
+/// `path` is NULL or a NUL-terminated string; `out` is NULL or holds `capacity` bytes; `width`, `height` are NULL or writable.
 #[unsafe(no_mangle)]
 pub unsafe extern "C" fn unipose9d_read_rgb(
     path: *const c_char,
@@ -368,6 +381,9 @@ pub unsafe extern "C" fn unipose9d_read_rgb(
 
 /// Reads a 16-bit depth PNG's raw units into `out` (`width` × `height` values, rows packed); see
 /// `unipose9d_read_rgb`. Returns the number of values, or a negative code.
+///
+/// # Safety
+/// As `unipose9d_read_rgb`, with `capacity` in values.
 #[unsafe(no_mangle)]
 pub unsafe extern "C" fn unipose9d_read_depth(
     path: *const c_char,
@@ -387,6 +403,9 @@ pub unsafe extern "C" fn unipose9d_read_depth(
 
 /// Reads a mask PNG into `out` as 0/1 bytes (`width` × `height`, nonzero pixel = object); see
 /// `unipose9d_read_rgb`. Returns the number of bytes, or a negative code.
+///
+/// # Safety
+/// As `unipose9d_read_rgb`.
 #[unsafe(no_mangle)]
 pub unsafe extern "C" fn unipose9d_read_mask(
     path: *const c_char,
@@ -407,6 +426,9 @@ pub unsafe extern "C" fn unipose9d_read_mask(
 
 /// Reads intrinsics JSON (fx/fy/cx/cy, a 3×3 K) into `out` as fx, fy, cx, cy. Returns 0, or a
 /// negative code.
+///
+/// # Safety
+/// `path` is NULL or a NUL-terminated string; `out` is NULL or holds 4 doubles.
 #[unsafe(no_mangle)]
 pub unsafe extern "C" fn unipose9d_read_intrinsics(path: *const c_char, out: *mut f64) -> i32 {
     guard(

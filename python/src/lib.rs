@@ -297,6 +297,9 @@ fn check_hw(what: &str, shape: &[usize], h: usize, w: usize) -> PyResult<()> {
     Ok(())
 }
 
+/// Rotation rows, translation and size of a pose.
+type PoseParts = ([[f64; 3]; 3], [f64; 3], [f64; 3]);
+
 /// One object's pose (or its failure). Arrays are float64 and fresh copies on each access.
 #[pyclass(frozen, module = "unipose9d")]
 struct Estimate {
@@ -305,7 +308,7 @@ struct Estimate {
     #[pyo3(get)]
     error: Option<String>,
     /// Rotation rows, translation (m), size (m), object → camera.
-    pose: Option<([[f64; 3]; 3], [f64; 3], [f64; 3])>,
+    pose: Option<PoseParts>,
     matrix4: Option<[[f64; 4]; 4]>,
     quaternion: Option<[f64; 4]>,
     #[pyo3(get)]
@@ -442,6 +445,7 @@ impl Estimator {
 
     /// One `Estimate` per mask, in order (module `unipose9d` docs).
     #[pyo3(signature = (rgb, depth, intrinsics, masks, depth_scale=1.0, seed=None))]
+    #[allow(clippy::too_many_arguments)] // the Python signature
     fn estimate<'py>(
         &self,
         py: Python<'py>,
