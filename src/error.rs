@@ -139,3 +139,33 @@ impl Error {
         }
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use std::error::Error as _;
+
+    #[test]
+    fn backend_errors_keep_their_message_and_chain() {
+        let e: Error = candle_core::Error::Msg("shape [2, 3] vs [4]".into()).into();
+        assert!(matches!(e, Error::Tensor(_)));
+        assert_eq!(e.to_string(), "shape [2, 3] vs [4]");
+        let built = Error::NetworkBuild {
+            path: "w.safetensors".into(),
+            source: candle_core::Error::Msg("missing tensor".into()).into(),
+        };
+        assert_eq!(
+            built.source().map(|s| s.to_string()).as_deref(),
+            Some("missing tensor")
+        );
+        let shared = Error::Shared {
+            stage: "the batched sampler",
+            source: std::sync::Arc::new(Error::invalid("noise", "NaN")),
+        };
+        assert!(shared.to_string().contains("invalid noise: NaN"));
+        assert_eq!(
+            shared.source().map(|s| s.to_string()).as_deref(),
+            Some("invalid noise: NaN")
+        );
+    }
+}

@@ -100,13 +100,31 @@ fn same_seed_same_result_on_any_thread_count_and_replay() {
     let m = masks();
     let est = estimator();
     let a = est.estimate(&f, &m[..1]);
+    // A shared one-thread pool, and an estimator's own three-thread pool (config.threads).
     let pool = rayon::ThreadPoolBuilder::new()
         .num_threads(1)
         .build()
         .unwrap();
-    let b = pool.install(|| est.estimate(&f, &m[..1]));
-    let (a, b) = (a[0].as_ref().unwrap(), b[0].as_ref().unwrap());
+    let one = est.clone().with_thread_pool(std::sync::Arc::new(pool));
+    assert_eq!(one.threads(), 1);
+    let b = one.estimate(&f, &m[..1]);
+    let three = Estimator::from_network(
+        golden_network(&ModelConfig::small(), 11).unwrap(),
+        EstimatorConfig {
+            threads: Some(3),
+            ..est.config().clone()
+        },
+    )
+    .unwrap();
+    assert_eq!(three.threads(), 3);
+    let c = three.estimate(&f, &m[..1]);
+    let (a, b, c) = (
+        a[0].as_ref().unwrap(),
+        b[0].as_ref().unwrap(),
+        c[0].as_ref().unwrap(),
+    );
     assert_eq!(a.camera_from_object, b.camera_from_object);
+    assert_eq!(a.camera_from_object, c.camera_from_object);
     assert_eq!(a.hops, b.hops);
     let other = est.estimate_with_seed(&f, &m[..1], 99);
     assert_ne!(
@@ -186,4 +204,74 @@ fn per_object_seeds_batch_like_single_calls() {
         est.estimate_with_seeds(&f, &m, &seeds[..2]),
         Err(Error::ShapeMismatch { .. })
     ));
+}
+
+#[test]
+fn inconsistent_inputs_are_typed_errors_not_panics() {
+    let est = estimator();
+    let m = masks();
+    // Public fields set by hand: a short RGB buffer, non-finite intrinsics, a wrong-size mask.
+    let mut short = frame();
+    short.rgb.data.truncate(10);
+    for r in est.estimate(&short, &m[..2]) {
+        assert!(matches!(r, Err(Error::ShapeMismatch { .. })), "{r:?}");
+    }
+    let mut nan = frame();
+    nan.intrinsics.fx = f64::NAN;
+    let r = est.estimate(&nan, &m[..1]);
+    let e = r[0].as_ref().unwrap_err();
+    assert!(
+        matches!(e, Error::InvalidInput { .. }) && e.to_string().contains("fx"),
+        "{e}"
+    );
+    let mut small = Mask::from_bbox(W, H, 10, 20, 30, 40);
+    small.data.pop();
+    let r = est.estimate(&frame(), &[small, m[0].clone()]);
+    assert!(
+        matches!(r[0], Err(Error::ShapeMismatch { .. })),
+        "{:?}",
+        r[0]
+    );
+    assert!(r[1].is_ok(), "the other object still comes out: {:?}", r[1]);
+    let bad = Estimator::from_network(
+        golden_network(&ModelConfig::small(), 11).unwrap(),
+        EstimatorConfig {
+            threads: Some(0),
+            ..EstimatorConfig::default()
+        },
+    );
+    assert!(matches!(bad, Err(Error::Config { .. })));
+}
+
+#[test]
+fn borrowed_views_give_the_owned_frames_poses() {
+    use unipose9d::{DepthView, FrameView, MaskView, RgbView};
+    let f = frame();
+    let m = masks();
+    let est = estimator();
+    let want = est.estimate(&f, &m[..1]);
+    // RGB rows padded to 3W + 5 bytes, depth as u16 tenths of a millimetre in rows of W + 2,
+    // the mask as 0/255 bytes: read in place.
+    let stride = 3 * W + 5;
+    let mut rgb = vec![0u8; stride * H];
+    for v in 0..H {
+        rgb[v * stride..v * stride + 3 * W]
+            .copy_from_slice(&f.rgb.data[v * 3 * W..(v + 1) * 3 * W]);
+    }
+    let mut metres = vec![-1.0f32; (W + 2) * H];
+    for v in 0..H {
+        metres[v * (W + 2)..v * (W + 2) + W].copy_from_slice(&f.depth.data[v * W..(v + 1) * W]);
+    }
+    let bytes: Vec<u8> = m[0].data.iter().map(|&b| if b { 255 } else { 0 }).collect();
+    let frame = FrameView::new(
+        RgbView::new(&rgb, W, H, stride).unwrap(),
+        DepthView::metres(&metres, W, H, W + 2).unwrap(),
+        f.intrinsics,
+    )
+    .unwrap();
+    let got = est.estimate_view(&frame, &[MaskView::from_bytes(&bytes, W, H, W).unwrap()]);
+    assert_eq!(
+        got[0].as_ref().unwrap().camera_from_object,
+        want[0].as_ref().unwrap().camera_from_object
+    );
 }
