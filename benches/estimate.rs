@@ -3,7 +3,7 @@
 //! (`samples/synth/`), 1, 4 and 16 objects per frame (masks repeated). Prints the per-stage
 //! breakdown of one call and the peak RSS (Linux `VmHWM`) to stderr.
 //!
-//! Run: `RAYON_NUM_THREADS=2 cargo bench --bench estimate`; compare with
+//! Run: `RAYON_NUM_THREADS=2 cargo bench --features tools --bench estimate`; compare with
 //! `conformance/bench_torch.py` (torch CPU, 2 threads) on the same machine in the same session.
 
 use std::path::Path;

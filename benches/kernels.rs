@@ -3,7 +3,7 @@
 //! `benches/torch_kernels.py` run in the same session:
 //!
 //! ```text
-//! RAYON_NUM_THREADS=2 cargo bench --bench kernels
+//! RAYON_NUM_THREADS=2 cargo bench --features tools --bench kernels
 //! ```
 
 use std::hint::black_box;

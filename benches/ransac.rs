@@ -4,7 +4,7 @@
 //! minimal fit: Horn fast path vs the faer SVD Kabsch.
 //!
 //! ```sh
-//! RAYON_NUM_THREADS=1 cargo bench --bench ransac
+//! RAYON_NUM_THREADS=1 cargo bench --features tools --bench ransac
 //! python3 benches/open3d_ransac.py   # same correspondences through Open3D, prints the ratio
 //! ```
 //! The data are `synthetic::generate(seeded(7), T = 2048, 30% outliers, 2% noise)`, exactly what

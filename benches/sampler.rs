@@ -1,7 +1,7 @@
 //! GM-ODE sampler arithmetic at the paper's size (B = 2048 pairs, Kc = 32, 16 × 2): the crate's
 //! f64-per-pair rayon implementation (`unipose9d::sampler::sample`) against the same order-1 step
 //! written with candle f32 tensor ops. The "network" returns a fixed GM, so only the sampler's own
-//! work is timed. Run: `cargo bench --bench sampler`.
+//! work is timed. Run: `cargo bench --features tools --bench sampler`.
 
 use candle_core::{D, Device, Tensor};
 use criterion::{Criterion, criterion_group, criterion_main};

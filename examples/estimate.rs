@@ -2,7 +2,7 @@
 //! several threads at once.
 //!
 //! ```text
-//! cargo run --release --example estimate -- [WEIGHTS]
+//! cargo run --release --features tools --example estimate -- [WEIGHTS]
 //! ```
 //! With no `WEIGHTS`, golden random-init weights of the `small` network are used (the poses are
 //! then meaningless, but every stage runs). Input: the committed sample frame `samples/synth/`.

@@ -3,8 +3,8 @@
 //! points, 2% point noise, 30% outlier pairs, seed 7.
 //!
 //! ```sh
-//! cargo run --example make_pairs -- samples          # the shipped sample
-//! cargo run --example make_pairs -- DIR 2048         # the benchmark's data (benches/ransac.rs)
+//! cargo run --features tools --example make_pairs -- samples          # the shipped sample
+//! cargo run --features tools --example make_pairs -- DIR 2048         # the benchmark's data (benches/ransac.rs)
 //! ```
 
 use std::path::PathBuf;
@@ -25,7 +25,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let mut rng = unipose9d::rng::seeded(seed);
     let s = generate(&mut rng, &spec);
     let comment = format!(
-        "synthetic sample from `cargo run --example make_pairs -- DIR {}` (seed {seed}): {} pairs, \
+        "synthetic sample from `cargo run --features tools --example make_pairs -- DIR {}` (seed {seed}): {} pairs, \
          {:.0}% outlier pairs, point noise {:.0}% of the longest side; truth in pairs_truth.json",
         spec.pairs,
         spec.pairs,

@@ -2,7 +2,7 @@
 //! `y[m, n] = x[m, k] · Wᵀ` by the `gemm` crate with W in torch's layout `[n, k]` (read
 //! transposed), by the `gemm` crate with W pre-transposed to `[k, n]`, and by our packed-weight
 //! kernel (`model::kernels::packed`). Rounds are interleaved so all three see the same machine
-//! noise; each prints its best. `RAYON_NUM_THREADS=2 cargo run --release --example packed_gemm`.
+//! noise; each prints its best. `RAYON_NUM_THREADS=2 cargo run --release --features tools --example packed_gemm`.
 use std::time::Instant;
 
 use unipose9d::model::kernels::{best_isa, packed};
