@@ -106,11 +106,13 @@ pub fn run(args: BenchArgs) -> anyhow::Result<()> {
         bail!("--objects needs counts ≥ 1, got {:?}", args.objects);
     }
     let threads = args.threads.unwrap_or(0);
-    let pool = rayon::ThreadPoolBuilder::new()
-        .num_threads(threads)
-        .build()
-        .context("cannot start the worker threads")?;
-    let report = pool.install(|| bench(&args))?;
+    let pool = std::sync::Arc::new(
+        rayon::ThreadPoolBuilder::new()
+            .num_threads(threads)
+            .build()
+            .context("cannot start the worker threads")?,
+    );
+    let report = pool.install(|| bench(&args, pool.clone()))?;
     if args.json {
         println!("{}", serde_json::to_string_pretty(&report)?);
     } else {
@@ -166,7 +168,7 @@ fn time_ms<T>(
     Ok((ts[ts.len() / 2], ts[0]))
 }
 
-fn bench(args: &BenchArgs) -> anyhow::Result<BenchReport> {
+fn bench(args: &BenchArgs, pool: std::sync::Arc<rayon::ThreadPool>) -> anyhow::Result<BenchReport> {
     let (frame, masks) = load_sample(&sample_dir(&args.sample))?;
     let cfg = ModelConfig::vits14();
     let est_cfg = EstimatorConfig {
@@ -177,7 +179,8 @@ fn bench(args: &BenchArgs) -> anyhow::Result<BenchReport> {
         golden_network(&cfg, 1).context("golden weights")?,
         est_cfg.clone(),
     )
-    .with_context(|| format!("--precision {}", args.precision))?;
+    .with_context(|| format!("--precision {}", args.precision))?
+    .with_thread_pool(pool);
     let net = est.network();
     let peak = peak_gflops();
     let flops = StageFlops::new(&cfg, est_cfg.preprocess.num_points, est_cfg.num_pairs);

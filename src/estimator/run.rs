@@ -33,7 +33,7 @@ impl Estimator {
     /// flight, where one sampler over all pairs streamed `16·T × 512` activations through memory
     /// per layer; the packed kernel's results do not depend on the rows per call, so this is the
     /// same arithmetic.
-    pub(super) fn run(
+    pub(super) fn run_stages(
         &self,
         sources: Vec<Source<'_>>,
         draws: Vec<Option<Draws>>,
@@ -67,15 +67,16 @@ impl Estimator {
         let mut draws = replay.clone().unwrap_or_default();
         let prep = match src {
             Source::Prepared(p) => p,
+            Source::Invalid(e) => return Err(e),
             Source::Frame(frame, mask) => match &replay {
-                Some(d) => preprocess::preprocess_with_indices(
-                    frame,
-                    mask,
+                Some(d) => preprocess::preprocess_view_with_indices(
+                    &frame,
+                    &mask,
                     &cfg.preprocess,
                     &d.point_indices,
                 )?,
                 None => {
-                    let p = preprocess::preprocess(frame, mask, &cfg.preprocess, &mut rng)?;
+                    let p = preprocess::preprocess_view(&frame, &mask, &cfg.preprocess, &mut rng)?;
                     draws.point_indices = p.point_indices.clone();
                     p
                 }
