@@ -243,6 +243,7 @@ fn poses_are_bitwise_the_same_on_1_2_and_3_threads() {
             }
         }
     }
+}
 
 #[test]
 fn inconsistent_inputs_are_typed_errors_not_panics() {
