@@ -43,7 +43,7 @@ fn main() -> anyhow::Result<()> {
         Command::Info => cli::info::run(),
         Command::Synth(args) => cli::synth::run(args),
         Command::Eval(args) => cli::eval::run(args),
-        Command::Golden(args) => cli::golden::run(args),
+        Command::Golden(args) => cli::golden::main(args),
         Command::Convert(args) => cli::convert::run(args),
         Command::Solve(args) => cli::solve::run(args),
         Command::Estimate(args) => cli::estimate::run(args),

@@ -1,9 +1,9 @@
-//! Runs every committed golden case (`conformance/cases/`) through the same code path as
-//! `unipose9d golden`: each stage must be within its tolerance (issue 3: ≤ 1e-4 · max |ref|).
+//! Runs every committed golden case (`conformance/cases/`) of every kind through the same runner
+//! as `unipose9d golden` (`unipose9d::conformance`): each stage must be within its tolerance.
 
 use std::path::Path;
 
-use unipose9d::conformance::{case_dirs, run_case};
+use unipose9d::conformance::{RunOptions, case_dirs, run_case, run_case_opts};
 
 fn cases_root() -> &'static Path {
     Path::new(concat!(env!("CARGO_MANIFEST_DIR"), "/conformance/cases"))
@@ -16,9 +16,14 @@ fn check(name: &str) {
     for s in &rep.stages {
         text.push_str(&format!("{s}\n"));
     }
-    println!("{name}:\n{text}");
-    assert!(rep.skipped.is_none(), "{name} skipped: {:?}", rep.skipped);
+    println!("{name} ({}):\n{text}", rep.kind);
+    assert!(rep.skipped.is_none(), "{name} not run: {:?}", rep.skipped);
     assert!(rep.passed(), "case {name} failed:\n{text}");
+    // Every stage the case holds was compared.
+    let spec: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("case.json")).unwrap()).unwrap();
+    let held = spec["tolerances"].as_object().unwrap().len();
+    assert_eq!(rep.stages.len(), held, "{name}: stages compared");
 }
 
 #[test]
@@ -47,23 +52,120 @@ fn vits14_224() {
 }
 
 #[test]
-fn every_network_case_is_listed_here() {
+fn preprocess() {
+    check("preprocess");
+}
+
+#[test]
+fn pose_synthetic() {
+    check("pose_synthetic");
+}
+
+#[test]
+fn pipeline_small() {
+    check("pipeline_small");
+}
+
+#[test]
+fn pipeline_small_order2() {
+    check("pipeline_small_order2");
+}
+
+#[test]
+fn pipeline_vits14() {
+    check("pipeline_vits14");
+}
+
+#[test]
+fn pace_preprocess() {
+    check("pace_preprocess");
+}
+
+#[test]
+fn pace_network() {
+    check("pace_network");
+}
+
+#[test]
+fn pace_pipeline() {
+    check("pace_pipeline");
+}
+
+#[test]
+fn pace_pose() {
+    check("pace_pose");
+}
+
+#[test]
+fn every_case_is_listed_here() {
     let listed = [
         "small",
         "small_pth",
         "reg_small",
         "nonsquare_small",
         "vits14_224",
+        "preprocess",
+        "pose_synthetic",
+        "pipeline_small",
+        "pipeline_small_order2",
+        "pipeline_vits14",
+        "pace_preprocess",
+        "pace_network",
+        "pace_pipeline",
+        "pace_pose",
     ];
     for dir in case_dirs(cases_root()).unwrap() {
-        let text = std::fs::read_to_string(dir.join("case.json")).unwrap();
-        let v: serde_json::Value = serde_json::from_str(&text).unwrap();
-        if v["kind"] == "network" {
-            let name = dir.file_name().unwrap().to_string_lossy().to_string();
-            assert!(
-                listed.contains(&name.as_str()),
-                "network case {name} has no test"
-            );
+        let name = dir.file_name().unwrap().to_string_lossy().to_string();
+        assert!(listed.contains(&name.as_str()), "case {name} has no test");
+    }
+}
+
+#[test]
+fn stage_selection_compares_only_the_selected_stages() {
+    let opts = RunOptions {
+        stages: vec!["pose".into(), "ransac.best".into()],
+        ..RunOptions::default()
+    };
+    let rep = run_case_opts(&cases_root().join("pose_synthetic"), &opts).unwrap();
+    let names: Vec<&str> = rep.stages.iter().map(|s| s.stage.as_str()).collect();
+    assert_eq!(
+        names,
+        [
+            "ransac.best",
+            "pose.R",
+            "pose.t",
+            "pose.size",
+            "pose.inlier_ratio"
+        ]
+    );
+    assert!(rep.passed());
+}
+
+#[test]
+fn a_changed_frame_file_is_refused() {
+    let tmp = tempfile::tempdir().unwrap();
+    let src = cases_root();
+    // The frame folder and the case, side by side as in the repository.
+    for sub in ["pace_frame", "pace_preprocess"] {
+        let to = tmp.path().join(sub);
+        std::fs::create_dir(&to).unwrap();
+        for e in std::fs::read_dir(src.join(sub)).unwrap() {
+            let e = e.unwrap();
+            std::fs::copy(e.path(), to.join(e.file_name())).unwrap();
         }
     }
+    let case = tmp.path().join("pace_preprocess");
+    assert!(run_case(&case).unwrap().passed());
+    // One more mask pixel: a different frame than the one the case was made from.
+    let spec: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(case.join("case.json")).unwrap()).unwrap();
+    let mask_path = case.join(spec["frame"]["mask"].as_str().unwrap());
+    let mut img = image::open(&mask_path).unwrap().to_luma8();
+    let p = img.get_pixel_mut(0, 0);
+    p.0[0] = 255 - p.0[0];
+    img.save(&mask_path).unwrap();
+    let rep = run_case(&case).unwrap();
+    assert!(!rep.passed());
+    let why = rep.skipped.unwrap();
+    assert!(why.contains("changed since the case was made"), "{why}");
 }

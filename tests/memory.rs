@@ -23,6 +23,8 @@ fn full_size_weights_file_reproduces_vits14_case_within_memory_budget() {
             case.to_str().unwrap(),
             "--weights",
             path.to_str().unwrap(),
+            // The file holds the generator's weights, which the case was made from.
+            "--any-weights",
         ])
         .env("RUST_BACKTRACE", "0")
         .output()

@@ -387,113 +387,27 @@ fn bad_input_errors() {
     ));
 }
 
-/// The PyTorch reference's `preprocess` golden case (conformance/cases/preprocess): every stage
-/// within its tolerance, the crop to ≤ 1e-5 absolute.
+/// The PyTorch reference's `preprocess` golden case (conformance/cases/preprocess), through the
+/// shared runner `unipose9d::conformance`: every stage within its tolerance, the pixel lists and
+/// the masked square exact, the crop to ≤ 1e-5 absolute.
 #[test]
 fn golden_preprocess_case() {
-    use safetensors::{Dtype, SafeTensors};
-    let dir = concat!(env!("CARGO_MANIFEST_DIR"), "/conformance/cases/preprocess");
-    let case: serde_json::Value =
-        serde_json::from_slice(&std::fs::read(format!("{dir}/case.json")).unwrap()).unwrap();
-    let bytes = std::fs::read(format!("{dir}/tensors.safetensors")).unwrap();
-    let st = SafeTensors::deserialize(&bytes).unwrap();
-    let f32s = |name: &str| -> Vec<f32> {
-        let t = st.tensor(name).unwrap();
-        assert_eq!(t.dtype(), Dtype::F32, "{name}");
-        t.data()
-            .chunks_exact(4)
-            .map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]]))
-            .collect()
-    };
-    let i64s = |name: &str| -> Vec<i64> {
-        let t = st.tensor(name).unwrap();
-        assert_eq!(t.dtype(), Dtype::I64, "{name}");
-        t.data()
-            .chunks_exact(8)
-            .map(|b| i64::from_le_bytes(b.try_into().unwrap()))
-            .collect()
-    };
-    let p = &case["params"];
-    let (w, h) = (
-        p["width"].as_u64().unwrap() as usize,
-        p["height"].as_u64().unwrap() as usize,
-    );
-    let k = &p["intrinsics"];
-    let intr = Intrinsics::new(
-        k["fx"].as_f64().unwrap(),
-        k["fy"].as_f64().unwrap(),
-        k["cx"].as_f64().unwrap(),
-        k["cy"].as_f64().unwrap(),
-    )
-    .unwrap();
-    let rgb = RgbImage::from_raw(w, h, st.tensor("input.image").unwrap().data().to_vec()).unwrap();
-    let mask_data = st
-        .tensor("input.mask")
-        .unwrap()
-        .data()
-        .iter()
-        .map(|&m| m != 0)
-        .collect();
-    let mask = Mask::from_raw(w, h, mask_data).unwrap();
-    let depth = DepthMap::from_raw(w, h, f32s("input.depth")).unwrap();
-    let frame = Frame::new(rgb, depth, intr).unwrap();
-    let cfg = PreprocessConfig {
-        num_points: p["n_points"].as_u64().unwrap() as usize,
-        max_depth: p["max_depth"].as_f64().unwrap() as f32,
-        image_size: p["image_size"].as_u64().unwrap() as usize,
-        ..Default::default()
-    };
-    let idx: Vec<usize> = i64s("draw.point_indices")
-        .into_iter()
-        .map(|i| i as usize)
-        .collect();
-    let out = preprocess_with_indices(&frame, &mask, &cfg, &idx).unwrap();
-
-    assert_eq!(out.num_valid as i64, i64s("preprocess.valid_count")[0]);
-    assert_eq!(
-        (out.x0, out.y0, out.side as i64),
-        (
-            p["x0"].as_i64().unwrap(),
-            p["y0"].as_i64().unwrap(),
-            p["side"].as_i64().unwrap()
-        )
-    );
-    let bbox: Vec<usize> = p["bbox"]
-        .as_array()
-        .unwrap()
-        .iter()
-        .map(|v| v.as_u64().unwrap() as usize)
-        .collect();
-    assert_eq!(mask.bbox().unwrap().to_vec(), bbox);
-    let check = |name: &str, got: &[f32], atol: f32| {
-        let want = f32s(name);
-        assert_eq!(got.len(), want.len(), "{name}");
-        let err = got
+    let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("conformance/cases/preprocess");
+    let rep = unipose9d::conformance::run_case(&dir).unwrap();
+    for s in &rep.stages {
+        eprintln!("{s}");
+    }
+    assert!(rep.passed());
+    let err = |n: &str| {
+        rep.stages
             .iter()
-            .zip(&want)
-            .map(|(a, b)| (a - b).abs())
-            .fold(0.0f32, f32::max);
-        eprintln!("{name}: max abs error {err} (allowed {atol})");
-        assert!(err <= atol, "{name}: max abs error {err} > {atol}");
+            .find(|s| s.stage == n)
+            .unwrap_or_else(|| panic!("no stage {n}"))
+            .max_abs
     };
-    let rel = |name: &str| {
-        let m = f32s(name).iter().fold(0.0f32, |a, b| a.max(b.abs()));
-        case["tolerances"][name]["atol_rel"].as_f64().unwrap() as f32 * m
-    };
-    check("preprocess.uv", out.uv.as_flattened(), 0.0);
-    check(
-        "preprocess.points",
-        out.points.as_flattened(),
-        rel("preprocess.points"),
-    );
-    check("roi_scale", &[out.roi_scale], rel("roi_scale"));
-    check("preprocess.crop", &out.crop, 1e-5);
-    // The masked square before resizing (identity resize at size = side).
-    let roi = Roi {
-        x0: out.x0,
-        y0: out.y0,
-        side: out.side,
-    };
-    let square = unipose9d::preprocess::crop_resized(&frame.rgb, &mask, roi, out.side);
-    check("preprocess.roi", &square, 0.0);
+    assert_eq!(err("preprocess.valid_count"), 0.0);
+    assert_eq!(err("preprocess.uv"), 0.0);
+    assert_eq!(err("preprocess.roi"), 0.0);
+    assert!(err("preprocess.crop") <= 1e-5);
+    assert!(err("preprocess.points") <= 1e-7);
 }

@@ -15,6 +15,7 @@
 mod image;
 mod intrinsics;
 pub mod npy;
+pub mod sha256;
 
 pub use self::image::{
     decode_depth_png, decode_mask, decode_mask_id, decode_rgb, load_depth, load_depth_png,
