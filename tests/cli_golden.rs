@@ -76,12 +76,18 @@ fn the_committed_suite_passes_every_kind() {
     assert!(o.status.success(), "{out}\n{err}");
     assert_eq!(o.status.code(), Some(0));
     for kind in ["network", "preprocess", "pipeline", "pose"] {
-        assert!(out.contains(&format!("({kind})")), "no {kind} case in {out}");
+        assert!(
+            out.contains(&format!("({kind})")),
+            "no {kind} case in {out}"
+        );
     }
     assert!(!out.contains("FAIL"), "{out}");
     assert!(!out.contains("NOT RUN"), "{out}");
     let n = unipose9d::conformance::case_dirs(&cases()).unwrap().len();
-    assert!(out.contains(&format!("{n} passed, 0 failed, 0 not run")), "{out}");
+    assert!(
+        out.contains(&format!("{n} passed, 0 failed, 0 not run")),
+        "{out}"
+    );
     // The JUnit report of the same run: one testcase per case × stage, none failing.
     let xml = std::fs::read_to_string(&junit).unwrap();
     let suites = check_junit(&xml);
@@ -96,6 +102,10 @@ fn the_committed_suite_passes_every_kind() {
 /// id, package; `properties` first, `system-out` and `system-err` last) → `testcase` (name,
 /// classname, time) → at most one `failure`/`error` (message, type)); the counts must add up.
 /// Returns suite name → testcase names with their failure messages.
+fn elems<'a, 'i>(n: roxmltree::Node<'a, 'i>) -> Vec<roxmltree::Node<'a, 'i>> {
+    n.children().filter(|c| c.is_element()).collect()
+}
+
 fn check_junit(xml: &str) -> HashMap<String, Vec<(String, Option<String>)>> {
     let doc = roxmltree::Document::parse(xml).expect("well-formed XML");
     let root = doc.root_element();
@@ -105,9 +115,6 @@ fn check_junit(xml: &str) -> HashMap<String, Vec<(String, Option<String>)>> {
             .unwrap_or_else(|| panic!("<{}> has no {a}", n.tag_name().name()))
             .parse()
             .unwrap_or_else(|_| panic!("{a} is not a number"))
-    };
-    let elems = |n: roxmltree::Node<'_, '_>| -> Vec<roxmltree::Node<'_, '_>> {
-        n.children().filter(|c| c.is_element()).collect::<Vec<_>>()
     };
     let mut out = HashMap::new();
     let (mut all_tests, mut all_fail, mut all_err) = (0.0, 0.0, 0.0);
@@ -220,7 +227,11 @@ fn perturbed_shipped_weights_fail_the_real_frame_cases() {
     let tmp = tempfile::tempdir().unwrap();
     let mut bytes = std::fs::read(shipped_weights()).unwrap();
     let st = safetensors::SafeTensors::deserialize(&bytes).unwrap();
-    let range = st.tensor("box_head.0.fc0.weight").unwrap().data().as_ptr_range();
+    let range = st
+        .tensor("box_head.0.fc0.weight")
+        .unwrap()
+        .data()
+        .as_ptr_range();
     let base = bytes.as_ptr() as usize;
     let (a, b) = (range.start as usize - base, range.end as usize - base);
     for c in bytes[a..b].chunks_exact_mut(4) {
@@ -233,7 +244,10 @@ fn perturbed_shipped_weights_fail_the_real_frame_cases() {
     let o = golden(&[s(&case("pace_pipeline")), "--weights", s(&w)]);
     let (out, err) = text(&o);
     assert_eq!(o.status.code(), Some(1), "{out}\n{err}");
-    assert!(out.contains("NOT RUN: refused: made from weights with sha256"), "{out}");
+    assert!(
+        out.contains("NOT RUN: refused: made from weights with sha256"),
+        "{out}"
+    );
     assert!(out.contains("--any-weights"), "{out}");
 
     let o = golden(&[
@@ -306,7 +320,10 @@ fn stages_select_and_json_reports() {
     let o = golden(&[s(&case("preprocess")), "--stages", "no.such"]);
     let (_, err) = text(&o);
     assert_eq!(o.status.code(), Some(2));
-    assert!(err.contains("--stages no.such: no case has such a stage"), "{err}");
+    assert!(
+        err.contains("--stages no.such: no case has such a stage"),
+        "{err}"
+    );
     no_backtrace(&err);
 }
 

@@ -45,9 +45,21 @@ fn check(case: &str) {
     );
     let err = |n: &str| rep.stages.iter().find(|s| s.stage == n).unwrap().max_abs;
     // Far inside the tolerances: the same f64 arithmetic on the same f32 inputs.
-    assert!(err("pose.R") <= 1e-3, "{case}: rotation {} deg", err("pose.R"));
-    assert!(err("pose.t") <= 1e-6, "{case}: translation {} m", err("pose.t"));
-    assert!(err("pose.size") <= 1e-6, "{case}: size {} m", err("pose.size"));
+    assert!(
+        err("pose.R") <= 1e-3,
+        "{case}: rotation {} deg",
+        err("pose.R")
+    );
+    assert!(
+        err("pose.t") <= 1e-6,
+        "{case}: translation {} m",
+        err("pose.t")
+    );
+    assert!(
+        err("pose.size") <= 1e-6,
+        "{case}: size {} m",
+        err("pose.size")
+    );
 }
 
 #[test]

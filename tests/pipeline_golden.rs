@@ -51,7 +51,12 @@ fn check(name: &str) {
         );
     }
     // Integer stages are exact; the tolerances are issue 4's (NOCS 1e-3, 0.05°, 0.1 mm).
-    for stage in ["calib.keep", "ransac.best", "ransac.score", "ransac.inliers"] {
+    for stage in [
+        "calib.keep",
+        "ransac.best",
+        "ransac.score",
+        "ransac.inliers",
+    ] {
         assert_eq!(max_abs(&rep, stage), 0.0, "{name}: {stage}");
     }
     assert!(max_abs(&rep, "sampler.x") <= 1e-3);

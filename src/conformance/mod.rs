@@ -12,8 +12,8 @@
 //! - [`RunOptions`]: weights override, the weights identity check and stage selection.
 //! - [`report`]: the text, JSON and JUnit XML reports.
 
-mod run;
 pub mod report;
+mod run;
 
 use std::collections::{BTreeMap, HashMap};
 use std::fmt;
@@ -107,9 +107,11 @@ impl From<ToleranceSpec> for Tolerance {
         let other = t.exact || t.atol.is_some() || t.rtol.is_some() || t.rot_deg.is_some();
         Tolerance {
             exact: t.exact,
-            atol_rel: t
-                .atol_rel
-                .unwrap_or(if other { 0.0 } else { Tolerance::default().atol_rel }),
+            atol_rel: t.atol_rel.unwrap_or(if other {
+                0.0
+            } else {
+                Tolerance::default().atol_rel
+            }),
             atol: t.atol.unwrap_or(0.0),
             rtol: t.rtol.unwrap_or(0.0),
             outliers: t.outliers,

@@ -162,7 +162,9 @@ fn case_frame(case: &Case) -> Result<Option<(Frame, Mask)>> {
     };
     let dims = img.dims();
     if dims.len() != 3 || dims[2] != 3 {
-        return Err(case.bad(format!("input.image has shape {dims:?}, expected [H, W, 3]")));
+        return Err(case.bad(format!(
+            "input.image has shape {dims:?}, expected [H, W, 3]"
+        )));
     }
     let (h, w) = (dims[0], dims[1]);
     let k = &case.spec.params["intrinsics"];
@@ -363,10 +365,7 @@ fn hypotheses(case: &Case, hops: usize) -> Result<Vec<Vec<[usize; 2]>>> {
         )));
     }
     let flat = indices(case, t, "draw.hypotheses")?;
-    Ok(flat
-        .chunks_exact(2 * d[1])
-        .map(|hop| rows(hop))
-        .collect())
+    Ok(flat.chunks_exact(2 * d[1]).map(rows).collect())
 }
 
 fn sampler_param(v: &Value, name: &str) -> Option<u64> {
@@ -442,7 +441,10 @@ fn pose_only(case: &Case) -> Result<Outputs> {
     let pairs: Vec<[usize; 2]> = rows(&indices(case, case.tensor("input.pairs")?, "input.pairs")?);
     let nocs: Vec<[f32; 6]> = rows(&f32s(case.tensor("input.nocs")?)?);
     let sizes: Vec<[f32; 3]> = rows(&f32s(case.tensor("input.sizes")?)?);
-    if let Some(&[a, b]) = pairs.iter().find(|p| p[0] >= points.len() || p[1] >= points.len()) {
+    if let Some(&[a, b]) = pairs
+        .iter()
+        .find(|p| p[0] >= points.len() || p[1] >= points.len())
+    {
         return Err(case.bad(format!(
             "input.pairs: pair ({a}, {b}) is out of range for {} points",
             points.len()
@@ -477,7 +479,11 @@ struct PoseInputs<'a> {
 /// The pose-recovery stages (`docs/CONVENTIONS.md §8`): calibration, per hop τ, winner, score
 /// and its rigid transform, the kept inlier set and the final pose. `solution` is the
 /// estimator's own (pipeline cases); without it `solve_pairs_replay` is run here.
-fn pose_stages(out: &mut Outputs, p: &PoseInputs<'_>, solution: Option<&PoseSolution>) -> Result<()> {
+fn pose_stages(
+    out: &mut Outputs,
+    p: &PoseInputs<'_>,
+    solution: Option<&PoseSolution>,
+) -> Result<()> {
     let p1: Vec<[f32; 3]> = p.pairs.iter().map(|q| p.points[q[0]]).collect();
     let p2: Vec<[f32; 3]> = p.pairs.iter().map(|q| p.points[q[1]]).collect();
     let n1: Vec<[f32; 3]> = p.nocs.iter().map(|c| [c[0], c[1], c[2]]).collect();
