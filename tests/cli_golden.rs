@@ -3,6 +3,7 @@
 //! `--any-weights`; `--stages` selects; `--junit` is JUnit XML as CI systems read it (checked by
 //! parsing it against the Ant/Jenkins `junit.xsd` structure); `--json` parses; errors are one
 //! line, never a backtrace.
+#![cfg(feature = "tools")]
 
 use std::collections::HashMap;
 use std::path::{Path, PathBuf};
@@ -83,7 +84,7 @@ fn the_committed_suite_passes_every_kind() {
     }
     assert!(!out.contains("FAIL"), "{out}");
     assert!(!out.contains("NOT RUN"), "{out}");
-    let n = unipose9d::conformance::case_dirs(&cases()).unwrap().len();
+    let n = unipose9d::tools::conformance::case_dirs(&cases()).unwrap().len();
     assert!(
         out.contains(&format!("{n} passed, 0 failed, 0 not run")),
         "{out}"

@@ -1,13 +1,14 @@
 //! Pose recovery (`geometry::solve_pairs_replay`, SPEC §8) against the PyTorch reference's pose
-//! stages, through the shared runner `unipose9d::conformance`: in `pose_synthetic` and
+//! stages, through the shared runner `unipose9d::tools::conformance`: in `pose_synthetic` and
 //! `pace_pose` (pose cases fed given NOCS) and in the pipeline cases (`pipeline_small`,
 //! `pipeline_small_order2`, `pipeline_vits14`, `pace_pipeline`), the same NOCS, sizes and
 //! hypothesis draws must give the same per-hop thresholds, winners and scores, the same
 //! inlier set and the same pose (rotation ≤ 0.05°, translation and size ≤ 0.1 mm).
+#![cfg(feature = "tools")]
 
 use std::path::Path;
 
-use unipose9d::conformance::{RunOptions, run_case_opts};
+use unipose9d::tools::conformance::{RunOptions, run_case_opts};
 
 fn check(case: &str) {
     let dir = Path::new(env!("CARGO_MANIFEST_DIR"))

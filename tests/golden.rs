@@ -1,9 +1,10 @@
 //! Runs every committed golden case (`conformance/cases/`) of every kind through the same runner
-//! as `unipose9d golden` (`unipose9d::conformance`): each stage must be within its tolerance.
+//! as `unipose9d golden` (`unipose9d::tools::conformance`): each stage must be within its tolerance.
+#![cfg(feature = "tools")]
 
 use std::path::Path;
 
-use unipose9d::conformance::{RunOptions, case_dirs, run_case, run_case_opts};
+use unipose9d::tools::conformance::{RunOptions, case_dirs, run_case, run_case_opts};
 
 fn cases_root() -> &'static Path {
     Path::new(concat!(env!("CARGO_MANIFEST_DIR"), "/conformance/cases"))

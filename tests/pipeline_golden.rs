@@ -1,12 +1,13 @@
 //! Full-pipeline golden cases: the engine, fed the reference's draws (pairs, initial noise,
 //! RANSAC hypotheses) and network inputs, must reproduce the PyTorch reference's sampler
 //! trajectory, NOCS, per-hop RANSAC integers and final pose (`conformance/README.md`,
-//! "Pipeline cases"), through the shared runner `unipose9d::conformance` (the one
+//! "Pipeline cases"), through the shared runner `unipose9d::tools::conformance` (the one
 //! `unipose9d golden` uses).
+#![cfg(feature = "tools")]
 
 use std::path::Path;
 
-use unipose9d::conformance::{CaseReport, run_case};
+use unipose9d::tools::conformance::{CaseReport, run_case};
 
 fn run(name: &str) -> CaseReport {
     let dir = Path::new(env!("CARGO_MANIFEST_DIR"))

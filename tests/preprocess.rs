@@ -388,12 +388,13 @@ fn bad_input_errors() {
 }
 
 /// The PyTorch reference's `preprocess` golden case (conformance/cases/preprocess), through the
-/// shared runner `unipose9d::conformance`: every stage within its tolerance, the pixel lists and
+/// shared runner `unipose9d::tools::conformance`: every stage within its tolerance, the pixel lists and
 /// the masked square exact, the crop to ≤ 1e-5 absolute.
+#[cfg(feature = "tools")]
 #[test]
 fn golden_preprocess_case() {
     let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("conformance/cases/preprocess");
-    let rep = unipose9d::conformance::run_case(&dir).unwrap();
+    let rep = unipose9d::tools::conformance::run_case(&dir).unwrap();
     for s in &rep.stages {
         eprintln!("{s}");
     }

@@ -1,7 +1,7 @@
 //! `unipose9d golden DIR...`: runs every golden conformance case under each DIR (or the case DIR
 //! itself) — network, preprocess, pipeline and pose cases — and prints, per stage, the max abs
 //! and relative error against its tolerance, the margin and, on failure, the first bad element
-//! (`unipose9d::conformance`, `conformance/README.md`). `--junit` and `--json` write the same
+//! (`unipose9d::tools::conformance`, `conformance/README.md`). `--junit` and `--json` write the same
 //! result for CI.
 //!
 //! Exit status: 0 only when every selected stage of every case passed; 1 when any stage failed
@@ -12,8 +12,8 @@ use std::path::PathBuf;
 
 use anyhow::{Context, bail};
 use clap::Args;
-use unipose9d::conformance::report::{Summary, to_json, to_junit};
-use unipose9d::conformance::{CaseReport, RunOptions, case_dirs, run_case_reported, stage_matches};
+use unipose9d::tools::conformance::report::{Summary, to_json, to_junit};
+use unipose9d::tools::conformance::{CaseReport, RunOptions, case_dirs, run_case_reported, stage_matches};
 
 #[derive(Args)]
 pub struct GoldenArgs {
