@@ -315,7 +315,12 @@ def main():
         print(("  " if ok else "!!") + " " + msg)
     for name in sorted(os.listdir(CASES)):
         d = os.path.join(CASES, name)
+        if not os.path.exists(os.path.join(d, "case.json")):
+            continue  # a shared frame folder (e.g. pace_frame/), not a case
         meta = json.load(open(os.path.join(d, "case.json")))
+        if "frame" in meta or meta.get("provenance", {}).get("made_by") == "conformance/make_case.py":
+            print(f"   {name:16s} made by make_case.py from recorded frame files (not re-derived here)")
+            continue
         t = load_file(os.path.join(d, "tensors.safetensors"))
         results = []
         if meta["kind"] == "network":
