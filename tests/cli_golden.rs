@@ -84,7 +84,9 @@ fn the_committed_suite_passes_every_kind() {
     }
     assert!(!out.contains("FAIL"), "{out}");
     assert!(!out.contains("NOT RUN"), "{out}");
-    let n = unipose9d::tools::conformance::case_dirs(&cases()).unwrap().len();
+    let n = unipose9d::tools::conformance::case_dirs(&cases())
+        .unwrap()
+        .len();
     assert!(
         out.contains(&format!("{n} passed, 0 failed, 0 not run")),
         "{out}"

@@ -13,7 +13,9 @@ use std::path::PathBuf;
 use anyhow::{Context, bail};
 use clap::Args;
 use unipose9d::tools::conformance::report::{Summary, to_json, to_junit};
-use unipose9d::tools::conformance::{CaseReport, RunOptions, case_dirs, run_case_reported, stage_matches};
+use unipose9d::tools::conformance::{
+    CaseReport, RunOptions, case_dirs, run_case_reported, stage_matches,
+};
 
 #[derive(Args)]
 pub struct GoldenArgs {
