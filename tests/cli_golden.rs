@@ -299,20 +299,31 @@ fn weights_of_another_case_are_refused() {
 
 #[test]
 fn stages_select_and_json_reports() {
+    let tmp = tempfile::tempdir().unwrap();
+    let junit = tmp.path().join("j.xml");
     let o = golden(&[
         s(&case("pose_synthetic")),
         s(&case("preprocess")),
+        s(&case("small")),
         "--stages",
         "pose.R,preprocess.crop",
         "--json",
+        "--junit",
+        s(&junit),
     ]);
     let (out, err) = text(&o);
     assert_eq!(o.status.code(), Some(0), "{out}\n{err}");
     let v: serde_json::Value = serde_json::from_str(&out).expect("JSON on stdout");
     assert_eq!(v["schema"], "unipose9d.golden");
     assert_eq!(v["passed"], true);
-    assert_eq!(v["summary"]["cases"], 2);
+    assert_eq!(v["summary"]["cases"], 3);
     assert_eq!(v["summary"]["stages"], 2);
+    // `small` has none of the selected stages: it passes vacuously, with no testcase.
+    assert_eq!(v["cases"][2]["stages"].as_array().unwrap().len(), 0);
+    let suites = check_junit(&std::fs::read_to_string(&junit).unwrap());
+    assert_eq!(suites["pose_synthetic"].len(), 1);
+    assert_eq!(suites["preprocess"][0].0, "preprocess.crop");
+    assert!(suites["small"].is_empty());
     let pose = &v["cases"][0];
     assert_eq!(pose["name"], "pose_synthetic");
     assert_eq!(pose["stages"][0]["stage"], "pose.R");

@@ -144,7 +144,8 @@ pub fn iso8601_utc(unix_s: u64) -> String {
 pub fn to_junit(reports: &[CaseReport], timestamp_unix_s: u64, hostname: &str) -> String {
     let sum = Summary::of(reports);
     let total_time: f64 = reports.iter().map(|r| r.time_s).sum();
-    let tests: usize = reports.iter().map(|r| r.stages.len().max(1)).sum();
+    let suite_tests = |r: &CaseReport| r.stages.len() + usize::from(r.skipped.is_some());
+    let tests: usize = reports.iter().map(suite_tests).sum();
     let mut x = String::new();
     x.push_str("<?xml version=\"1.0\" encoding=\"UTF-8\"?>\n");
     let _ = writeln!(
@@ -161,7 +162,7 @@ pub fn to_junit(reports: &[CaseReport], timestamp_unix_s: u64, hostname: &str) -
         let _ = writeln!(
             x,
             "  <testsuite name=\"{name}\" package=\"golden\" id=\"{id}\" tests=\"{}\" failures=\"{failures}\" errors=\"{errors}\" skipped=\"0\" time=\"{:.3}\" timestamp=\"{ts}\" hostname=\"{host}\">",
-            r.stages.len().max(usize::from(r.skipped.is_some())),
+            suite_tests(r),
             r.time_s
         );
         let _ = writeln!(
