@@ -232,7 +232,7 @@ fn preprocess_frame(case: &Case, out: &mut Outputs) -> Result<Option<Preprocesse
         y0: prep.y0,
         side: prep.side,
     };
-    let square = preprocess::crop_resized(&frame.rgb, &mask, roi, prep.side);
+    let square = preprocess::crop_resized(&frame.rgb, &mask, roi, prep.side)?;
     out.push(
         "preprocess.roi",
         f32_tensor(square, &[3, prep.side, prep.side])?,
