@@ -15,6 +15,7 @@
 mod image;
 mod intrinsics;
 pub mod npy;
+pub mod sha256;
 mod view;
 
 pub use self::image::{
