@@ -1,4 +1,10 @@
 # Kubernetes Indexed Job running `unipose9d batch` in 8 shards (docs/BATCH.md).
+# Image: built from the repository's Dockerfile (runtime image with only the binary and the
+# compiled-in default model) and pushed to your registry:
+#   docker build -t registry.example.com/unipose9d:0.1.0 . && docker push registry.example.com/unipose9d:0.1.0
+# Each pod uses 8 CPUs: the CPU request and limit are 8 and batch runs 8 worker threads
+# (--threads 8, RAYON_NUM_THREADS=8), so rayon does not start one thread per node core.
+# Other weights: mount them and add --weights /models/W.safetensors (or set UNIPOSE9D_WEIGHTS).
 # Each pod gets JOB_COMPLETION_INDEX from Kubernetes; UNIPOSE9D_SHARD_COUNT must equal
 # `completions`. Pods write to a shared ReadWriteMany volume; a restarted pod resumes its file.
 # `kubectl apply -f k8s_batch_job.yaml` creates both Jobs; the merge Job retries until every shard
@@ -18,25 +24,24 @@ spec:
       restartPolicy: Never
       containers:
         - name: batch
-          image: registry.example.com/unipose9d:latest
+          image: registry.example.com/unipose9d:0.1.0
           # K = JOB_COMPLETION_INDEX (set by Kubernetes), N = UNIPOSE9D_SHARD_COUNT.
           command: ["sh", "-c",
-                    "unipose9d batch --dataset /data/real275/real_test --format nocs --weights /models/unipose9d.safetensors --quiet --out /results/shard_${JOB_COMPLETION_INDEX}.jsonl && touch /results/shard_${JOB_COMPLETION_INDEX}.done"]
+                    "unipose9d batch --dataset /data/real275/real_test --format nocs --threads 8 --quiet --out /results/shard_${JOB_COMPLETION_INDEX}.jsonl && touch /results/shard_${JOB_COMPLETION_INDEX}.done"]
           env:
             - name: UNIPOSE9D_SHARD_COUNT
               value: "8"
+            - name: RAYON_NUM_THREADS
+              value: "8"
           resources:
             requests: {cpu: "8", memory: 8Gi}
-            limits: {memory: 8Gi}
+            limits: {cpu: "8", memory: 8Gi}
           volumeMounts:
             - {name: data, mountPath: /data, readOnly: true}
-            - {name: models, mountPath: /models, readOnly: true}
             - {name: results, mountPath: /results}
       volumes:
         - name: data
           persistentVolumeClaim: {claimName: datasets}
-        - name: models
-          persistentVolumeClaim: {claimName: models}
         - name: results
           persistentVolumeClaim: {claimName: unipose9d-results}
 ---
@@ -53,7 +58,13 @@ spec:
       restartPolicy: OnFailure
       containers:
         - name: merge
-          image: registry.example.com/unipose9d:latest
+          image: registry.example.com/unipose9d:0.1.0
+          env:
+            - name: RAYON_NUM_THREADS
+              value: "1"
+          resources:
+            requests: {cpu: "1", memory: 2Gi}
+            limits: {cpu: "1", memory: 2Gi}
           command: ["sh", "-c",
                     "n=$(ls /results/shard_*.done 2>/dev/null | wc -l); [ \"$n\" -eq 8 ] || { echo \"$n/8 shards done\"; sleep 60; exit 1; }; unipose9d merge /results/results.jsonl /results/shard_*.jsonl"]
           volumeMounts:

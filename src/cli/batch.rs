@@ -8,7 +8,7 @@ use anyhow::{Context, bail};
 use indicatif::{ProgressBar, ProgressStyle};
 use unipose9d::batch::{self, BatchOptions, ResultsFile, Shard};
 use unipose9d::dataset::{Dataset, DatasetOptions, Format};
-use unipose9d::estimator::{Estimator, EstimatorConfig};
+use unipose9d::estimator::EstimatorConfig;
 
 #[derive(clap::Args, Debug)]
 pub struct BatchArgs {
@@ -21,9 +21,10 @@ pub struct BatchArgs {
     /// Results JSONL (appended to; objects already in it are skipped).
     #[arg(long)]
     pub out: PathBuf,
-    /// Weights (safetensors, docs/WEIGHTS.md).
-    #[arg(long, default_value = "weights/unipose9d.safetensors")]
-    pub weights: PathBuf,
+    /// Weights (safetensors, docs/WEIGHTS.md). Default: the model compiled into the binary
+    /// (weights/unipose9d.safetensors).
+    #[arg(long, env = "UNIPOSE9D_WEIGHTS")]
+    pub weights: Option<PathBuf>,
     /// Detections file (JSONL or JSON array) giving the masks instead of the dataset's ground truth.
     #[arg(long)]
     pub detections: Option<PathBuf>,
@@ -49,7 +50,7 @@ pub struct BatchArgs {
     /// Worker threads (default: all cores, or RAYON_NUM_THREADS).
     #[arg(long)]
     pub threads: Option<usize>,
-    /// No progress bar.
+    /// No progress bar (per-object errors are still printed on stderr).
     #[arg(long)]
     pub quiet: bool,
 }
@@ -101,8 +102,7 @@ pub fn run(args: BatchArgs) -> anyhow::Result<()> {
     for p in &plan.problems {
         eprintln!("warning: {p}");
     }
-    let est = Estimator::load(&args.weights, cfg)
-        .with_context(|| format!("loading weights {}", args.weights.display()))?;
+    let est = super::weights::load_estimator(args.weights.as_ref(), cfg)?;
     let out = ResultsFile::open(&args.out)?;
     let pending = plan.num_pending(&out.done());
     eprintln!(
@@ -125,10 +125,12 @@ pub fn run(args: BatchArgs) -> anyhow::Result<()> {
     let summary = batch::run(&est, &plan, &out, &|r| {
         pb.inc(1);
         if let Some(e) = &r.error {
-            pb.println(format!(
-                "error: scene {} image {} inst {:?}: {e}",
-                r.scene_id, r.im_id, r.inst_id
-            ));
+            // Printed also when the bar is hidden (--quiet, stderr not a terminal).
+            let what = match r.inst_id {
+                Some(i) => format!("object {i}"),
+                None => "frame".to_string(),
+            };
+            pb.suspend(|| eprintln!("error: scene {} image {} {what}: {e}", r.scene_id, r.im_id));
         }
     })?;
     pb.finish_and_clear();

@@ -9,7 +9,7 @@ use std::time::Instant;
 
 use anyhow::{Context, bail};
 use serde::Serialize;
-use unipose9d::estimator::{Estimate, Estimator, EstimatorConfig};
+use unipose9d::estimator::{Estimate, EstimatorConfig};
 use unipose9d::eval::GtRecord;
 use unipose9d::geometry::Pose9D;
 use unipose9d::io::{self, Frame, Intrinsics, Mask};
@@ -24,8 +24,10 @@ pub struct EstimateArgs {
     /// object's mask come from the dataset, and the poses are compared with its ground truth.
     #[arg(long, conflicts_with_all = ["rgb", "depth", "intrinsics", "mask", "mask_ids", "truth"])]
     pub frame: Option<PathBuf>,
-    /// Scene of --frame (when it is a split folder; default: the first scene).
-    #[arg(long, requires = "frame")]
+    /// Scene id: with --frame, the scene to take (when it is a split folder; default: the first
+    /// scene); with separate files, the scene the frame belongs to (picks its --detections and
+    /// enters the per-object seeds, as in `batch`; default 0).
+    #[arg(long)]
     pub scene_id: Option<u64>,
     /// RGB image (PNG or JPEG, 8-bit).
     #[arg(long, required_unless_present = "frame")]
@@ -39,6 +41,11 @@ pub struct EstimateArgs {
     /// Instance mask PNG (nonzero = object); repeat for several objects.
     #[arg(long)]
     pub mask: Vec<PathBuf>,
+    /// Detections file (JSONL or JSON array, the format `batch --detections` takes: PNG mask,
+    /// instance-id PNG, COCO RLE or bbox per detection; docs/DATASETS.md, docs/MASKS.md): the
+    /// objects are this frame's detections, in file order.
+    #[arg(long, conflicts_with_all = ["mask", "mask_ids"])]
+    pub detections: Option<PathBuf>,
     /// Instance-id PNG; objects are the ids given with --ids.
     #[arg(long, requires = "ids")]
     pub mask_ids: Option<PathBuf>,
@@ -48,13 +55,16 @@ pub struct EstimateArgs {
     /// Intrinsics JSON: fx, fy, cx, cy; a 3×3 K; or a BOP scene_camera.json (with --image-id).
     #[arg(long, required_unless_present = "frame")]
     pub intrinsics: Option<PathBuf>,
-    /// Image id selecting the entry of a BOP scene_camera.json.
+    /// Image id: the entry of a BOP scene_camera.json, the frame of --frame, the frame of
+    /// --detections and of --truth, and part of the per-object seeds (default 0).
     #[arg(long)]
     pub image_id: Option<u64>,
-    /// Weights (safetensors with the model config in its metadata; docs/WEIGHTS.md).
-    #[arg(long, default_value = "weights/unipose9d.safetensors")]
-    pub weights: PathBuf,
-    /// Seed of the per-object generators (point sample, pairs, noise, RANSAC).
+    /// Weights (safetensors with the model config in its metadata; docs/WEIGHTS.md). Default: the
+    /// model compiled into the binary (weights/unipose9d.safetensors).
+    #[arg(long, env = "UNIPOSE9D_WEIGHTS")]
+    pub weights: Option<PathBuf>,
+    /// Base seed: object (scene, image, instance) draws from object_seed(seed, key), the same rule
+    /// as `batch` (docs/BATCH.md "Determinism"). Default: the config's seed (0).
     #[arg(long)]
     pub seed: Option<u64>,
     /// Estimator preset: paper or fast.
@@ -119,6 +129,8 @@ struct Inputs {
 struct ObjectOut {
     index: usize,
     mask: String,
+    /// The seed this object drew from: object_seed(config seed, (scene, image, instance)).
+    seed: u64,
     ok: bool,
     #[serde(skip_serializing_if = "Option::is_none")]
     error: Option<String>,
@@ -154,8 +166,15 @@ struct TruthOut {
     iou: Option<f64>,
 }
 
-/// Ground-truth records for the masks, in mask order.
-fn load_truth(args: &EstimateArgs, n: usize) -> anyhow::Result<Option<Vec<GtRecord>>> {
+/// Ground-truth records for the masks, in mask order. The ground-truth frame must be the input
+/// frame: same image size and intrinsics and, when both RGB files have the same format, the same
+/// RGB file content; otherwise it is an error (never a comparison with another scene).
+fn load_truth(
+    args: &EstimateArgs,
+    frame: &Frame,
+    rgb: &Path,
+    n: usize,
+) -> anyhow::Result<Option<Vec<GtRecord>>> {
     use unipose9d::dataset::{Dataset, DatasetOptions, Format};
     let Some(dir) = &args.truth else {
         return Ok(None);
@@ -170,6 +189,14 @@ fn load_truth(args: &EstimateArgs, n: usize) -> anyhow::Result<Option<Vec<GtReco
             .with_context(|| format!("{}: no ground-truth objects", dir.display()))?,
     };
     let im = args.image_id.unwrap_or(0);
+    let canon = unipose9d::eval::record::canonical_scene_id;
+    if let Some(rec) = ds
+        .frames
+        .iter()
+        .find(|f| canon(&f.scene_id.to_string()) == canon(&scene) && f.im_id == im)
+    {
+        check_truth_frame(dir, rec, frame, rgb)?;
+    }
     let insts: Vec<u64> = if args.truth_inst.is_empty() {
         (0..n as u64).collect()
     } else if args.truth_inst.len() == n {
@@ -192,6 +219,61 @@ fn load_truth(args: &EstimateArgs, n: usize) -> anyhow::Result<Option<Vec<GtReco
         })
         .collect::<anyhow::Result<Vec<_>>>()
         .map(Some)
+}
+
+/// Refuses a ground-truth frame that is not the input frame (image size, intrinsics, RGB file).
+fn check_truth_frame(
+    dir: &Path,
+    rec: &unipose9d::dataset::FrameRecord,
+    frame: &Frame,
+    rgb: &Path,
+) -> anyhow::Result<()> {
+    let what = format!(
+        "--truth {}: scene {} image {} is not the input frame",
+        dir.display(),
+        rec.scene_id,
+        rec.im_id
+    );
+    if let Ok((w, h)) = image::image_dimensions(&rec.rgb_path)
+        && (w as usize, h as usize) != (frame.width(), frame.height())
+    {
+        bail!(
+            "{what}: its image {} is {w}×{h}, the input {} is {}×{}",
+            rec.rgb_path.display(),
+            rgb.display(),
+            frame.width(),
+            frame.height()
+        );
+    }
+    if let Some(cam) = &rec.camera {
+        let (a, b) = (&cam.intrinsics, &frame.intrinsics);
+        let close = |x: f64, y: f64| (x - y).abs() <= 1e-6 * x.abs().max(y.abs()).max(1.0);
+        if !(close(a.fx, b.fx) && close(a.fy, b.fy) && close(a.cx, b.cx) && close(a.cy, b.cy)) {
+            bail!(
+                "{what}: its intrinsics are fx {} fy {} cx {} cy {}, the input's fx {} fy {} cx {} cy {}",
+                a.fx,
+                a.fy,
+                a.cx,
+                a.cy,
+                b.fx,
+                b.fy,
+                b.cx,
+                b.cy
+            );
+        }
+    }
+    let ext = |p: &Path| p.extension().map(|e| e.to_ascii_lowercase());
+    if ext(&rec.rgb_path) == ext(rgb)
+        && let (Ok(x), Ok(y)) = (std::fs::read(&rec.rgb_path), std::fs::read(rgb))
+        && x != y
+    {
+        bail!(
+            "{what}: its RGB file {} differs from the input {} (same format, different content)",
+            rec.rgb_path.display(),
+            rgb.display()
+        );
+    }
+    Ok(())
 }
 
 /// The ground truth of instance `inst` in image `im` of scene `scene`.
@@ -277,6 +359,54 @@ fn load_masks(args: &EstimateArgs) -> anyhow::Result<Vec<Mask>> {
     Ok(masks)
 }
 
+/// The masks of one frame's detections (`--detections`), in file order; `scene`/`im` pick the
+/// frame (`None`: the file must hold one frame only). Returns the masks and the frame's ids.
+fn detection_masks(
+    path: &Path,
+    scene: Option<u64>,
+    im: Option<u64>,
+    frame: &Frame,
+) -> anyhow::Result<(Vec<Mask>, u64, u64)> {
+    use unipose9d::dataset::detections::{by_frame, load_detections};
+    let by = by_frame(load_detections(path)?);
+    let picked: Vec<_> = by
+        .iter()
+        .filter(|((s, i), _)| scene.is_none_or(|x| x == *s) && im.is_none_or(|x| x == *i))
+        .collect();
+    let ((s, i), dets) = match picked.as_slice() {
+        [one] => *one,
+        [] => bail!(
+            "{}: no detections for scene {} image {}",
+            path.display(),
+            scene.map_or("(any)".into(), |s| s.to_string()),
+            im.map_or("(any)".into(), |i| i.to_string())
+        ),
+        many => bail!(
+            "{}: detections for {} frames; pick one with --scene-id and --image-id",
+            path.display(),
+            many.len()
+        ),
+    };
+    let masks = dets
+        .iter()
+        .enumerate()
+        .map(|(k, d)| {
+            let m = d
+                .mask
+                .load(frame.width(), frame.height())
+                .with_context(|| {
+                    format!("{}: detection {k} of scene {s} image {i}", path.display())
+                })?;
+            Ok(match &d.mask {
+                unipose9d::dataset::MaskSource::File(_)
+                | unipose9d::dataset::MaskSource::InstanceId { .. } => m,
+                _ => m.with_source(format!("{}[{k}]", path.display())),
+            })
+        })
+        .collect::<anyhow::Result<Vec<_>>>()?;
+    Ok((masks, *s, *i))
+}
+
 fn config(args: &EstimateArgs) -> anyhow::Result<EstimatorConfig> {
     let mut cfg = match &args.config {
         Some(p) => EstimatorConfig::from_json_file(p)?,
@@ -340,6 +470,9 @@ fn check_rrd(_: &EstimateArgs) -> anyhow::Result<()> {
 struct Job {
     frame: Frame,
     masks: Vec<Mask>,
+    /// Each object's key `(scene, image, instance)`, as `batch` forms it; its seed is
+    /// `object_seed(seed, key)`.
+    keys: Vec<unipose9d::batch::RecordKey>,
     truth: Option<Vec<GtRecord>>,
     rgb: PathBuf,
     depth: PathBuf,
@@ -380,9 +513,31 @@ fn bop_job(args: &EstimateArgs, dir: &Path) -> anyhow::Result<Job> {
             rec.im_id
         );
     }
+    let scene = unipose9d::eval::record::canonical_scene_id(&rec.scene_id.to_string());
+    let key = |inst: u64| (scene.clone(), rec.im_id, Some(inst));
+    if let Some(p) = &args.detections {
+        // Detections replace the ground-truth masks; instance k = the k-th detection of the frame
+        // (as in `batch`), so there is no ground truth to pair them with.
+        let (masks, _, _) = detection_masks(p, Some(rec.scene_id), Some(rec.im_id), &frame)?;
+        return Ok(Job {
+            keys: (0..masks.len() as u64).map(key).collect(),
+            frame,
+            masks,
+            truth: None,
+            rgb: rec.rgb_path.clone(),
+            depth: rec.depth_path.clone(),
+            depth_scale: rec.camera.map_or(1.0, |c| c.depth_scale),
+            image_id: rec.im_id,
+        });
+    }
     let masks = (0..rec.objects.len())
         .map(|i| rec.load_mask(i, frame.width(), frame.height()))
         .collect::<Result<Vec<_>, _>>()?;
+    let keys = rec
+        .objects
+        .iter()
+        .map(|o| key(unipose9d::eval::dataset_gt::instance_id(o)))
+        .collect();
     let (gts, _) = unipose9d::eval::dataset_gt::gt_records(&ds, "frame", None);
     let truth: Vec<GtRecord> = rec
         .objects
@@ -396,6 +551,7 @@ fn bop_job(args: &EstimateArgs, dir: &Path) -> anyhow::Result<Job> {
     Ok(Job {
         frame,
         masks,
+        keys,
         truth,
         rgb: rec.rgb_path.clone(),
         depth: rec.depth_path.clone(),
@@ -412,16 +568,35 @@ fn file_job(args: &EstimateArgs) -> anyhow::Result<Job> {
     };
     let frame = Frame::load(rgb, depth, args.depth_scale, intrinsics, args.image_id)?
         .with_depth_predicted(args.depth_predicted);
-    let masks = load_masks(args)?;
-    let truth = load_truth(args, masks.len())?;
+    let (masks, scene, im) = match &args.detections {
+        Some(p) => {
+            let (m, s, i) = detection_masks(p, args.scene_id, args.image_id, &frame)?;
+            (m, s, i)
+        }
+        None => (
+            load_masks(args)?,
+            args.scene_id.unwrap_or(0),
+            args.image_id.unwrap_or(0),
+        ),
+    };
+    let truth = load_truth(args, &frame, rgb, masks.len())?;
+    // The instance of object k: its --truth-inst entry when given, else k.
+    let scene = unipose9d::eval::record::canonical_scene_id(&scene.to_string());
+    let keys = (0..masks.len())
+        .map(|k| {
+            let inst = args.truth_inst.get(k).copied().unwrap_or(k as u64);
+            (scene.clone(), im, Some(inst))
+        })
+        .collect();
     Ok(Job {
         frame,
         masks,
+        keys,
         truth,
         rgb: rgb.clone(),
         depth: depth.clone(),
         depth_scale: args.depth_scale,
-        image_id: args.image_id.unwrap_or(0),
+        image_id: im,
     })
 }
 
@@ -435,6 +610,7 @@ pub fn run(args: EstimateArgs) -> anyhow::Result<()> {
     let Job {
         frame,
         masks,
+        keys,
         truth,
         rgb,
         depth,
@@ -442,10 +618,15 @@ pub fn run(args: EstimateArgs) -> anyhow::Result<()> {
         image_id,
     } = job;
     let t0 = Instant::now();
-    let est = Estimator::load(&args.weights, cfg)?;
+    let est = super::weights::load_estimator(args.weights.as_ref(), cfg)?;
     let load_s = t0.elapsed().as_secs_f64();
     let t1 = Instant::now();
-    let results = est.estimate(&frame, &masks);
+    let seed = est.config().seed;
+    let seeds: Vec<u64> = keys
+        .iter()
+        .map(|k| unipose9d::batch::object_seed(seed, k))
+        .collect();
+    let results = est.estimate_with_seeds(&frame, &masks, &seeds)?;
     let estimate_s = t1.elapsed().as_secs_f64();
 
     let mut poses = Vec::new();
@@ -466,6 +647,7 @@ pub fn run(args: EstimateArgs) -> anyhow::Result<()> {
                 poses.push(p);
                 ObjectOut {
                     truth: gt_of(index, Some(&p)),
+                    seed: seeds[index],
                     index,
                     mask: m.source.clone(),
                     ok: true,
@@ -480,6 +662,7 @@ pub fn run(args: EstimateArgs) -> anyhow::Result<()> {
                 failures.push(format!("object {index} (mask {}): {e}", m.source));
                 ObjectOut {
                     truth: gt_of(index, None),
+                    seed: seeds[index],
                     index,
                     mask: m.source.clone(),
                     ok: false,
@@ -502,7 +685,7 @@ pub fn run(args: EstimateArgs) -> anyhow::Result<()> {
             depth_scale,
             depth_predicted: frame.depth_predicted,
             intrinsics: frame.intrinsics,
-            weights: args.weights.display().to_string(),
+            weights: super::weights::describe(args.weights.as_deref()),
             width: frame.width(),
             height: frame.height(),
         },

@@ -6,7 +6,7 @@ use std::path::PathBuf;
 use anyhow::{Context, bail};
 use unipose9d::dataset::{Dataset, DatasetOptions, Format};
 use unipose9d::eval::dataset_gt::{gt_records, load_class_map};
-use unipose9d::eval::protocols::{EvalConfig, Protocol, evaluate};
+use unipose9d::eval::protocols::{Compat, EvalConfig, Protocol, evaluate};
 use unipose9d::eval::record::{
     GtRecord, PredictionRecord, SCHEMA_VERSION, canonical_scene_id, read_jsonl,
 };
@@ -36,6 +36,15 @@ pub enum IouArg {
     Aabb,
 }
 
+#[derive(clap::ValueEnum, Clone, Copy, Debug)]
+pub enum CompatArg {
+    /// Our conventions (exact symmetric rotation errors, ties in input order).
+    Ours,
+    /// Each benchmark's own evaluation code (Omni6DPose 3.6° calibration, PACE 10° symmetry
+    /// steps, `argsort[::-1]` tie order); docs/EVAL.md.
+    Official,
+}
+
 #[derive(clap::Args, Debug)]
 pub struct EvalArgs {
     /// Results JSONL: one prediction record per line (schema in docs/EVAL.md).
@@ -57,9 +66,16 @@ pub struct EvalArgs {
     /// Dataset layout (default: bop when a subfolder has scene_camera.json, else nocs).
     #[arg(long)]
     pub format: Option<String>,
-    /// JSON map {obj_id: class name} for BOP datasets (default: models_info "category", else obj_<id>).
+    /// JSON map {obj_id: class name} for BOP datasets (default: models_info "category", else
+    /// obj_<id>). Predictions are scored under the class of their obj_id in this map, else under
+    /// their ground truth's class (never under the record's own class_name when a ground truth
+    /// matches).
     #[arg(long)]
     pub classes: Option<PathBuf>,
+    /// Conventions: ours, or official (each benchmark's own code, for comparison with published
+    /// tables; docs/EVAL.md "Deliberate differences").
+    #[arg(long, value_enum, default_value = "ours")]
+    pub compat: CompatArg,
     /// Method name in the tables.
     #[arg(long, default_value = "Ours")]
     pub method: String,
@@ -94,6 +110,7 @@ pub fn run(args: EvalArgs) -> anyhow::Result<()> {
             .unwrap_or_default()
     });
     let mut gt_problems = Vec::new();
+    let classes = args.classes.as_deref().map(load_class_map).transpose()?;
     let gts: Vec<GtRecord> = if args.dataset.is_file() {
         read_jsonl(&args.dataset)?
     } else {
@@ -102,7 +119,6 @@ pub fn run(args: EvalArgs) -> anyhow::Result<()> {
             None => detect_format(&args.dataset),
         };
         let ds = Dataset::open(&args.dataset, format, &DatasetOptions::default())?;
-        let classes = args.classes.as_deref().map(load_class_map).transpose()?;
         let (gts, problems) = gt_records(&ds, &name, classes.as_ref());
         for p in &problems {
             eprintln!("warning: {p}");
@@ -153,6 +169,11 @@ pub fn run(args: EvalArgs) -> anyhow::Result<()> {
         iou_mode,
         method: args.method.clone(),
         dataset: name,
+        compat: match args.compat {
+            CompatArg::Ours => Compat::Ours,
+            CompatArg::Official => Compat::Official,
+        },
+        class_map: classes.unwrap_or_default(),
         ..EvalConfig::default()
     };
     let protocol = match args.protocol {

@@ -1,7 +1,17 @@
-//! `unipose9d info`: version and the CPU features the numeric kernels can use.
+//! `unipose9d info`: version, build features (embedded weights, viz) and the CPU features the
+//! numeric kernels can use.
 
 pub fn run() -> anyhow::Result<()> {
     println!("unipose9d {}", env!("CARGO_PKG_VERSION"));
+    println!(
+        "embedded weights: {}",
+        if cfg!(feature = "embedded-weights") {
+            "yes (weights/unipose9d.safetensors; --weights or UNIPOSE9D_WEIGHTS override)"
+        } else {
+            "no (give --weights or UNIPOSE9D_WEIGHTS)"
+        }
+    );
+    println!("viz: {}", cfg!(feature = "viz"));
     #[cfg(target_arch = "x86_64")]
     {
         println!("avx2: {}", std::arch::is_x86_feature_detected!("avx2"));

@@ -8,3 +8,4 @@ pub mod golden;
 pub mod info;
 pub mod solve;
 pub mod synth;
+pub mod weights;

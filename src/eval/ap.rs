@@ -17,6 +17,32 @@ use std::collections::BTreeMap;
 
 use serde::{Deserialize, Serialize};
 
+/// How equal keys (tied scores, tied IoUs) are ordered when sorting in decreasing order.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum TieOrder {
+    /// Ties keep their input order (a stable descending sort). Our default.
+    #[default]
+    InputOrder,
+    /// The official NOCS / PACE codes' `np.argsort(x)[::-1]`: a stable ascending sort reversed,
+    /// so ties come in reverse input order. (NumPy's argsort is stable only for ≤ 16 elements
+    /// without its SIMD sort; beyond that the official order of ties is machine-dependent.)
+    NumpyReversed,
+}
+
+/// Indices of `keys` in decreasing order, ties ordered by `ties`.
+pub fn order_desc(keys: &[f64], ties: TieOrder) -> Vec<usize> {
+    let mut order: Vec<usize> = (0..keys.len()).collect();
+    match ties {
+        TieOrder::InputOrder => order.sort_by(|&a, &b| keys[b].total_cmp(&keys[a])),
+        TieOrder::NumpyReversed => {
+            order.sort_by(|&a, &b| keys[a].total_cmp(&keys[b]));
+            order.reverse();
+        }
+    }
+    order
+}
+
 /// NOCS AP from per-prediction match flags, scores and the number of ground-truth objects.
 ///
 /// Predictions are sorted by decreasing score; ties keep their input order (the NOCS code's order
@@ -72,11 +98,20 @@ pub fn match_by_iou(
     n_gt: usize,
     threshold: f64,
 ) -> (Vec<Option<usize>>, Vec<Option<usize>>) {
+    match_by_iou_ties(iou, n_gt, threshold, TieOrder::InputOrder)
+}
+
+/// [`match_by_iou`] with ground truths of equal IoU ordered by `ties`.
+pub fn match_by_iou_ties(
+    iou: &[Vec<f64>],
+    n_gt: usize,
+    threshold: f64,
+    ties: TieOrder,
+) -> (Vec<Option<usize>>, Vec<Option<usize>>) {
     let mut pm = vec![None; iou.len()];
     let mut gm = vec![None; n_gt];
     for (i, row) in iou.iter().enumerate() {
-        let mut js: Vec<usize> = (0..n_gt).collect();
-        js.sort_by(|&a, &b| row[b].total_cmp(&row[a]));
+        let js = order_desc(&row[..n_gt.min(row.len())], ties);
         for j in js {
             if gm[j].is_some() {
                 continue;
@@ -220,6 +255,7 @@ pub struct ClassAp {
 pub struct ApAccumulator {
     pub grid: ApGrid,
     frames: BTreeMap<String, Vec<FrameClass>>,
+    ties: TieOrder,
 }
 
 impl ApAccumulator {
@@ -227,13 +263,19 @@ impl ApAccumulator {
         Self {
             grid,
             frames: BTreeMap::new(),
+            ties: TieOrder::InputOrder,
         }
+    }
+
+    /// The same, ordering tied scores and IoUs by `ties`.
+    pub fn with_ties(mut self, ties: TieOrder) -> Self {
+        self.ties = ties;
+        self
     }
 
     /// Adds one frame's data for `class`. Predictions are re-sorted by decreasing score.
     pub fn add(&mut self, class: &str, mut fc: FrameClass) {
-        let mut order: Vec<usize> = (0..fc.scores.len()).collect();
-        order.sort_by(|&a, &b| fc.scores[b].total_cmp(&fc.scores[a]));
+        let order = order_desc(&fc.scores, self.ties);
         fc.scores = order.iter().map(|&i| fc.scores[i]).collect();
         fc.iou = order.iter().map(|&i| fc.iou[i].clone()).collect();
         fc.pose = order.iter().map(|&i| fc.pose[i].clone()).collect();
@@ -259,14 +301,18 @@ impl ApAccumulator {
         let n_pred: usize = frames.iter().map(|f| f.scores.len()).sum();
         // Global score order of (frame, local index).
         let global_order = |sel: &[Vec<usize>]| -> Vec<(usize, usize)> {
-            let mut all: Vec<(usize, usize, f64)> = Vec::new();
+            let mut all: Vec<(usize, usize)> = Vec::new();
+            let mut keys: Vec<f64> = Vec::new();
             for (fi, idx) in sel.iter().enumerate() {
                 for (k, &i) in idx.iter().enumerate() {
-                    all.push((fi, k, frames[fi].scores[i]));
+                    all.push((fi, k));
+                    keys.push(frames[fi].scores[i]);
                 }
             }
-            all.sort_by(|a, b| b.2.total_cmp(&a.2));
-            all.into_iter().map(|(f, k, _)| (f, k)).collect()
+            order_desc(&keys, self.ties)
+                .into_iter()
+                .map(|i| all[i])
+                .collect()
         };
         let all_idx: Vec<Vec<usize>> = frames
             .iter()
@@ -279,7 +325,7 @@ impl ApAccumulator {
             .map(|&t| {
                 let per: Vec<Vec<Option<usize>>> = frames
                     .iter()
-                    .map(|f| match_by_iou(&f.iou, f.n_gt, t).0)
+                    .map(|f| match_by_iou_ties(&f.iou, f.n_gt, t, self.ties).0)
                     .collect();
                 let flags: Vec<bool> = order.iter().map(|&(fi, k)| per[fi][k].is_some()).collect();
                 ap_sorted(&flags, n_gt)
@@ -296,7 +342,7 @@ impl ApAccumulator {
                     sel.push((0..f.scores.len()).collect());
                 }
                 Some(t) => {
-                    let (pm, gm) = match_by_iou(&f.iou, f.n_gt, t);
+                    let (pm, gm) = match_by_iou_ties(&f.iou, f.n_gt, t, self.ties);
                     let ps: Vec<usize> = (0..pm.len()).filter(|&i| pm[i].is_some()).collect();
                     let gs: Vec<usize> = (0..gm.len()).filter(|&j| gm[j].is_some()).collect();
                     let m = ps

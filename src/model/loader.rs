@@ -150,16 +150,44 @@ pub fn read_header(path: &Path) -> Result<Header> {
     let mut n = [0u8; 8];
     f.read_exact(&mut n)
         .map_err(|_| bad("too short for a safetensors header".into()))?;
-    let n = u64::from_le_bytes(n);
-    if n > 100_000_000 || n + 8 > file_len {
-        return Err(bad(format!(
-            "header length {n} does not fit the file ({file_len} bytes)"
-        )));
-    }
-    let mut buf = vec![0u8; n as usize];
+    let n = header_len(u64::from_le_bytes(n), file_len, path)?;
+    let mut buf = vec![0u8; n];
     f.read_exact(&mut buf).map_err(|e| Error::io(path, e))?;
+    parse_header(&buf, path)
+}
+
+/// Reads the header of a safetensors file held in memory; `name` labels it in errors.
+pub fn read_header_bytes(bytes: &[u8], name: &Path) -> Result<Header> {
+    let n = bytes
+        .first_chunk::<8>()
+        .map(|n| u64::from_le_bytes(*n))
+        .ok_or_else(|| Error::BadWeights {
+            path: name.to_path_buf(),
+            message: "too short for a safetensors header".into(),
+        })?;
+    let n = header_len(n, bytes.len() as u64, name)?;
+    parse_header(&bytes[8..8 + n], name)
+}
+
+/// Checks the header length field against the file length.
+fn header_len(n: u64, file_len: u64, path: &Path) -> Result<usize> {
+    if n > 100_000_000 || n + 8 > file_len {
+        return Err(Error::BadWeights {
+            path: path.to_path_buf(),
+            message: format!("header length {n} does not fit the file ({file_len} bytes)"),
+        });
+    }
+    Ok(n as usize)
+}
+
+/// Parses the JSON header (tensor entries and `__metadata__`).
+fn parse_header(buf: &[u8], path: &Path) -> Result<Header> {
+    let bad = |m: String| Error::BadWeights {
+        path: path.to_path_buf(),
+        message: m,
+    };
     let json: serde_json::Map<String, serde_json::Value> =
-        serde_json::from_slice(&buf).map_err(|e| bad(format!("header is not JSON: {e}")))?;
+        serde_json::from_slice(buf).map_err(|e| bad(format!("header is not JSON: {e}")))?;
     let mut h = Header::default();
     for (k, v) in json {
         if k == "__metadata__" {
@@ -226,6 +254,29 @@ pub fn check_tensors(
 /// the file's metadata.
 pub fn load_network(path: &Path, cfg: Option<&ModelConfig>) -> Result<(UniPose9DNet, ModelConfig)> {
     let header = read_header(path)?;
+    build_network(header, MmapWeights::open(path)?, cfg)
+}
+
+/// As [`load_network`], from a safetensors file held in memory for the life of the program (the
+/// weights compiled into the binary, [`crate::model::embedded`]): the tensors are read straight
+/// out of `bytes`, no second copy of the file is made. `name` labels the bytes in errors.
+pub fn load_network_bytes(
+    bytes: &'static [u8],
+    name: &Path,
+    cfg: Option<&ModelConfig>,
+) -> Result<(UniPose9DNet, ModelConfig)> {
+    let header = read_header_bytes(bytes, name)?;
+    build_network(header, MmapWeights::from_static(bytes, name)?, cfg)
+}
+
+/// Checks the header against the config and builds the network from `weights`.
+fn build_network(
+    header: Header,
+    weights: MmapWeights,
+    cfg: Option<&ModelConfig>,
+) -> Result<(UniPose9DNet, ModelConfig)> {
+    let path = weights.path.clone();
+    let path = path.as_path();
     let cfg = match cfg {
         Some(c) => c.clone(),
         None => header.config(path)?.ok_or_else(|| Error::BadWeights {
@@ -257,7 +308,7 @@ pub fn load_network(path: &Path, cfg: Option<&ModelConfig>) -> Result<(UniPose9D
             problems,
         });
     }
-    let vb = VarBuilder::from_backend(Box::new(MmapWeights::open(path)?), DType::F32, Device::Cpu);
+    let vb = VarBuilder::from_backend(Box::new(weights), DType::F32, Device::Cpu);
     let net = UniPose9DNet::new(vb, &cfg).map_err(|e| Error::BadWeights {
         path: path.to_path_buf(),
         message: e.to_string(),
@@ -265,11 +316,29 @@ pub fn load_network(path: &Path, cfg: Option<&ModelConfig>) -> Result<(UniPose9D
     Ok((net, cfg))
 }
 
-/// A memory-mapped safetensors file as a VarBuilder backend that releases each tensor's pages
-/// (`madvise(MADV_DONTNEED)`) as soon as the tensor has been copied out, so the process never
-/// holds the mapped file and the network's copy of the weights at the same time.
+/// The bytes of a safetensors file: a read-only memory map of the file, or bytes that live for
+/// the whole program (compiled in).
+enum WeightBytes {
+    Mapped(memmap2::Mmap),
+    Static(&'static [u8]),
+}
+
+impl std::ops::Deref for WeightBytes {
+    type Target = [u8];
+    fn deref(&self) -> &[u8] {
+        match self {
+            WeightBytes::Mapped(m) => m,
+            WeightBytes::Static(b) => b,
+        }
+    }
+}
+
+/// A memory-mapped (or static) safetensors file as a VarBuilder backend that releases each
+/// tensor's pages (`madvise(MADV_DONTNEED)`, mapped files only) as soon as the tensor has been
+/// copied out, so the process never holds the mapped file and the network's copy of the weights
+/// at the same time.
 struct MmapWeights {
-    mmap: memmap2::Mmap,
+    mmap: WeightBytes,
     data_start: usize,
     meta: safetensors::tensor::Metadata,
     path: std::path::PathBuf,
@@ -281,6 +350,14 @@ impl MmapWeights {
         // SAFETY: the mapping is read-only and only read while the file is not being modified
         // (the same contract as candle's `from_mmaped_safetensors`).
         let mmap = unsafe { memmap2::Mmap::map(&f) }.map_err(|e| Error::io(path, e))?;
+        Self::new(WeightBytes::Mapped(mmap), path)
+    }
+
+    fn from_static(bytes: &'static [u8], name: &Path) -> Result<Self> {
+        Self::new(WeightBytes::Static(bytes), name)
+    }
+
+    fn new(mmap: WeightBytes, path: &Path) -> Result<Self> {
         let (n, meta) =
             safetensors::SafeTensors::read_metadata(&mmap).map_err(|e| Error::BadWeights {
                 path: path.to_path_buf(),
@@ -333,10 +410,10 @@ impl MmapWeights {
         };
         // SAFETY: DONTNEED on a read-only file mapping only drops clean pages; a later read of the
         // same range (a neighbouring tensor sharing a page) faults them back in from the file.
-        let _ = unsafe {
-            self.mmap
-                .unchecked_advise_range(memmap2::UncheckedAdvice::DontNeed, b, e - b)
-        };
+        if let WeightBytes::Mapped(m) = &self.mmap {
+            let _ =
+                unsafe { m.unchecked_advise_range(memmap2::UncheckedAdvice::DontNeed, b, e - b) };
+        }
         candle_core::Tensor::from_vec(v, info.shape.as_slice(), &Device::Cpu)
     }
 }

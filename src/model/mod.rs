@@ -3,6 +3,8 @@
 pub mod checkpoint;
 pub mod config;
 pub mod dinov2;
+#[cfg(feature = "embedded-weights")]
+pub mod embedded;
 pub mod golden_init;
 pub mod heads;
 pub mod interpolate;

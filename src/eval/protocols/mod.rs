@@ -50,6 +50,31 @@ impl Protocol {
     }
 }
 
+/// Whose conventions to score with (`eval --compat`; `docs/EVAL.md` "Deliberate differences").
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Compat {
+    /// Ours: exact rotation errors under continuous symmetries, exact Omni6DPose calibration,
+    /// tied scores in input order.
+    #[default]
+    Ours,
+    /// Each benchmark's own code: Omni6DPose calibrates continuous symmetries in 3.6° steps
+    /// (`rot_canonical_sym`, `split=100`) and measures the rotation error after that calibration;
+    /// PACE takes continuous symmetries as 10° steps (36 rotations) for the rotation error too;
+    /// NOCS and PACE order tied scores and IoUs as `np.argsort(x)[::-1]`.
+    Official,
+}
+
+impl Compat {
+    /// The tie order of the AP protocols.
+    pub fn ties(self) -> super::ap::TieOrder {
+        match self {
+            Compat::Ours => super::ap::TieOrder::InputOrder,
+            Compat::Official => super::ap::TieOrder::NumpyReversed,
+        }
+    }
+}
+
 /// Evaluation options (defaults = the protocols' own settings).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default)]
@@ -66,6 +91,12 @@ pub struct EvalConfig {
     pub method: String,
     /// Dataset name shown in reports.
     pub dataset: String,
+    /// Our conventions or each benchmark's own code's.
+    pub compat: Compat,
+    /// `--classes` (obj_id → class): a prediction whose `obj_id` is mapped is scored under that
+    /// class; otherwise under its ground truth's class ([`Frame::pred_class`]).
+    #[serde(skip_serializing_if = "BTreeMap::is_empty")]
+    pub class_map: BTreeMap<u64, String>,
 }
 
 impl Default for EvalConfig {
@@ -77,6 +108,8 @@ impl Default for EvalConfig {
             continuous_iou_steps: 36,
             method: "Ours".into(),
             dataset: String::new(),
+            compat: Compat::Ours,
+            class_map: BTreeMap::new(),
         }
     }
 }
@@ -108,10 +141,13 @@ pub struct Frame<'a> {
 }
 
 impl Frame<'_> {
-    /// The class a prediction is scored under: its own `class_name`, else the class of the ground
-    /// truth with its `inst_id`, else of the first with its `obj_id`, else `"object"`.
-    pub fn pred_class(&self, p: &PredictionRecord) -> String {
-        if let Some(c) = &p.class_name {
+    /// The class a prediction is scored under: the `--classes` class of its `obj_id` (`map`),
+    /// else the class of the ground truth with its `inst_id`, else of the first with its `obj_id`,
+    /// else its own `class_name`, else `"object"`. The ground truth's class wins over the
+    /// record's own `class_name` (`batch` writes the dataset's category there, which need not be
+    /// the `--classes` name).
+    pub fn pred_class(&self, p: &PredictionRecord, map: &BTreeMap<u64, String>) -> String {
+        if let Some(c) = p.obj_id.and_then(|o| map.get(&o)) {
             return c.clone();
         }
         if let Some(i) = p.inst_id
@@ -123,6 +159,9 @@ impl Frame<'_> {
             && let Some(g) = self.gts.iter().find(|g| g.obj_id == Some(o))
         {
             return g.class().to_string();
+        }
+        if let Some(c) = &p.class_name {
+            return c.clone();
         }
         "object".into()
     }

@@ -150,14 +150,15 @@ pub struct NocsReport {
 
 /// Builds the per-frame, per-class matrices and accumulates them.
 pub(crate) fn accumulate(
+    cfg: &EvalConfig,
     frames: &[Frame<'_>],
     grid: ApGrid,
     pair: impl Fn(&str, &PredictionRecord, &OrientedBox, &GtRecord) -> (f64, (f64, f64)),
 ) -> ApAccumulator {
-    let mut acc = ApAccumulator::new(grid);
+    let mut acc = ApAccumulator::new(grid).with_ties(cfg.compat.ties());
     for f in frames {
         let mut classes: Vec<String> = f.gts.iter().map(|g| g.class().to_string()).collect();
-        classes.extend(f.preds.iter().map(|p| f.pred_class(p)));
+        classes.extend(f.preds.iter().map(|p| f.pred_class(p, &cfg.class_map)));
         classes.sort();
         classes.dedup();
         for c in classes {
@@ -165,7 +166,7 @@ pub(crate) fn accumulate(
             let preds: Vec<(&PredictionRecord, OrientedBox)> = f
                 .preds
                 .iter()
-                .filter(|p| f.pred_class(p) == c)
+                .filter(|p| f.pred_class(p, &cfg.class_map) == c)
                 .filter_map(|p| p.oriented_box().map(|b| (*p, b)))
                 .collect();
             let mut fc = FrameClass {
@@ -235,7 +236,7 @@ pub fn evaluate(cfg: &EvalConfig, gts: &[GtRecord], preds: &[PredictionRecord]) 
         cfg.y_symmetric_classes.iter().any(|c| c == class)
             || (class == "mug" && g.handle_visible == Some(false))
     };
-    let acc = accumulate(&frames, grid.clone(), |class, _p, pb, g| {
+    let acc = accumulate(cfg, &frames, grid.clone(), |class, _p, pb, g| {
         let gb = g.oriented_box();
         let sym = is_sym(class, g);
         let v = if sym {

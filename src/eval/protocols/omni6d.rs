@@ -17,12 +17,12 @@ use std::collections::BTreeMap;
 
 use serde::{Deserialize, Serialize};
 
-use super::{EvalConfig, InputStats, assemble, mean_curve, num, pct};
+use super::{Compat, EvalConfig, InputStats, assemble, mean_curve, num, pct};
 use crate::eval::ap::{auc_midpoint, fraction, mean, vus_midpoint};
 use crate::eval::iou::{IouMode, OrientedBox, iou};
 use crate::eval::plot::{PlotSpec, Series};
 use crate::eval::record::{GtRecord, PredictionRecord};
-use crate::eval::rotation::translation_error_m;
+use crate::eval::rotation::{Symmetry, rotation_error_deg, translation_error_m};
 
 /// The paper's Omni6DPose columns, as fractions, plus mean errors.
 #[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
@@ -225,7 +225,12 @@ pub fn score_object(
     with_iou: bool,
 ) -> ObjectScore {
     let gb = g.oriented_box();
-    let (deg, r_eq) = g.symmetry.closest(&pb.rotation, &gb.rotation);
+    let (deg, r_eq) = match cfg.compat {
+        Compat::Ours => g.symmetry.closest(&pb.rotation, &gb.rotation),
+        // cutoop `calibrate_rotation`: continuous symmetries in 2π/100 = 3.6° steps, then the
+        // plain angle to the calibrated prediction.
+        Compat::Official => closest_sampled(&g.symmetry, &pb.rotation, &gb.rotation, 100),
+    };
     // Calibrated prediction: R_p · S⁻¹ with R_g·S = r_eq the closest equivalent.
     let s = gb.rotation.transpose() * r_eq;
     let calibrated = pb.with_rotation(pb.rotation * s.transpose());
@@ -240,7 +245,37 @@ pub fn score_object(
     }
 }
 
+/// The symmetry-equivalent ground-truth rotation closest to `r_pred` among
+/// [`Symmetry::sampled_equivalents`] (`steps` per continuous axis; the first of equal angles
+/// wins, as `np.argmin`), and its angle in degrees. A full symmetry gives 0 and `r_pred`.
+pub fn closest_sampled(
+    sym: &Symmetry,
+    r_pred: &glam::DMat3,
+    r_gt: &glam::DMat3,
+    steps: usize,
+) -> (f64, glam::DMat3) {
+    if sym.is_full() {
+        return (0.0, *r_pred);
+    }
+    let mut best = (f64::INFINITY, *r_gt);
+    for c in sym.sampled_equivalents(r_gt, steps) {
+        let e = rotation_error_deg(r_pred, &c);
+        if e < best.0 {
+            best = (e, c);
+        }
+    }
+    best
+}
+
 fn row(e: &ObjectErrors) -> Omni6dRow {
+    // A missing prediction is the only one with an infinite shift.
+    let predicted = |v: &[f64]| -> Vec<f64> {
+        v.iter()
+            .zip(&e.cm)
+            .filter(|(_, c)| c.is_finite())
+            .map(|(x, _)| *x)
+            .collect()
+    };
     let pose = |xr: (f64, f64, f64), yr: (f64, f64, f64)| {
         let n = e.deg.len().max(1) as f64;
         vus_midpoint(xr, yr, |tx, ty| {
@@ -261,9 +296,11 @@ fn row(e: &ObjectErrors) -> Omni6dRow {
         vus_5deg_5cm: pose((0.0, 5.0, 0.05), (0.0, 5.0, 0.05)),
         vus_10deg_2cm: pose((0.0, 10.0, 0.1), (0.0, 2.0, 0.02)),
         vus_10deg_5cm: pose((0.0, 10.0, 0.1), (0.0, 5.0, 0.05)),
-        iou_mean: mean(e.iou.iter().copied()),
-        deg_mean: mean(e.deg.iter().copied()),
-        cm_mean: mean(e.cm.iter().copied()),
+        // Means over the objects with a prediction (missing ones: `n_missing`); AUC and VUS above
+        // count a missing prediction as a failure.
+        iou_mean: mean(predicted(&e.iou)),
+        deg_mean: mean(predicted(&e.deg)),
+        cm_mean: mean(predicted(&e.cm)),
         n_gt: e.iou.len(),
         n_missing: e.missing,
     }

@@ -17,7 +17,7 @@ use std::collections::BTreeMap;
 use serde::{Deserialize, Serialize};
 
 use super::nocs::{ApCurves, accumulate, gt_class_tables};
-use super::{EvalConfig, InputStats, assemble, pct};
+use super::{Compat, EvalConfig, InputStats, assemble, pct};
 use crate::eval::ap::{ApGrid, ClassAp, mean};
 use crate::eval::iou::{IouMode, iou};
 use crate::eval::plot::PlotSpec;
@@ -89,7 +89,7 @@ fn row(g: &ApGrid, t: &ClassAp) -> PaceRow {
 pub fn evaluate(cfg: &EvalConfig, gts: &[GtRecord], preds: &[PredictionRecord]) -> PaceReport {
     let (frames, input) = assemble(gts, preds);
     let grid = pace_grid();
-    let acc = accumulate(&frames, grid.clone(), |_c, _p, pb, g| {
+    let acc = accumulate(cfg, &frames, grid.clone(), |_c, _p, pb, g| {
         let gb = g.oriented_box();
         let sym = &g.symmetry;
         let v = if sym.is_full() {
@@ -102,7 +102,13 @@ pub fn evaluate(cfg: &EvalConfig, gts: &[GtRecord], preds: &[PredictionRecord]) 
                 .map(|r| iou(pb, &gb.with_rotation(*r), cfg.iou_mode))
                 .fold(0.0, f64::max)
         };
-        let deg = sym.rotation_error_deg(&pb.rotation, &gb.rotation);
+        let deg = match cfg.compat {
+            Compat::Ours => sym.rotation_error_deg(&pb.rotation, &gb.rotation),
+            // PACE's models_info lists continuous symmetries as 10° steps (36 rotations).
+            Compat::Official => {
+                super::omni6d::closest_sampled(sym, &pb.rotation, &gb.rotation, 36).0
+            }
+        };
         (v, (deg, 100.0 * translation_error_m(pb.center, gb.center)))
     });
     let tables = gt_class_tables(acc, gts);

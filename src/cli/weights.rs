@@ -1,0 +1,53 @@
+//! Which weights a subcommand loads: `--weights FILE`, else the `UNIPOSE9D_WEIGHTS` environment
+//! variable (both through clap), else the default model compiled into the binary (feature
+//! `embedded-weights`, on by default; `unipose9d::model::embedded`). Documented in docs/CLI.md.
+
+use std::path::{Path, PathBuf};
+
+use anyhow::Context;
+use unipose9d::estimator::{Estimator, EstimatorConfig};
+
+/// How the loaded weights are named in outputs (the file, or the compiled-in model).
+pub fn describe(weights: Option<&Path>) -> String {
+    match weights {
+        Some(p) => p.display().to_string(),
+        None => embedded_name().to_string(),
+    }
+}
+
+#[cfg(feature = "embedded-weights")]
+fn embedded_name() -> &'static str {
+    unipose9d::model::embedded::NAME
+}
+
+#[cfg(not(feature = "embedded-weights"))]
+fn embedded_name() -> &'static str {
+    "<none>"
+}
+
+/// Loads `weights` (a safetensors file) or, when `None`, the compiled-in default model.
+pub fn load_estimator(
+    weights: Option<&PathBuf>,
+    cfg: EstimatorConfig,
+) -> anyhow::Result<Estimator> {
+    match weights {
+        Some(p) => {
+            Estimator::load(p, cfg).with_context(|| format!("loading weights {}", p.display()))
+        }
+        None => load_embedded(cfg),
+    }
+}
+
+#[cfg(feature = "embedded-weights")]
+fn load_embedded(cfg: EstimatorConfig) -> anyhow::Result<Estimator> {
+    let (net, _) = unipose9d::model::embedded::load()?;
+    Ok(Estimator::from_network(net, cfg)?)
+}
+
+#[cfg(not(feature = "embedded-weights"))]
+fn load_embedded(_: EstimatorConfig) -> anyhow::Result<Estimator> {
+    anyhow::bail!(
+        "no weights: give --weights FILE or set UNIPOSE9D_WEIGHTS (this binary was built without \
+         the embedded-weights feature)"
+    )
+}
