@@ -49,7 +49,12 @@ fn subcommands() -> Vec<String> {
 fn help_options(h: &str) -> BTreeSet<String> {
     h.lines()
         .filter_map(|l| {
+            // Option lines are indented by 2 ("  -o, --out") or 6 ("      --out"); descriptions
+            // by more.
             let t = l.trim_start();
+            if l.len() - t.len() > 6 {
+                return None;
+            }
             let t = t.strip_prefix("-").and_then(|t| {
                 // "-o, --out <OUT>" or "--out <OUT>"
                 if t.starts_with('-') {
@@ -177,6 +182,7 @@ fn every_environment_variable_is_documented() {
 /// The README's and docs' simple commands, run as written from the repository root (writing
 /// into a temporary folder instead of the working tree).
 #[test]
+#[cfg(feature = "embedded-weights")]
 fn documented_simple_commands_run() {
     let dir = tempfile::tempdir().unwrap();
     let d = |n: &str| dir.path().join(n).to_str().unwrap().to_string();
