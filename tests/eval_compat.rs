@@ -7,8 +7,8 @@ use std::path::{Path, PathBuf};
 use std::process::Command;
 
 use serde_json::Value;
-use unipose9d::eval::protocols::{EvalConfig, Protocol, Report, evaluate};
-use unipose9d::eval::record::{GtRecord, PredictionRecord, read_jsonl};
+use unipose9d::tools::eval::protocols::{EvalConfig, Protocol, Report, evaluate};
+use unipose9d::tools::eval::record::{GtRecord, PredictionRecord, read_jsonl};
 
 fn fixture(name: &str) -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR"))

@@ -10,9 +10,9 @@ use std::time::Instant;
 use anyhow::{Context, bail};
 use serde::Serialize;
 use unipose9d::estimator::{Estimate, EstimatorConfig};
-use unipose9d::eval::GtRecord;
 use unipose9d::geometry::Pose9D;
 use unipose9d::io::{self, Frame, Intrinsics, Mask};
+use unipose9d::tools::eval::GtRecord;
 
 /// Version of the output JSON layout (`docs/CLI.md`).
 pub const SCHEMA_VERSION: u32 = 1;
@@ -175,12 +175,12 @@ fn load_truth(
     rgb: &Path,
     n: usize,
 ) -> anyhow::Result<Option<Vec<GtRecord>>> {
-    use unipose9d::dataset::{Dataset, DatasetOptions, Format};
+    use unipose9d::tools::dataset::{Dataset, DatasetOptions, Format};
     let Some(dir) = &args.truth else {
         return Ok(None);
     };
     let ds = Dataset::open(dir, Format::Bop, &DatasetOptions::default())?;
-    let (gts, _) = unipose9d::eval::dataset_gt::gt_records(&ds, "truth", None);
+    let (gts, _) = unipose9d::tools::eval::dataset_gt::gt_records(&ds, "truth", None);
     let scene = match args.truth_scene {
         Some(s) => s.to_string(),
         None => gts
@@ -189,7 +189,7 @@ fn load_truth(
             .with_context(|| format!("{}: no ground-truth objects", dir.display()))?,
     };
     let im = args.image_id.unwrap_or(0);
-    let canon = unipose9d::eval::record::canonical_scene_id;
+    let canon = unipose9d::tools::eval::record::canonical_scene_id;
     if let Some(rec) = ds
         .frames
         .iter()
@@ -224,7 +224,7 @@ fn load_truth(
 /// Refuses a ground-truth frame that is not the input frame (image size, intrinsics, RGB file).
 fn check_truth_frame(
     dir: &Path,
-    rec: &unipose9d::dataset::FrameRecord,
+    rec: &unipose9d::tools::dataset::FrameRecord,
     frame: &Frame,
     rgb: &Path,
 ) -> anyhow::Result<()> {
@@ -278,16 +278,16 @@ fn check_truth_frame(
 
 /// The ground truth of instance `inst` in image `im` of scene `scene`.
 fn find_gt<'a>(gts: &'a [GtRecord], scene: &str, im: u64, inst: u64) -> Option<&'a GtRecord> {
-    let canon = unipose9d::eval::record::canonical_scene_id;
+    let canon = unipose9d::tools::eval::record::canonical_scene_id;
     gts.iter()
         .find(|g| canon(&g.scene_id) == canon(scene) && g.im_id == im && g.inst_id == inst)
 }
 
 fn truth_out(g: &GtRecord, est: Option<&Pose9D>) -> TruthOut {
-    use unipose9d::eval::protocols::EvalConfig;
-    use unipose9d::eval::protocols::omni6d::score_object;
+    use unipose9d::tools::eval::protocols::EvalConfig;
+    use unipose9d::tools::eval::protocols::omni6d::score_object;
     let score = est.map(|p| {
-        let pb = unipose9d::eval::OrientedBox::new(p.rotation, p.translation, p.size);
+        let pb = unipose9d::tools::eval::OrientedBox::new(p.rotation, p.translation, p.size);
         let sc = score_object(&EvalConfig::default(), g, &pb, true);
         let ds = (p.size - glam::DVec3::from_array(g.size))
             .abs()
@@ -367,7 +367,7 @@ fn detection_masks(
     im: Option<u64>,
     frame: &Frame,
 ) -> anyhow::Result<(Vec<Mask>, u64, u64)> {
-    use unipose9d::dataset::detections::{by_frame, load_detections};
+    use unipose9d::tools::dataset::detections::{by_frame, load_detections};
     let by = by_frame(load_detections(path)?);
     let picked: Vec<_> = by
         .iter()
@@ -398,8 +398,8 @@ fn detection_masks(
                     format!("{}: detection {k} of scene {s} image {i}", path.display())
                 })?;
             Ok(match &d.mask {
-                unipose9d::dataset::MaskSource::File(_)
-                | unipose9d::dataset::MaskSource::InstanceId { .. } => m,
+                unipose9d::tools::dataset::MaskSource::File(_)
+                | unipose9d::tools::dataset::MaskSource::InstanceId { .. } => m,
                 _ => m.with_source(format!("{}[{k}]", path.display())),
             })
         })
@@ -419,32 +419,32 @@ fn config(args: &EstimateArgs) -> anyhow::Result<EstimatorConfig> {
 }
 
 fn write_overlay(path: &Path, frame: &Frame, poses: &[Pose9D]) -> anyhow::Result<()> {
-    let img = unipose9d::overlay::draw_poses(&frame.rgb, &frame.intrinsics, poses);
+    let img = unipose9d::tools::overlay::draw_poses(&frame.rgb, &frame.intrinsics, poses);
     let buf = image::RgbImage::from_raw(img.width as u32, img.height as u32, img.data)
         .context("overlay buffer")?;
     buf.save(path)
         .with_context(|| format!("cannot write overlay {}", path.display()))
 }
 
-/// Writes the rerun recording of `--rrd` (entities: `unipose9d::viz`).
+/// Writes the rerun recording of `--rrd` (entities: `unipose9d::tools::viz`).
 #[cfg(feature = "viz")]
 fn write_rrd(
     path: &Path,
     frame: &Frame,
     masks: &[Mask],
     objects: &[ObjectOut],
-    opts: &unipose9d::viz::RrdOptions,
+    opts: &unipose9d::tools::viz::RrdOptions,
 ) -> anyhow::Result<()> {
-    let objs: Vec<unipose9d::viz::VizObject> = masks
+    let objs: Vec<unipose9d::tools::viz::VizObject> = masks
         .iter()
         .zip(objects)
-        .map(|(mask, o)| unipose9d::viz::VizObject {
+        .map(|(mask, o)| unipose9d::tools::viz::VizObject {
             mask,
             camera_from_object: o.camera_from_object,
             class: o.truth.as_ref().map(|t| t.class_name.clone()),
         })
         .collect();
-    unipose9d::viz::write_rrd(path, frame, &objs, opts)
+    unipose9d::tools::viz::write_rrd(path, frame, &objs, opts)
         .with_context(|| format!("cannot write rerun recording {}", path.display()))
 }
 
@@ -472,7 +472,7 @@ struct Job {
     masks: Vec<Mask>,
     /// Each object's key `(scene, image, instance)`, as `batch` forms it; its seed is
     /// `object_seed(seed, key)`.
-    keys: Vec<unipose9d::batch::RecordKey>,
+    keys: Vec<unipose9d::tools::batch::RecordKey>,
     truth: Option<Vec<GtRecord>>,
     rgb: PathBuf,
     depth: PathBuf,
@@ -483,7 +483,7 @@ struct Job {
 
 /// `--frame`: one frame of a BOP dataset, all its objects, its ground truth.
 fn bop_job(args: &EstimateArgs, dir: &Path) -> anyhow::Result<Job> {
-    use unipose9d::dataset::{Dataset, DatasetOptions, Format};
+    use unipose9d::tools::dataset::{Dataset, DatasetOptions, Format};
     let ds = Dataset::open(dir, Format::Bop, &DatasetOptions::default())?;
     let rec = ds
         .frames
@@ -513,7 +513,7 @@ fn bop_job(args: &EstimateArgs, dir: &Path) -> anyhow::Result<Job> {
             rec.im_id
         );
     }
-    let scene = unipose9d::eval::record::canonical_scene_id(&rec.scene_id.to_string());
+    let scene = unipose9d::tools::eval::record::canonical_scene_id(&rec.scene_id.to_string());
     let key = |inst: u64| (scene.clone(), rec.im_id, Some(inst));
     if let Some(p) = &args.detections {
         // Detections replace the ground-truth masks; instance k = the k-th detection of the frame
@@ -536,14 +536,14 @@ fn bop_job(args: &EstimateArgs, dir: &Path) -> anyhow::Result<Job> {
     let keys = rec
         .objects
         .iter()
-        .map(|o| key(unipose9d::eval::dataset_gt::instance_id(o)))
+        .map(|o| key(unipose9d::tools::eval::dataset_gt::instance_id(o)))
         .collect();
-    let (gts, _) = unipose9d::eval::dataset_gt::gt_records(&ds, "frame", None);
+    let (gts, _) = unipose9d::tools::eval::dataset_gt::gt_records(&ds, "frame", None);
     let truth: Vec<GtRecord> = rec
         .objects
         .iter()
         .filter_map(|o| {
-            let inst = unipose9d::eval::dataset_gt::instance_id(o);
+            let inst = unipose9d::tools::eval::dataset_gt::instance_id(o);
             find_gt(&gts, &rec.scene_id.to_string(), rec.im_id, inst).cloned()
         })
         .collect();
@@ -581,7 +581,7 @@ fn file_job(args: &EstimateArgs) -> anyhow::Result<Job> {
     };
     let truth = load_truth(args, &frame, rgb, masks.len())?;
     // The instance of object k: its --truth-inst entry when given, else k.
-    let scene = unipose9d::eval::record::canonical_scene_id(&scene.to_string());
+    let scene = unipose9d::tools::eval::record::canonical_scene_id(&scene.to_string());
     let keys = (0..masks.len())
         .map(|k| {
             let inst = args.truth_inst.get(k).copied().unwrap_or(k as u64);
@@ -624,7 +624,7 @@ pub fn run(args: EstimateArgs) -> anyhow::Result<()> {
     let seed = est.config().seed;
     let seeds: Vec<u64> = keys
         .iter()
-        .map(|k| unipose9d::batch::object_seed(seed, k))
+        .map(|k| unipose9d::tools::batch::object_seed(seed, k))
         .collect();
     let results = est.estimate_with_seeds(&frame, &masks, &seeds)?;
     let estimate_s = t1.elapsed().as_secs_f64();
@@ -703,7 +703,7 @@ pub fn run(args: EstimateArgs) -> anyhow::Result<()> {
     }
     #[cfg(feature = "viz")]
     if let Some(p) = &args.rrd {
-        let opts = unipose9d::viz::RrdOptions {
+        let opts = unipose9d::tools::viz::RrdOptions {
             frame_index: i64::try_from(image_id).unwrap_or(i64::MAX),
             max_depth: est.config().preprocess.max_depth,
         };
