@@ -9,3 +9,4 @@ pub mod golden;
 pub mod info;
 pub mod solve;
 pub mod synth;
+pub mod weights;

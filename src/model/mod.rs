@@ -1,6 +1,8 @@
 //! The network as candle modules (paper §3.2–3.3; SPEC §3–§6). Weight names: `docs/WEIGHTS.md`.
 
 pub mod config;
+#[cfg(feature = "embedded-weights")]
+pub mod embedded;
 pub mod precision;
 // The network itself is crate-private without the `tools` feature (`crate::internal_mod`).
 internal_mod!(
