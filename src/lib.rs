@@ -57,6 +57,7 @@ pub use io::{
 };
 pub use model::{ModelConfig, Precision};
 pub use preprocess::PreprocessConfig;
+pub use rng::object_seed;
 pub use sampler::SamplerConfig;
 
 /// What a caller needs in one import: `use unipose9d::prelude::*;` (`docs/EMBEDDING.md`).

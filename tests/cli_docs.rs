@@ -57,11 +57,8 @@ fn help_options(h: &str) -> BTreeSet<String> {
             }
             let t = t.strip_prefix("-").and_then(|t| {
                 // "-o, --out <OUT>" or "--out <OUT>"
-                if t.starts_with('-') {
-                    Some(&t[1..])
-                } else {
-                    t.split_once(", --").map(|(_, r)| r)
-                }
+                t.strip_prefix('-')
+                    .or_else(|| t.split_once(", --").map(|(_, r)| r))
             })?;
             let name: String = t
                 .chars()

@@ -169,7 +169,8 @@ fn per_object_seeds_batch_like_single_calls() {
     assert_eq!(batched.len(), m.len());
     for (k, r) in batched.iter().enumerate() {
         let alone = est
-            .estimate_with_seed(&f, std::slice::from_ref(&m[k]), seeds[k])
+            .estimate_with_seeds(&f, std::slice::from_ref(&m[k]), &seeds[k..=k])
+            .unwrap()
             .pop()
             .unwrap();
         match (r, &alone) {

@@ -16,9 +16,12 @@
 //! `Err`; the other objects still come out.
 //!
 //! # Randomness (SPEC §9)
-//! Object `k` of a call uses its own generator: `ChaCha8Rng::seed_from_u64(seed)` with
-//! `set_stream(k)`, so an object's draws do not depend on the other masks or on the thread
-//! count. From that generator, in this order:
+//! Object `k` of a call uses its own generator, `ChaCha8Rng::seed_from_u64(s_k)` on stream 0,
+//! with `s_k = object_seed(seed, "0", 0, Some(k))` ([`crate::rng::object_seed`], the one seed
+//! rule that `batch` and the bindings share; `estimate_with_seeds` takes the `s_k` directly), so
+//! an object's draws do not depend on the other masks or on the thread count. The replay entry
+//! points (`estimate_replay`, `estimate_prepared`) keep the conformance cases' rule:
+//! `seed_from_u64(seed)` with `set_stream(k)`. From that generator, in this order:
 //! 1. point indices ([`crate::preprocess::sample_indices`]);
 //! 2. `T` pairs: for each pair `i1 = below(N)`, `j = below(N − 1)`, `i2 = j + (j ≥ i1)`
 //!    (uniform over ordered pairs with `i1 ≠ i2`; `below` = [`crate::preprocess::below`]);
@@ -249,7 +252,7 @@ impl Estimator {
     ) -> Vec<Result<Estimate>> {
         let draws = vec![None; masks.len()];
         let sources = view_sources(frame, masks);
-        strip(self.run(sources, draws, &streams(seed, masks.len()), false))
+        strip(self.run(sources, draws, &frame_seeds(seed, masks.len()), false))
     }
 
     /// The four stages on the estimator's pool.
@@ -273,7 +276,7 @@ impl Estimator {
     ) -> Vec<Result<Estimate>> {
         let sources = owned_sources(frame, masks);
         let draws = vec![None; masks.len()];
-        strip(self.run(sources, draws, &streams(seed, masks.len()), false))
+        strip(self.run(sources, draws, &frame_seeds(seed, masks.len()), false))
     }
 
     /// As [`Estimator::estimate`], object `k` drawing from `ChaCha8Rng::seed_from_u64(seeds[k])`
@@ -303,7 +306,7 @@ impl Estimator {
         let n = masks.len();
         let sources = owned_sources(frame, masks);
         let draws = vec![None; masks.len()];
-        traced(self.run(sources, draws, &streams(self.config.seed, n), true))
+        traced(self.run(sources, draws, &frame_seeds(self.config.seed, n), true))
     }
 
     /// Replay (SPEC §9): one pose per mask from the given draws, with traces. Empty
@@ -371,6 +374,14 @@ fn traced(v: Vec<Result<(Estimate, Option<Trace>)>>) -> Vec<Result<(Estimate, Tr
 }
 
 /// `(seed, k)` for objects `k = 0..n`: one seed, one stream per object (module docs).
+/// The one seed rule for a plain frame ([`crate::rng::object_seed`]): the frame is scene `"0"`,
+/// image 0, and mask `k` is instance `k`; each object draws from stream 0 of its own seed.
+fn frame_seeds(seed: u64, n: usize) -> Vec<(u64, u64)> {
+    (0..n as u64)
+        .map(|k| (crate::rng::object_seed(seed, "0", 0, Some(k)), 0))
+        .collect()
+}
+
 fn streams(seed: u64, n: usize) -> Vec<(u64, u64)> {
     (0..n as u64).map(|k| (seed, k)).collect()
 }

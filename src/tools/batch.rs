@@ -40,31 +40,16 @@ use crate::{Error, Result};
 /// Key of one object in a results file: (canonical scene id, image id, instance id).
 pub type RecordKey = (String, u64, Option<u64>);
 
-/// SplitMix64 finaliser (Vigna).
-fn mix(mut z: u64) -> u64 {
-    z = z.wrapping_add(0x9E37_79B9_7F4A_7C15);
-    z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-    z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-    z ^ (z >> 31)
-}
-
-/// FNV-1a 64 of a string.
-fn fnv1a(s: &str) -> u64 {
-    s.bytes().fold(0xCBF2_9CE4_8422_2325, |h, b| {
-        (h ^ u64::from(b)).wrapping_mul(0x0000_0100_0000_01B3)
-    })
-}
+use crate::rng::mix;
 
 /// The shard hash of a frame: `mix(mix(scene_id) ^ im_id)` with SplitMix64's finaliser `mix`.
 pub fn shard_hash(scene_id: u64, im_id: u64) -> u64 {
     mix(mix(scene_id) ^ im_id)
 }
 
-/// The seed of one object: `mix(seed ^ mix(fnv1a(scene) ^ mix(im_id ^ mix(inst))))`, with the
-/// canonical scene id and `inst = u64::MAX` when the record has no instance id.
+/// The seed of one object ([`crate::rng::object_seed`], the one seed rule) from its key.
 pub fn object_seed(seed: u64, key: &RecordKey) -> u64 {
-    let inst = key.2.unwrap_or(u64::MAX);
-    mix(seed ^ mix(fnv1a(&key.0) ^ mix(key.1 ^ mix(inst))))
+    crate::rng::object_seed(seed, &key.0, key.1, key.2)
 }
 
 /// Shard `index` of `count` (0-based).
