@@ -32,6 +32,7 @@ fn bench(c: &mut Criterion) {
         seed: 0,
         shard: Shard::default(),
         detections: None,
+        ..BatchOptions::default()
     };
     let plan = batch::plan(&ds, &opts).expect("plan"); // ok: bench setup
     let objects = plan.num_objects();

@@ -16,10 +16,11 @@ FORMAT=${FORMAT:-nocs}
 WEIGHTS=${WEIGHTS:-/models/unipose9d.safetensors}
 OUTDIR=${OUTDIR:-results/${SLURM_ARRAY_JOB_ID}}
 SEED=${SEED:-0}
+# BATCH_ARGS: further `unipose9d batch` options, e.g. "--preset fast --no-timings".
 mkdir -p "$OUTDIR" logs
 
 unipose9d batch --dataset "$DATASET" --format "$FORMAT" --weights "$WEIGHTS" \
-    --seed "$SEED" --threads "${SLURM_CPUS_PER_TASK:-8}" --quiet \
+    --seed "$SEED" --threads "${SLURM_CPUS_PER_TASK:-8}" --quiet ${BATCH_ARGS:-} \
     --out "$OUTDIR/shard_${SLURM_ARRAY_TASK_ID}.jsonl"
 
 # The last task to finish is not known in advance: the first task submits the merge job, which

@@ -210,6 +210,11 @@ pub struct BatchOptions {
     pub shard: Shard,
     /// Masks from this detections file instead of the dataset's ground truth.
     pub detections: Option<PathBuf>,
+    /// Accept implausible intrinsics and object depths ([`crate::io::Frame::check_plausible`],
+    /// [`crate::io::Frame::check_depth_plausible`]); without it such objects get error records.
+    pub force: bool,
+    /// Leave `timings_ms` out of the records, so that two runs write byte-identical lines.
+    pub no_timings: bool,
 }
 
 /// The frames and objects of one shard.
@@ -220,6 +225,8 @@ pub struct Plan {
     pub problems: Vec<String>,
     pub dataset_name: String,
     pub seed: u64,
+    pub force: bool,
+    pub no_timings: bool,
 }
 
 impl Plan {
@@ -314,6 +321,8 @@ pub fn plan(ds: &Dataset, opts: &BatchOptions) -> Result<Plan> {
         problems,
         dataset_name: opts.dataset_name.clone(),
         seed: opts.seed,
+        force: opts.force,
+        no_timings: opts.no_timings,
     })
 }
 
@@ -458,7 +467,7 @@ fn result_record(
             r.class_name.clone_from(&o.class_name);
             r.score = Some(o.det_score.unwrap_or(e.inlier_ratio));
             let t = &e.timings;
-            r.timings_ms = Some(BTreeMap::from([
+            r.timings_ms = (!plan.no_timings).then(|| BTreeMap::from([
                 ("preprocess".to_string(), t.preprocess_s * 1e3),
                 ("encode".to_string(), t.encode_s * 1e3),
                 ("sampler".to_string(), t.sampler_s * 1e3),
@@ -487,11 +496,33 @@ fn estimate_frame(
     let mut masks = Vec::with_capacity(todo.len());
     let mut seeds = Vec::with_capacity(todo.len());
     let mut slots: Vec<std::result::Result<usize, Error>> = Vec::with_capacity(todo.len());
+    let intrinsics = if plan.force {
+        Ok(())
+    } else {
+        frame.check_plausible()
+    };
     for o in todo {
-        match o
-            .mask
-            .load(frame.width(), frame.height())
+        match intrinsics
+            .as_ref()
+            .map_err(|e| Error::Implausible {
+                what: "frame".into(),
+                message: format!("{e} (batch --force accepts it)"),
+            })
+            .and_then(|()| o.mask.load(frame.width(), frame.height()))
             .and_then(|m| frame.check_mask(&m).map(|()| m))
+            .and_then(|m| {
+                if plan.force {
+                    Ok(m)
+                } else {
+                    frame
+                        .check_depth_plausible(&m)
+                        .map(|()| m)
+                        .map_err(|e| Error::Implausible {
+                            what: "object".into(),
+                            message: format!("{e} (batch --force accepts it)"),
+                        })
+                }
+            })
         {
             Ok(m) => {
                 slots.push(Ok(masks.len()));
@@ -586,25 +617,34 @@ pub fn run(
 
 /// Reads a results file for merging: complete lines only (an unterminated last line is ignored).
 pub fn read_results(path: &Path) -> Result<Vec<PredictionRecord>> {
-    let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
+    let bytes = crate::io::read_file(path)?;
     let (lines, _) = complete_lines(&bytes);
     parse_lines(path, &lines)
 }
 
 /// Joins results files into `out`, one record per key sorted by key; on duplicate keys the last
-/// record wins (later files, and later lines within a file). Returns the number of records.
+/// record wins (later files, and later lines within a file). Each line is copied byte for byte
+/// (parsed only for its key), so merging shards gives exactly the lines one unsharded run wrote.
+/// `out` is written atomically ([`crate::io::write_atomic`]): a failure leaves no partial or
+/// temporary file. Returns the number of records.
 pub fn merge(out: &Path, inputs: &[PathBuf]) -> Result<usize> {
-    let mut all: BTreeMap<RecordKey, PredictionRecord> = BTreeMap::new();
+    let mut all: BTreeMap<RecordKey, Vec<u8>> = BTreeMap::new();
     for p in inputs {
-        for r in read_results(p)? {
-            all.insert(r.key(), r);
+        let bytes = crate::io::read_file(p)?;
+        let (lines, _) = complete_lines(&bytes);
+        for (line, rec) in lines.iter().zip(parse_lines(p, &lines)?) {
+            all.insert(rec.key(), line.to_vec());
         }
     }
-    let recs: Vec<PredictionRecord> = all.into_values().collect();
-    let tmp = out.with_extension("jsonl.tmp");
-    crate::eval::record::write_jsonl(&tmp, &recs)?;
-    std::fs::rename(&tmp, out).map_err(|e| Error::io(out, e))?;
-    Ok(recs.len())
+    let n = all.len();
+    crate::io::write_atomic_with(out, |w| {
+        for line in all.values() {
+            w.write_all(line)?;
+            w.write_all(b"\n")?;
+        }
+        Ok(())
+    })?;
+    Ok(n)
 }
 
 #[cfg(test)]

@@ -42,6 +42,11 @@ pub enum Error {
     /// Two inputs that must agree in length or shape do not.
     #[error("shape mismatch: {message}")]
     ShapeMismatch { message: String },
+    /// A value that is valid but implausible for the rest of the input (a principal point far
+    /// outside the image, an absurd focal length, a median depth of a fraction of a millimetre);
+    /// `what` names the input. The command-line tool accepts it with `--force`.
+    #[error("implausible {what}: {message}")]
+    Implausible { what: String, message: String },
 
     // ---------------------------------------------------------------- geometry
     /// Every candidate is degenerate (e.g. all NOCS pair differences vanish).

@@ -37,9 +37,9 @@ enum Command {
     Merge(cli::batch::MergeArgs),
 }
 
-fn main() -> anyhow::Result<()> {
+fn main() -> std::process::ExitCode {
     let cli = Cli::parse();
-    match cli.command {
+    cli::stdout::finish(match cli.command {
         Command::Info => cli::info::run(),
         Command::Synth(args) => cli::synth::run(args),
         Command::Eval(args) => cli::eval::run(args),
@@ -49,5 +49,5 @@ fn main() -> anyhow::Result<()> {
         Command::Estimate(args) => cli::estimate::run(args),
         Command::Batch(args) => cli::batch::run(args),
         Command::Merge(args) => cli::batch::merge(args),
-    }
+    })
 }

@@ -38,6 +38,9 @@ pub struct PreprocessConfig {
     pub std: [f32; 3],
 }
 
+/// Largest number of sampled points per object (the PointNet's ball query is quadratic in it).
+pub const MAX_POINTS: usize = 16384;
+
 impl Default for PreprocessConfig {
     fn default() -> Self {
         Self {
@@ -55,11 +58,18 @@ impl PreprocessConfig {
     /// Checks that the values make sense.
     pub fn validate(&self) -> Result<()> {
         let bad = |m: String| Err(Error::Config { message: m });
-        if self.num_points == 0 {
-            return bad("preprocess.num_points must be at least 1".into());
+        if self.num_points == 0 || self.num_points > MAX_POINTS {
+            return bad(format!(
+                "preprocess.num_points must be in 1..={MAX_POINTS}, got {}",
+                self.num_points
+            ));
         }
-        if self.image_size == 0 {
-            return bad("preprocess.image_size must be at least 1".into());
+        let max_side = crate::model::config::MAX_MODEL_IMAGE_SIZE;
+        if self.image_size == 0 || self.image_size > max_side {
+            return bad(format!(
+                "preprocess.image_size must be in 1..={max_side}, got {}",
+                self.image_size
+            ));
         }
         if !(self.max_depth.is_finite() && self.max_depth > 0.0) {
             return bad(format!(

@@ -80,9 +80,9 @@ impl SamplerConfig {
     /// Checks every field is in range.
     pub fn validate(&self) -> Result<()> {
         let bad = |m: String| Err(Error::Config { message: m });
-        if self.num_steps == 0 || self.num_substeps == 0 {
+        if !(1..=1024).contains(&self.num_steps) || !(1..=64).contains(&self.num_substeps) {
             return bad(format!(
-                "sampler: num_steps ({}) and num_substeps ({}) must be ≥ 1",
+                "sampler: num_steps ({}) must be in 1..=1024 and num_substeps ({}) in 1..=64",
                 self.num_steps, self.num_substeps
             ));
         }

@@ -42,7 +42,7 @@ fn batch_cmd(data: &Path, weights: &Path, out: &Path) -> Command {
     c.args([
         "batch", "--format", "bop", "--preset", "fast", "--pairs", "128",
     ])
-    .args(["--seed", "5", "--quiet", "--name", "synth"])
+    .args(["--seed", "5", "--quiet", "--name", "synth", "--allow-failures"])
     .arg("--dataset")
     .arg(data)
     .arg("--weights")
@@ -226,7 +226,7 @@ fn malformed_files_are_named_and_other_frames_come_out() {
         s
     };
     assert_eq!(scenes.len(), 3);
-    // Scene 0: broken scene_gt.json (the whole scene is unreadable).
+    // Scene 0: broken scene_gt.json (no objects known: one frame-level error record per frame).
     std::fs::write(data.join(&scenes[0]).join("scene_gt.json"), "{\"0\": [").unwrap();
     // Scene 1, first image: missing RGB.
     let f1 = ds.frames.iter().find(|f| f.scene == scenes[1]).unwrap();
@@ -253,7 +253,10 @@ fn malformed_files_are_named_and_other_frames_come_out() {
             .filter(|r| r.scene_id == f.scene_id.to_string() && r.im_id == f.im_id)
             .collect();
         if f.scene == scenes[0] {
-            assert!(of_frame.is_empty());
+            assert_eq!(of_frame.len(), 1, "{of_frame:?}");
+            assert!(of_frame[0].inst_id.is_none());
+            let e = of_frame[0].error.as_deref().unwrap();
+            assert!(e.contains("scene_gt.json"), "{e}");
         } else if std::ptr::eq(f, f1) {
             assert_eq!(of_frame.len(), f.objects.len());
             for r in of_frame {

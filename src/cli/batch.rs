@@ -1,7 +1,7 @@
 //! `unipose9d batch`: estimate every object of a dataset (or of one shard of it) into a results
 //! JSONL, resumable; `unipose9d merge`: join shard outputs sorted by key (`docs/BATCH.md`).
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::time::Duration;
 
 use anyhow::{Context, bail};
@@ -52,6 +52,16 @@ pub struct BatchArgs {
     /// No progress bar.
     #[arg(long)]
     pub quiet: bool,
+    /// Exit 0 even when records failed or scenes could not be read (the failure summary is still
+    /// printed).
+    #[arg(long)]
+    pub allow_failures: bool,
+    /// Accept implausible intrinsics and object depths (else those objects get error records).
+    #[arg(long)]
+    pub force: bool,
+    /// Leave `timings_ms` out of the records: two runs then write byte-identical lines.
+    #[arg(long)]
+    pub no_timings: bool,
 }
 
 #[derive(clap::Args, Debug)]
@@ -75,10 +85,15 @@ pub fn run(args: BatchArgs) -> anyhow::Result<()> {
         Some(s) => Shard::parse(s)?,
         None => Shard::from_env(None)?.unwrap_or_default(),
     };
-    let mut cfg = match &args.config {
-        Some(p) => EstimatorConfig::from_json_file(p)?,
-        None => EstimatorConfig::preset(&args.preset)?,
-    };
+    // The output is checked before the work: not an input, in a writable folder.
+    if let Some(dir) = args.out.parent().filter(|d| !d.as_os_str().is_empty()) {
+        std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
+    }
+    let mut inputs: Vec<&Path> = vec![&args.weights];
+    inputs.extend(args.detections.as_deref());
+    inputs.extend(args.config.as_deref());
+    unipose9d::io::check_output_paths(&inputs, &[("--out", &args.out)])?;
+    let mut cfg = super::estimate::load_config(args.config.as_deref(), &args.preset, &args.weights)?;
     if let Some(p) = args.pairs {
         cfg.num_pairs = p;
     }
@@ -96,6 +111,8 @@ pub fn run(args: BatchArgs) -> anyhow::Result<()> {
         seed: args.seed,
         shard,
         detections: args.detections.clone(),
+        force: args.force,
+        no_timings: args.no_timings,
     };
     let plan = batch::plan(&ds, &opts)?;
     for p in &plan.problems {
@@ -139,13 +156,65 @@ pub fn run(args: BatchArgs) -> anyhow::Result<()> {
         summary.skipped,
         args.out.display()
     );
-    Ok(())
+    failure_summary(&args, &plan, &out)
+}
+
+/// Prints the failed records of this shard (new and already in the file) and the unreadable
+/// scenes; an error (exit 1) when there are any, unless `--allow-failures`.
+fn failure_summary(
+    args: &BatchArgs,
+    plan: &batch::Plan,
+    out: &ResultsFile,
+) -> anyhow::Result<()> {
+    let keys: std::collections::BTreeSet<batch::RecordKey> = plan
+        .jobs
+        .iter()
+        .flat_map(|j| {
+            let frame = std::iter::once(j.frame_key()).filter(|_| j.objects.is_empty());
+            frame.chain(j.objects.iter().map(|o| j.key(o)))
+        })
+        .collect();
+    let mut failed: Vec<(batch::RecordKey, String)> = unipose9d::batch::read_results(out.path())?
+        .into_iter()
+        .filter(|r| keys.contains(&r.key()))
+        .filter_map(|r| r.error.clone().map(|e| (r.key(), e)))
+        .collect();
+    failed.sort();
+    failed.dedup_by(|a, b| a.0 == b.0);
+    if failed.is_empty() && plan.problems.is_empty() {
+        return Ok(());
+    }
+    eprintln!(
+        "{} of {} records in {} failed; {} scene problem(s):",
+        failed.len(),
+        keys.len(),
+        args.out.display(),
+        plan.problems.len()
+    );
+    for p in &plan.problems {
+        eprintln!("  {p}");
+    }
+    const SHOWN: usize = 20;
+    for ((scene, im, inst), e) in failed.iter().take(SHOWN) {
+        let inst = inst.map_or("-".to_string(), |i| i.to_string());
+        eprintln!("  scene {scene} image {im} inst {inst}: {e}");
+    }
+    if failed.len() > SHOWN {
+        eprintln!("  … and {} more", failed.len() - SHOWN);
+    }
+    if args.allow_failures {
+        return Ok(());
+    }
+    bail!(
+        "{} failed record(s) and {} scene problem(s) (--allow-failures accepts them)",
+        failed.len(),
+        plan.problems.len()
+    )
 }
 
 pub fn merge(args: MergeArgs) -> anyhow::Result<()> {
-    if args.inputs.iter().any(|p| p == &args.out) {
-        bail!("{}: the output is also an input", args.out.display());
-    }
+    let inputs: Vec<&Path> = args.inputs.iter().map(PathBuf::as_path).collect();
+    unipose9d::io::check_output_paths(&inputs, &[("merge output", &args.out)])?;
     let n = batch::merge(&args.out, &args.inputs)?;
     eprintln!(
         "merged {} files → {} records in {}",

@@ -63,6 +63,7 @@ pub fn resolve_config(spec: &str) -> anyhow::Result<ModelConfig> {
 pub fn run(args: ConvertArgs) -> anyhow::Result<()> {
     let cfg = resolve_config(&args.config)?;
     let paths: Vec<&Path> = args.inputs.iter().map(|p| p.as_path()).collect();
+    unipose9d::io::check_output_paths(&paths, &[("-o", &args.output)])?;
     let conv = convert_checkpoints(&paths, cfg.vit.depth)?;
     let shapes: BTreeMap<String, Vec<usize>> = conv
         .tensors
@@ -120,7 +121,7 @@ pub fn run(args: ConvertArgs) -> anyhow::Result<()> {
             (META_SOURCE_SHA256, hashes.join(",")),
         ],
     )?;
-    println!(
+    outln!(
         "wrote {} tensors to {} ({} LoRA factors merged, {} source entries dropped)",
         conv.tensors.len(),
         args.output.display(),
@@ -128,7 +129,7 @@ pub fn run(args: ConvertArgs) -> anyhow::Result<()> {
         conv.dropped.len()
     );
     for d in conv.dropped.iter().take(20) {
-        println!("  dropped {d}");
+        outln!("  dropped {d}");
     }
     Ok(())
 }

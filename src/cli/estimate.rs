@@ -66,6 +66,10 @@ pub struct EstimateArgs {
     /// The depth is a prediction (e.g. a monocular metric-depth network); recorded in the output.
     #[arg(long)]
     pub depth_predicted: bool,
+    /// Accept implausible intrinsics (principal point far outside the image, absurd focal length)
+    /// and implausible object depths (median depth in a mask outside 1 cm–100 m).
+    #[arg(long)]
+    pub force: bool,
     /// Output pose JSON.
     #[arg(long)]
     pub out: PathBuf,
@@ -227,24 +231,24 @@ fn truth_out(g: &GtRecord, est: Option<&Pose9D>) -> TruthOut {
     }
 }
 
-fn print_comparison(objects: &[ObjectOut]) {
+fn print_comparison(objects: &[ObjectOut]) -> anyhow::Result<()> {
     let v3 = |v: [f64; 3], k: f64| format!("({:7.3} {:7.3} {:7.3})", v[0] * k, v[1] * k, v[2] * k);
     for o in objects {
         let Some(t) = &o.truth else { continue };
-        println!("object {} ({}, {}):", o.index, t.class_name, o.mask);
+        outln!("object {} ({}, {}):", o.index, t.class_name, o.mask);
         match &o.camera_from_object {
             Some(p) => {
-                println!(
+                outln!(
                     "  estimate      t = {} m  size = {} cm",
                     v3(p.translation.to_array(), 1.0),
                     v3(p.size.to_array(), 100.0)
                 );
-                println!(
+                outln!(
                     "  ground truth  t = {} m  size = {} cm",
                     v3(t.translation, 1.0),
                     v3(t.size, 100.0)
                 );
-                println!(
+                outln!(
                     "  errors: rotation {:.1}° (symmetry-aware), translation {:.2} cm, size {:.2} cm, IoU {:.2}",
                     t.rotation_error_deg.unwrap_or(f64::NAN),
                     t.translation_error_cm.unwrap_or(f64::NAN),
@@ -252,23 +256,25 @@ fn print_comparison(objects: &[ObjectOut]) {
                     t.iou.unwrap_or(f64::NAN)
                 );
             }
-            None => println!(
+            None => outln!(
                 "  no estimate; ground truth t = {} m  size = {} cm",
                 v3(t.translation, 1.0),
                 v3(t.size, 100.0)
             ),
         }
     }
+    Ok(())
 }
 
-fn load_masks(args: &EstimateArgs) -> anyhow::Result<Vec<Mask>> {
+fn load_masks(args: &EstimateArgs, frame: &Frame) -> anyhow::Result<Vec<Mask>> {
+    let (w, h) = (frame.width(), frame.height());
     let mut masks = Vec::new();
     for p in &args.mask {
-        masks.push(io::load_mask(p)?);
+        masks.push(io::load_mask_sized(p, w, h)?);
     }
     if let Some(p) = &args.mask_ids {
         for &id in &args.ids {
-            masks.push(io::load_mask_id(p, id)?);
+            masks.push(io::load_mask_id_sized(p, id, w, h)?);
         }
     }
     if masks.is_empty() {
@@ -277,23 +283,84 @@ fn load_masks(args: &EstimateArgs) -> anyhow::Result<Vec<Mask>> {
     Ok(masks)
 }
 
-fn config(args: &EstimateArgs) -> anyhow::Result<EstimatorConfig> {
-    let mut cfg = match &args.config {
-        Some(p) => EstimatorConfig::from_json_file(p)?,
-        None => EstimatorConfig::preset(&args.preset)?,
+/// The estimator settings of `--config` (or the preset), checked against the weights' model
+/// config before any work: a `preprocess.image_size` given in the file must be the weights'
+/// (the network only runs at its own size). Shared by `estimate` and `batch`.
+pub fn load_config(
+    config: Option<&Path>,
+    preset: &str,
+    weights: &Path,
+) -> anyhow::Result<EstimatorConfig> {
+    let Some(p) = config else {
+        return Ok(EstimatorConfig::preset(preset)?);
     };
+    let cfg = EstimatorConfig::from_json_file(p)?;
+    let given = std::fs::read_to_string(p)
+        .ok()
+        .and_then(|t| serde_json::from_str::<serde_json::Value>(&t).ok())
+        .and_then(|v| v.pointer("/preprocess/image_size").and_then(|x| x.as_u64()));
+    if let Some(size) = given {
+        let header = unipose9d::model::loader::read_header(weights)?;
+        if let Some(model) = header.config(weights)?
+            && size != model.image_size as u64
+        {
+            bail!(
+                "{}: preprocess.image_size = {size} conflicts with the weights {} (image_size {}); \
+                 drop it from the config (the weights' size is used)",
+                p.display(),
+                weights.display(),
+                model.image_size
+            );
+        }
+    }
+    Ok(cfg)
+}
+
+fn config(args: &EstimateArgs) -> anyhow::Result<EstimatorConfig> {
+    let mut cfg = load_config(args.config.as_deref(), &args.preset, &args.weights)?;
     if let Some(s) = args.seed {
         cfg.seed = s;
     }
     Ok(cfg)
 }
 
+/// Encodes an RGB image as PNG into memory (written atomically by the caller).
+pub fn png_bytes(img: &unipose9d::io::RgbImage) -> anyhow::Result<Vec<u8>> {
+    let buf = image::RgbImage::from_raw(img.width as u32, img.height as u32, img.data.clone())
+        .context("image buffer")?;
+    let mut out = std::io::Cursor::new(Vec::new());
+    buf.write_to(&mut out, image::ImageFormat::Png)
+        .context("PNG encoding")?;
+    Ok(out.into_inner())
+}
+
 fn write_overlay(path: &Path, frame: &Frame, poses: &[Pose9D]) -> anyhow::Result<()> {
     let img = unipose9d::overlay::draw_poses(&frame.rgb, &frame.intrinsics, poses);
-    let buf = image::RgbImage::from_raw(img.width as u32, img.height as u32, img.data)
-        .context("overlay buffer")?;
-    buf.save(path)
+    io::write_atomic(path, &png_bytes(&img)?)
         .with_context(|| format!("cannot write overlay {}", path.display()))
+}
+
+/// Refuses implausible intrinsics and object depths unless `--force` (then they only warn).
+fn check_plausible(force: bool, frame: &Frame, masks: &[Mask]) -> anyhow::Result<()> {
+    let mut problems = Vec::new();
+    if let Err(e) = frame.check_plausible() {
+        problems.push(e.to_string());
+    }
+    for m in masks {
+        if let Err(e) = frame.check_depth_plausible(m) {
+            problems.push(e.to_string());
+        }
+    }
+    if problems.is_empty() {
+        return Ok(());
+    }
+    if force {
+        for p in &problems {
+            eprintln!("warning (--force): {p}");
+        }
+        return Ok(());
+    }
+    bail!("{}\n(pass --force to estimate anyway)", problems.join("\n"))
 }
 
 /// Writes the rerun recording of `--rrd` (entities: `unipose9d::viz`).
@@ -412,7 +479,7 @@ fn file_job(args: &EstimateArgs) -> anyhow::Result<Job> {
     };
     let frame = Frame::load(rgb, depth, args.depth_scale, intrinsics, args.image_id)?
         .with_depth_predicted(args.depth_predicted);
-    let masks = load_masks(args)?;
+    let masks = load_masks(args, &frame)?;
     let truth = load_truth(args, masks.len())?;
     Ok(Job {
         frame,
@@ -441,6 +508,21 @@ pub fn run(args: EstimateArgs) -> anyhow::Result<()> {
         depth_scale,
         image_id,
     } = job;
+    // Outputs are checked before the work: none may be an input or another output.
+    let mut inputs: Vec<&Path> = vec![&rgb, &depth, &args.weights];
+    inputs.extend(args.intrinsics.as_deref());
+    inputs.extend(args.config.as_deref());
+    inputs.extend(args.mask.iter().map(PathBuf::as_path));
+    inputs.extend(args.mask_ids.as_deref());
+    let mut outputs: Vec<(&str, &Path)> = vec![("--out", &args.out)];
+    if let Some(p) = &args.overlay {
+        outputs.push(("--overlay", p));
+    }
+    if let Some(p) = &args.rrd {
+        outputs.push(("--rrd", p));
+    }
+    io::check_output_paths(&inputs, &outputs)?;
+    check_plausible(args.force, &frame, &masks)?;
     let t0 = Instant::now();
     let est = Estimator::load(&args.weights, cfg)?;
     let load_s = t0.elapsed().as_secs_f64();
@@ -511,9 +593,9 @@ pub fn run(args: EstimateArgs) -> anyhow::Result<()> {
         load_s,
         estimate_s,
     };
-    print_comparison(&out.objects);
-    let json = serde_json::to_string_pretty(&out)?;
-    std::fs::write(&args.out, json + "\n")
+    print_comparison(&out.objects)?;
+    let json = serde_json::to_string_pretty(&out)? + "\n";
+    io::write_atomic(&args.out, json.as_bytes())
         .with_context(|| format!("cannot write {}", args.out.display()))?;
     if let Some(p) = &args.overlay {
         write_overlay(p, &frame, &poses)?;
@@ -528,7 +610,7 @@ pub fn run(args: EstimateArgs) -> anyhow::Result<()> {
     }
     #[cfg(not(feature = "viz"))]
     let _ = image_id;
-    println!(
+    outln!(
         "{} of {} objects estimated in {:.2} s (weights loaded in {:.2} s) → {}",
         poses.len(),
         masks.len(),

@@ -169,11 +169,10 @@ pub fn run(args: EvalArgs) -> anyhow::Result<()> {
     let json_path = args.out.join("report.json");
     let mut json = serde_json::to_string_pretty(&report)?;
     json.push('\n');
-    std::fs::write(&json_path, json)
-        .with_context(|| format!("cannot write {}", json_path.display()))?;
+    unipose9d::io::write_atomic(&json_path, json.as_bytes())?;
     let md = report.markdown();
     let md_path = args.out.join("report.md");
-    std::fs::write(&md_path, &md).with_context(|| format!("cannot write {}", md_path.display()))?;
+    unipose9d::io::write_atomic(&md_path, md.as_bytes())?;
     let mut written = vec![
         json_path.display().to_string(),
         md_path.display().to_string(),
@@ -187,7 +186,7 @@ pub fn run(args: EvalArgs) -> anyhow::Result<()> {
     }
     // The headline table (up to the per-class section) on stdout.
     let head = md.split("\n## ").next().unwrap_or(&md);
-    println!("{head}");
+    outln!("{head}");
     eprintln!("wrote {}", written.join(", "));
     Ok(())
 }

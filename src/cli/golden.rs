@@ -40,15 +40,15 @@ pub fn run(args: GoldenArgs) -> anyhow::Result<()> {
     for dir in &dirs {
         let rep = run_case_with_weights(dir, args.weights.as_deref())
             .with_context(|| format!("case {}", dir.display()))?;
-        println!("case {} ({}) — {}", rep.name, rep.kind, dir.display());
+        outln!("case {} ({}) — {}", rep.name, rep.kind, dir.display());
         if let Some(why) = &rep.skipped {
-            println!("  SKIPPED: {why}");
+            outln!("  SKIPPED: {why}");
             skipped.push(rep.name.clone());
             continue;
         }
         for s in &rep.stages {
             for line in s.to_string().lines() {
-                println!("  {line}");
+                outln!("  {line}");
             }
         }
         if rep.passed() {
@@ -57,13 +57,13 @@ pub fn run(args: GoldenArgs) -> anyhow::Result<()> {
             failed.push(rep.name.clone());
         }
     }
-    println!(
+    outln!(
         "{passed} passed, {} failed, {} skipped",
         failed.len(),
         skipped.len()
     );
     if let Some(rss) = peak_rss_bytes() {
-        println!("peak RSS {:.1} MB", rss as f64 / 1e6);
+        outln!("peak RSS {:.1} MB", rss as f64 / 1e6);
     }
     if !failed.is_empty() {
         bail!("golden cases failed: {}", failed.join(", "));

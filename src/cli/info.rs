@@ -1,12 +1,12 @@
 //! `unipose9d info`: version and the CPU features the numeric kernels can use.
 
 pub fn run() -> anyhow::Result<()> {
-    println!("unipose9d {}", env!("CARGO_PKG_VERSION"));
+    outln!("unipose9d {}", env!("CARGO_PKG_VERSION"));
     #[cfg(target_arch = "x86_64")]
     {
-        println!("avx2: {}", std::arch::is_x86_feature_detected!("avx2"));
-        println!("fma: {}", std::arch::is_x86_feature_detected!("fma"));
-        println!(
+        outln!("avx2: {}", std::arch::is_x86_feature_detected!("avx2"));
+        outln!("fma: {}", std::arch::is_x86_feature_detected!("fma"));
+        outln!(
             "avx512f: {}",
             std::arch::is_x86_feature_detected!("avx512f")
         );

@@ -1,5 +1,14 @@
 //! Subcommands of the `unipose9d` binary, one module each.
 
+/// `println!` that returns a [`stdout::StdoutError`] from the enclosing function instead of
+/// panicking when standard output cannot be written (closed pipe, full disk).
+macro_rules! outln {
+    ($($arg:tt)*) => {{
+        use std::io::Write as _;
+        writeln!(std::io::stdout(), $($arg)*).map_err($crate::cli::stdout::StdoutError)?
+    }};
+}
+
 pub mod batch;
 pub mod convert;
 pub mod estimate;
@@ -7,4 +16,5 @@ pub mod eval;
 pub mod golden;
 pub mod info;
 pub mod solve;
+pub mod stdout;
 pub mod synth;

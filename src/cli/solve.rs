@@ -74,12 +74,56 @@ pub struct SolveOutput {
     pub inlier_mask: String,
 }
 
+/// Largest number of pairs `solve` accepts.
+const MAX_PAIRS: usize = 1 << 20;
+
 fn read_input(path: &Path) -> Result<SolveInput, Error> {
-    let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
-    serde_json::from_str(&text).map_err(|e| Error::bad_file(path, format!("not a pairs JSON: {e}")))
+    let bytes = unipose9d::io::read_file(path)?;
+    let input: SolveInput = serde_json::from_slice(&bytes)
+        .map_err(|e| Error::bad_file(path, format!("not a pairs JSON: {e}")))?;
+    if input.sizes.len() > MAX_PAIRS {
+        return Err(Error::bad_file(
+            path,
+            format!("{} pairs, over the limit of {MAX_PAIRS}", input.sizes.len()),
+        ));
+    }
+    for (name, v) in [
+        ("points_1", &input.points_1),
+        ("points_2", &input.points_2),
+        ("nocs_1", &input.nocs_1),
+        ("nocs_2", &input.nocs_2),
+    ] {
+        if let Some(i) = v.iter().position(|p| p.iter().any(|x| !x.is_finite())) {
+            return Err(Error::bad_file(
+                path,
+                format!("{name}[{i}] = {:?} is not finite", v[i]),
+            ));
+        }
+    }
+    if let Some(i) = input
+        .sizes
+        .iter()
+        .position(|s| s.iter().any(|x| !(x.is_finite() && *x > 0.0)))
+    {
+        return Err(Error::bad_file(
+            path,
+            format!(
+                "sizes[{i}] = {:?}: a box size must be finite and positive (metres)",
+                input.sizes[i]
+            ),
+        ));
+    }
+    input
+        .config
+        .validate()
+        .map_err(|e| Error::bad_file(path, format!("config: {e}")))?;
+    Ok(input)
 }
 
 pub fn run(args: SolveArgs) -> anyhow::Result<()> {
+    if let Some(out) = &args.out {
+        unipose9d::io::check_output_paths(&[&args.input], &[("--out", out)])?;
+    }
     let input = read_input(&args.input)?;
     let pairs = PairInput {
         points_1: &input.points_1,
@@ -124,8 +168,8 @@ pub fn run(args: SolveArgs) -> anyhow::Result<()> {
     let json = serde_json::to_string_pretty(&out)?;
     match &args.out {
         Some(path) => {
-            std::fs::write(path, json + "\n").map_err(|e| Error::io(path, e))?;
-            println!(
+            unipose9d::io::write_atomic(path, (json + "\n").as_bytes())?;
+            outln!(
                 "translation {:?} m, size {:?} m, inlier ratio {:.3}{} -> {}",
                 out.translation,
                 out.size,
@@ -134,7 +178,7 @@ pub fn run(args: SolveArgs) -> anyhow::Result<()> {
                 path.display()
             );
         }
-        None => println!("{json}"),
+        None => outln!("{json}"),
     }
     if out.weak {
         eprintln!(

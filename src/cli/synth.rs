@@ -89,7 +89,7 @@ pub fn run(args: SynthArgs) -> anyhow::Result<()> {
     let start = Instant::now();
     let summary = pool.install(|| generate(&args.out, args.scenes, args.seed, &cfg))?;
     let secs = start.elapsed().as_secs_f64();
-    println!(
+    outln!(
         "wrote {} scenes ({} images, {} objects) at {}×{} to {} in {:.2} s: {:.2} scenes/s on {} threads",
         summary.scenes,
         summary.images,
@@ -106,6 +106,6 @@ pub fn run(args: SynthArgs) -> anyhow::Result<()> {
         .iter()
         .map(|(k, v)| format!("{k} {v}"))
         .collect();
-    println!("objects per category: {}", per.join(", "));
+    outln!("objects per category: {}", per.join(", "));
     Ok(())
 }

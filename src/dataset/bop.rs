@@ -103,13 +103,9 @@ pub fn read_scene(dir: &Path, options: &DatasetOptions) -> Result<Vec<FrameRecor
         .unwrap_or_default();
     let scene_id = digits_of(&scene);
     let cam_path = dir.join("scene_camera.json");
-    let cams = read_json(&cam_path)?;
-    let cams = cams
-        .as_object()
-        .ok_or_else(|| Error::bad_file(&cam_path, "must be an object keyed by image id"))?;
     let gt_path = dir.join("scene_gt.json");
     let gts = if gt_path.is_file() {
-        Some(read_json(&gt_path)?)
+        Some(read_json(&gt_path))
     } else {
         None
     };
@@ -119,29 +115,62 @@ pub fn read_scene(dir: &Path, options: &DatasetOptions) -> Result<Vec<FrameRecor
     } else {
         None
     };
+    // A broken scene_camera.json or scene_gt.json does not hide the scene's frames: they are
+    // listed from the other file (or the rgb/ folder) and each carries the problem, so a batch
+    // run gives them error records naming the file.
+    let cams = read_json(&cam_path).and_then(|v| match v {
+        Value::Object(m) => Ok(m),
+        _ => Err(Error::bad_file(
+            &cam_path,
+            "must be an object keyed by image id",
+        )),
+    });
+    let (cams, cam_problem) = match cams {
+        Ok(m) => (m, None),
+        Err(e) => {
+            let ids = frame_ids_without_camera(dir, gts.as_ref().and_then(|g| g.as_ref().ok()));
+            if ids.is_empty() {
+                return Err(e);
+            }
+            let problem = (cam_path.clone(), message_of(&e, &cam_path));
+            (
+                ids.into_iter().map(|k| (k, Value::Null)).collect(),
+                Some(problem),
+            )
+        }
+    };
+    let (gts, gt_problem) = match gts {
+        None => (None, None),
+        Some(Ok(v)) => (Some(v), None),
+        Some(Err(e)) => (None, Some((gt_path.clone(), message_of(&e, &gt_path)))),
+    };
     let cam_src = cam_path.display().to_string();
     let mut frames = Vec::with_capacity(cams.len());
-    for (key, entry) in cams {
+    for (key, entry) in &cams {
         let Ok(im_id) = key.parse::<u64>() else {
             return Err(Error::bad_file(
                 &cam_path,
                 format!("key {key:?} is not an image id"),
             ));
         };
-        let mut problem = None;
-        let camera = match serde_json::to_vec(entry)
-            .map_err(|e| Error::bad_file(&cam_path, e.to_string()))
-            .and_then(|b| parse_camera_entry(&b, None, &format!("{cam_src} entry {key:?}")))
-        {
-            Ok(mut c) => {
-                if let Some(s) = options.depth_scale {
-                    c.depth_scale = s;
+        let mut problem = cam_problem.clone().or_else(|| gt_problem.clone());
+        let camera = if cam_problem.is_some() {
+            None
+        } else {
+            match serde_json::to_vec(entry)
+                .map_err(|e| Error::bad_file(&cam_path, e.to_string()))
+                .and_then(|b| parse_camera_entry(&b, None, &format!("{cam_src} entry {key:?}")))
+            {
+                Ok(mut c) => {
+                    if let Some(s) = options.depth_scale {
+                        c.depth_scale = s;
+                    }
+                    Some(c)
                 }
-                Some(c)
-            }
-            Err(e) => {
-                problem = Some((cam_path.clone(), message_of(&e, &cam_path)));
-                None
+                Err(e) => {
+                    problem = Some((cam_path.clone(), message_of(&e, &cam_path)));
+                    None
+                }
             }
         };
         let mut objects = Vec::new();
@@ -166,6 +195,37 @@ pub fn read_scene(dir: &Path, options: &DatasetOptions) -> Result<Vec<FrameRecor
         });
     }
     Ok(frames)
+}
+
+/// Image ids of a scene whose `scene_camera.json` cannot be read: the keys of `scene_gt.json`,
+/// else the numeric file names in `rgb/` (or `gray/`).
+fn frame_ids_without_camera(dir: &Path, gts: Option<&Value>) -> Vec<String> {
+    if let Some(obj) = gts.and_then(Value::as_object) {
+        let ids: Vec<String> = obj
+            .keys()
+            .filter(|k| k.parse::<u64>().is_ok())
+            .cloned()
+            .collect();
+        if !ids.is_empty() {
+            return ids;
+        }
+    }
+    let mut ids = std::collections::BTreeSet::new();
+    for sub in ["rgb", "gray"] {
+        if let Ok(rd) = std::fs::read_dir(dir.join(sub)) {
+            for e in rd.flatten() {
+                let p = e.path();
+                if let Some(id) = p
+                    .file_stem()
+                    .and_then(|s| s.to_str())
+                    .and_then(|s| s.parse::<u64>().ok())
+                {
+                    ids.insert(id);
+                }
+            }
+        }
+    }
+    ids.into_iter().map(|i| i.to_string()).collect()
 }
 
 fn gt_objects(

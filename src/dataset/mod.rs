@@ -82,8 +82,8 @@ impl MaskSource {
     /// Loads or builds the mask; `(width, height)` is the frame size (for RLE and boxes).
     pub fn load(&self, width: usize, height: usize) -> Result<Mask> {
         match self {
-            MaskSource::File(p) => io::load_mask(p),
-            MaskSource::InstanceId { path, id } => io::load_mask_id(path, *id),
+            MaskSource::File(p) => io::load_mask_sized(p, width, height),
+            MaskSource::InstanceId { path, id } => io::load_mask_id_sized(path, *id, width, height),
             MaskSource::Rle {
                 height: h,
                 width: w,

@@ -202,9 +202,11 @@ pub fn render(spec: &PlotSpec) -> RgbImage {
 
 /// Renders and writes the plot as PNG.
 pub fn write_png(spec: &PlotSpec, path: &Path) -> Result<()> {
+    let mut bytes = std::io::Cursor::new(Vec::new());
     render(spec)
-        .save(path)
-        .map_err(|e| Error::bad_file(path, format!("cannot write PNG: {e}")))
+        .write_to(&mut bytes, image::ImageFormat::Png)
+        .map_err(|e| Error::bad_file(path, format!("cannot encode PNG: {e}")))?;
+    crate::io::write_atomic(path, bytes.get_ref())
 }
 
 /// Legend lines (`name: colour`) matching [`render`]'s colour assignment.

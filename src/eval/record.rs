@@ -237,14 +237,14 @@ pub fn read_jsonl<T: for<'de> Deserialize<'de>>(path: &Path) -> Result<Vec<T>> {
     Ok(out)
 }
 
-/// Writes records as JSON lines.
+/// Writes records as JSON lines (atomically, [`crate::io::write_atomic`]).
 pub fn write_jsonl<T: Serialize>(path: &Path, records: &[T]) -> Result<()> {
     let mut s = String::new();
     for r in records {
         s.push_str(&serde_json::to_string(r).map_err(|e| Error::bad_file(path, e.to_string()))?);
         s.push('\n');
     }
-    std::fs::write(path, s).map_err(|e| Error::io(path, e))
+    crate::io::write_atomic(path, s.as_bytes())
 }
 
 #[cfg(test)]

@@ -47,6 +47,11 @@ pub struct RansacConfig {
     pub min_nocs_distance: f64,
 }
 
+/// Largest number of RANSAC hypotheses over all hops (each is a Kabsch–Umeyama solve).
+pub const MAX_HYPOTHESES: usize = 1 << 16;
+/// Largest number of hops.
+pub const MAX_HOPS: usize = 16;
+
 impl Default for RansacConfig {
     fn default() -> Self {
         Self::paper()
@@ -84,14 +89,23 @@ impl RansacConfig {
     /// [`Error::Config`] naming the first bad field.
     pub fn validate(&self) -> Result<()> {
         let bad = |m: String| Err(Error::Config { message: m });
-        if self.hypotheses == 0 || self.hypotheses > 1 << 24 {
+        if self.hypotheses == 0 || self.hypotheses > MAX_HYPOTHESES {
             return bad(format!(
-                "ransac.hypotheses must be in 1..=16777216, got {}",
+                "ransac.hypotheses must be in 1..={MAX_HYPOTHESES}, got {}",
                 self.hypotheses
             ));
         }
-        if self.hops == 0 || self.hops > 64 {
-            return bad(format!("ransac.hops must be in 1..=64, got {}", self.hops));
+        if self.hops == 0 || self.hops > MAX_HOPS {
+            return bad(format!(
+                "ransac.hops must be in 1..={MAX_HOPS}, got {}",
+                self.hops
+            ));
+        }
+        if self.hypotheses * self.hops > MAX_HYPOTHESES {
+            return bad(format!(
+                "ransac.hypotheses × ransac.hops = {} × {} exceeds {MAX_HYPOTHESES}",
+                self.hypotheses, self.hops
+            ));
         }
         let positive = [
             ("tau0_factor", self.tau0_factor),

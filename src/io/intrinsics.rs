@@ -81,6 +81,19 @@ fn matrix(v: &Value, what: &str, source: &str) -> Result<Intrinsics> {
 
 /// Intrinsics from one JSON object (`fx…` or `K`/`cam_K`, possibly under `intrinsics`).
 fn from_object(obj: &serde_json::Map<String, Value>, source: &str) -> Result<Option<Intrinsics>> {
+    let forms: Vec<&str> = ["fx", "K", "cam_K", "camera_matrix"]
+        .into_iter()
+        .filter(|k| obj.contains_key(*k))
+        .collect();
+    if forms.len() > 1 {
+        return Err(bad(
+            source,
+            format!(
+                "gives the intrinsics twice ({}); keep only one form",
+                forms.join(" and ")
+            ),
+        ));
+    }
     if obj.contains_key("fx") {
         let get = |name: &str| {
             obj.get(name)

@@ -12,13 +12,16 @@
 //!
 //! Every error names the file it concerns, or `<buffer>` for in-memory input.
 
+mod atomic;
 mod image;
 mod intrinsics;
 pub mod npy;
 
+pub use self::atomic::{check_output_paths, write_atomic, write_atomic_with};
 pub use self::image::{
-    decode_depth_png, decode_mask, decode_mask_id, decode_rgb, load_depth, load_depth_png,
-    load_depth_png_with, load_mask, load_mask_id, load_rgb, read_file,
+    MAX_FILE_BYTES, MAX_IMAGE_PIXELS, MAX_IMAGE_SIDE, decode_depth_png, decode_mask,
+    decode_mask_id, decode_rgb, image_size, load_depth, load_depth_png, load_depth_png_with,
+    load_mask, load_mask_id, load_mask_id_sized, load_mask_sized, load_rgb, read_file,
 };
 pub use self::intrinsics::{
     CameraEntry, load_intrinsics, load_scene_camera, parse_camera_entry, parse_intrinsics,
@@ -185,6 +188,13 @@ impl Mask {
     }
 }
 
+/// Plausible focal lengths, as multiples of the image's longer side: 0.05 (a fisheye's 170°) to
+/// 100 (a 0.6° telephoto).
+pub const PLAUSIBLE_FOCAL: (f64, f64) = (0.05, 100.0);
+
+/// Plausible median object depth, metres: 1 cm to 100 m.
+pub const PLAUSIBLE_DEPTH_M: (f64, f64) = (0.01, 100.0);
+
 /// Pinhole intrinsics in pixels (OpenCV convention, SPEC §1): `u = fx X/Z + cx`, `v = fy Y/Z + cy`.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct Intrinsics {
@@ -224,6 +234,41 @@ impl Intrinsics {
                     format!("intrinsics {source}"),
                     format!("{name} = {v} must be positive"),
                 ));
+            }
+        }
+        Ok(())
+    }
+
+    /// Checks that the intrinsics are plausible for a `width`×`height` image: the principal point
+    /// within half an image of the image (`cx ∈ [−w/2, 3w/2]`, `cy ∈ [−h/2, 3h/2]`) and the focal
+    /// lengths within [`PLAUSIBLE_FOCAL`] times the longer side. `source` names the file.
+    pub fn check_plausible(&self, width: usize, height: usize, source: &str) -> Result<()> {
+        self.validate(source)?;
+        let (w, h) = (width as f64, height as f64);
+        let what = || format!("intrinsics for {source} ({width}x{height})");
+        for (name, c, n) in [("cx", self.cx, w), ("cy", self.cy, h)] {
+            if !(-0.5 * n..=1.5 * n).contains(&c) {
+                return Err(Error::Implausible {
+                    what: what(),
+                    message: format!(
+                        "principal point {name} = {c} px is far outside the image [0, {n}]"
+                    ),
+                });
+            }
+        }
+        let side = w.max(h);
+        let (lo, hi) = PLAUSIBLE_FOCAL;
+        for (name, f) in [("fx", self.fx), ("fy", self.fy)] {
+            if !(lo * side..=hi * side).contains(&f) {
+                return Err(Error::Implausible {
+                    what: what(),
+                    message: format!(
+                        "focal length {name} = {f} px is absurd for a {side} px wide image \
+                         (plausible: {} to {} px)",
+                        lo * side,
+                        hi * side
+                    ),
+                });
             }
         }
         Ok(())
@@ -315,7 +360,12 @@ impl Frame {
         image_id: Option<u64>,
     ) -> Result<Self> {
         let rgb = load_rgb(rgb)?;
-        let depth = load_depth(depth, depth_scale)?;
+        let what = format!("the RGB image {}", rgb.source);
+        let depth = self::image::load_depth_sized(
+            depth.as_ref(),
+            depth_scale,
+            Some((rgb.width, rgb.height, &what)),
+        )?;
         let intrinsics = load_intrinsics(intrinsics, image_id)?;
         Self::new(rgb, depth, intrinsics)
     }
@@ -365,6 +415,44 @@ impl Frame {
             });
         }
         self.intrinsics.validate("of the frame")
+    }
+
+    /// Checks that the intrinsics are plausible for the image size (see
+    /// [`Intrinsics::check_plausible`]).
+    pub fn check_plausible(&self) -> Result<()> {
+        self.intrinsics
+            .check_plausible(self.width(), self.height(), &self.rgb.source)
+    }
+
+    /// Checks that the median valid depth inside `mask` lies in [`PLAUSIBLE_DEPTH_M`] (a wrong
+    /// depth scale puts objects micrometres or kilometres away). A mask without valid depth passes
+    /// (the estimator reports it).
+    pub fn check_depth_plausible(&self, mask: &Mask) -> Result<()> {
+        self.check_mask(mask)?;
+        let mut d: Vec<f32> = self
+            .depth
+            .data
+            .iter()
+            .zip(&mask.data)
+            .filter(|&(&z, &m)| m && z.is_finite() && z > 0.0)
+            .map(|(&z, _)| z)
+            .collect();
+        if d.is_empty() {
+            return Ok(());
+        }
+        let mid = d.len() / 2;
+        let (_, &mut median, _) = d.select_nth_unstable_by(mid, f32::total_cmp);
+        let (lo, hi) = PLAUSIBLE_DEPTH_M;
+        if !(lo..=hi).contains(&f64::from(median)) {
+            return Err(Error::Implausible {
+                what: format!("depth {} inside mask {}", self.depth.source, mask.source),
+                message: format!(
+                    "the median valid depth is {median} m, outside {lo}–{hi} m; check the depth \
+                     scale (--depth-scale, millimetres per PNG unit)"
+                ),
+            });
+        }
+        Ok(())
     }
 
     /// Checks that a mask has the frame's size.

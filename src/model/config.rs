@@ -199,6 +199,130 @@ impl ModelConfig {
     }
 }
 
+/// Largest `image_size` a model may have (74 patches of 14 a side: 5 476 tokens).
+pub const MAX_MODEL_IMAGE_SIZE: usize = 1036;
+/// Largest layer width (and embedding width) a model may have.
+pub const MAX_MODEL_WIDTH: usize = 8192;
+/// Largest ball-query neighbour count.
+pub const MAX_NEIGHBOURS: usize = 1024;
+
+impl ModelConfig {
+    /// Every problem with the config, one message per problem (empty when it is valid): positive
+    /// sizes within bounds ([`MAX_MODEL_WIDTH`], [`MAX_MODEL_IMAGE_SIZE`], [`MAX_NEIGHBOURS`]),
+    /// heads dividing the ViT width, `image_size` a multiple of the patch, positive finite radii,
+    /// a finite positive LayerNorm epsilon, a 3-wide box head and 6 NOCS channels. The first list
+    /// holds the out-of-bound sizes (with those the tensor list cannot even be computed), the
+    /// second the other problems.
+    pub fn problems(&self) -> (Vec<String>, Vec<String>) {
+        let mut bounds = Vec::new();
+        let mut other = Vec::new();
+        let mut range = |name: &str, v: usize, lo: usize, hi: usize| {
+            if !(lo..=hi).contains(&v) {
+                bounds.push(format!("{name} = {v} must be in {lo}..={hi}"));
+            }
+        };
+        let v = &self.vit;
+        let w = MAX_MODEL_WIDTH;
+        range("vit.patch_size", v.patch_size, 1, 64);
+        range("vit.embed_dim", v.embed_dim, 1, w);
+        range("vit.num_heads", v.num_heads, 1, 256);
+        range("vit.depth", v.depth, 0, 128);
+        range("vit.mlp_ratio", v.mlp_ratio, 1, 16);
+        range("vit.num_register_tokens", v.num_register_tokens, 0, 64);
+        range("vit.pos_embed_grid", v.pos_embed_grid, 1, 256);
+        range("image_size", self.image_size, 1, MAX_MODEL_IMAGE_SIZE);
+        range("embed_dim", self.embed_dim, 1, w);
+        range("pair_dim", self.pair_dim, 1, w);
+        range("pair_layers", self.pair_layers, 1, 64);
+        range("gm_components", self.gm_components, 1, 1024);
+        range("time_dim", self.time_dim, 2, w);
+        range("nocs_channels", self.nocs_channels, 1, 64);
+        let pn = &self.pointnet;
+        range("pointnet.radii count", pn.radii.len(), 1, 16);
+        for (name, dims) in [
+            ("pointnet.radius_dims", &pn.radius_dims),
+            ("pointnet.fuse_dims", &pn.fuse_dims),
+            ("box_dims", &self.box_dims),
+            ("nocs_dims", &self.nocs_dims),
+        ] {
+            range(&format!("{name} count"), dims.len(), 1, 64);
+            for (i, &d) in dims.iter().enumerate() {
+                range(&format!("{name}[{i}]"), d, 1, w);
+            }
+        }
+        for (i, &k) in pn.neighbours.iter().enumerate() {
+            range(&format!("pointnet.neighbours[{i}]"), k, 1, MAX_NEIGHBOURS);
+        }
+        if v.num_heads > 0 && v.embed_dim % v.num_heads != 0 {
+            other.push(format!(
+                "vit.num_heads = {} does not divide vit.embed_dim = {}",
+                v.num_heads, v.embed_dim
+            ));
+        }
+        if v.patch_size > 0 && (self.image_size % v.patch_size != 0 || self.image_size == 0) {
+            other.push(format!(
+                "image_size = {} is not a positive multiple of vit.patch_size = {}",
+                self.image_size, v.patch_size
+            ));
+        }
+        if !(v.layer_norm_eps.is_finite() && v.layer_norm_eps > 0.0) {
+            other.push(format!(
+                "vit.layer_norm_eps = {} must be finite and positive",
+                v.layer_norm_eps
+            ));
+        }
+        if !v.interpolate_offset.is_finite() {
+            other.push(format!(
+                "vit.interpolate_offset = {} must be finite",
+                v.interpolate_offset
+            ));
+        }
+        if pn.radii.len() != pn.neighbours.len() {
+            other.push(format!(
+                "pointnet has {} radii but {} neighbour counts",
+                pn.radii.len(),
+                pn.neighbours.len()
+            ));
+        }
+        for (i, &r) in pn.radii.iter().enumerate() {
+            if !(r.is_finite() && r > 0.0 && r <= 100.0) {
+                other.push(format!(
+                    "pointnet.radii[{i}] = {r} must be finite, positive and at most 100 m"
+                ));
+            }
+        }
+        if self.time_dim % 2 != 0 {
+            other.push(format!("time_dim = {} must be even", self.time_dim));
+        }
+        if self.box_dims.last().is_some_and(|&d| d != 3) {
+            other.push(format!(
+                "box_dims must end in 3 (the box size), found {:?}",
+                self.box_dims
+            ));
+        }
+        if self.nocs_channels != 6 {
+            other.push(format!(
+                "nocs_channels = {} must be 6 (two 3D points per pair)",
+                self.nocs_channels
+            ));
+        }
+        (bounds, other)
+    }
+
+    /// Checks the config (see [`ModelConfig::problems`]); the error lists every problem.
+    pub fn validate(&self) -> crate::Result<()> {
+        let (mut a, b) = self.problems();
+        a.extend(b);
+        if a.is_empty() {
+            Ok(())
+        } else {
+            Err(crate::Error::Config {
+                message: format!("model config: {}", a.join("; ")),
+            })
+        }
+    }
+}
+
 impl Default for ModelConfig {
     fn default() -> Self {
         Self::vits14()
@@ -218,5 +342,37 @@ mod tests {
         let json = serde_json::to_string(&c).unwrap();
         let back: ModelConfig = serde_json::from_str(&json).unwrap();
         assert_eq!(back, c);
+    }
+
+    #[test]
+    fn presets_validate_and_bad_configs_list_every_problem() {
+        for c in [
+            ModelConfig::vits14(),
+            ModelConfig::vitb14(),
+            ModelConfig::vitl14(),
+            ModelConfig::vitg14(),
+            ModelConfig::small(),
+        ] {
+            c.validate().unwrap();
+        }
+        let mut c = ModelConfig::small();
+        c.pointnet.neighbours = vec![0, 0, 0];
+        c.vit.num_heads = 5;
+        c.image_size = 113;
+        c.vit.layer_norm_eps = -1e-6;
+        let msg = c.validate().unwrap_err().to_string();
+        for needle in [
+            "pointnet.neighbours[0] = 0",
+            "num_heads = 5 does not divide",
+            "image_size = 113",
+            "layer_norm_eps = -0.000001",
+        ] {
+            assert!(msg.contains(needle), "{needle} not in {msg}");
+        }
+        let mut c = ModelConfig::small();
+        c.pointnet.neighbours = vec![1_000_000_000, 16, 32];
+        c.image_size = 28000;
+        let (bounds, _) = c.problems();
+        assert_eq!(bounds.len(), 2, "{bounds:?}");
     }
 }

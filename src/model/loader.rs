@@ -146,7 +146,11 @@ pub fn read_header(path: &Path) -> Result<Header> {
         message: m,
     };
     let mut f = std::fs::File::open(path).map_err(|e| Error::io(path, e))?;
-    let file_len = f.metadata().map_err(|e| Error::io(path, e))?.len();
+    let meta = f.metadata().map_err(|e| Error::io(path, e))?;
+    if meta.is_dir() {
+        return Err(bad("is a folder, not a safetensors weights file".into()));
+    }
+    let file_len = meta.len();
     let mut n = [0u8; 8];
     f.read_exact(&mut n)
         .map_err(|_| bad("too short for a safetensors header".into()))?;
@@ -233,7 +237,17 @@ pub fn load_network(path: &Path, cfg: Option<&ModelConfig>) -> Result<(UniPose9D
             message: format!("no {META_CONFIG} in the metadata and no config given"),
         })?,
     };
-    let mut problems = Vec::new();
+    // An out-of-bound size stops here: the tensor list of such a config cannot be computed.
+    let (bounds, mut problems) = cfg.problems();
+    if !bounds.is_empty() {
+        return Err(Error::IncompatibleWeights {
+            path: path.to_path_buf(),
+            problems: bounds.into_iter().map(|p| format!("model config: {p}")).collect(),
+        });
+    }
+    for p in &mut problems {
+        *p = format!("model config: {p}");
+    }
     for (name, e) in &header.tensors {
         if !matches!(e.dtype.as_str(), "F32" | "F16" | "BF16" | "F64") {
             problems.push(format!(
@@ -331,6 +345,13 @@ impl MmapWeights {
                 .collect(),
             d => candle_core::bail!("{}: tensor {name} has dtype {d:?}", self.path.display()),
         };
+        if let Some(i) = v.iter().position(|x| !x.is_finite()) {
+            candle_core::bail!(
+                "{}: tensor {name} has a non-finite value ({}) at index {i}",
+                self.path.display(),
+                v[i]
+            );
+        }
         // SAFETY: DONTNEED on a read-only file mapping only drops clean pages; a later read of the
         // same range (a neighbouring tensor sharing a page) faults them back in from the file.
         let _ = unsafe {
@@ -413,10 +434,11 @@ pub fn save_weights(
                 })?;
         views.push((*n, view));
     }
-    safetensors::serialize_to_file(views, Some(meta), path).map_err(|e| Error::BadWeights {
+    let bytes = safetensors::serialize(views, Some(meta)).map_err(|e| Error::BadWeights {
         path: path.to_path_buf(),
         message: e.to_string(),
-    })
+    })?;
+    crate::io::write_atomic(path, &bytes)
 }
 
 #[cfg(test)]

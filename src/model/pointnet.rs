@@ -21,6 +21,9 @@ const CHUNK_ROWS: usize = 4096;
 /// with the first one found (SPEC §4). The squared distance is compared with `radius²` in f32.
 pub fn ball_query(points: &[[f32; 3]], radius: f32, k: usize) -> Vec<usize> {
     let n = points.len();
+    if k == 0 {
+        return Vec::new();
+    }
     let r2 = radius * radius;
     let mut out = vec![0usize; n * k];
     for (i, p) in points.iter().enumerate() {
@@ -91,6 +94,16 @@ pub struct PointNet {
 impl PointNet {
     /// Weights under `vb` = `pointnet`; `d` = the common embedding width.
     pub fn new(vb: VarBuilder, cfg: &PointNetConfig, d: usize) -> Result<Self> {
+        if let Some(k) = cfg
+            .neighbours
+            .iter()
+            .find(|&&k| !(1..=super::config::MAX_NEIGHBOURS).contains(&k))
+        {
+            candle_core::bail!(
+                "pointnet config: neighbour count {k} must be in 1..={}",
+                super::config::MAX_NEIGHBOURS
+            );
+        }
         if cfg.radii.len() != cfg.neighbours.len() {
             candle_core::bail!(
                 "pointnet config: {} radii but {} neighbour counts",
