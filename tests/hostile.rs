@@ -586,7 +586,7 @@ fn outputs_are_never_overwritten_or_half_written() {
 fn shard_lines(n: u64) -> String {
     let mut s = String::new();
     for i in 0..n {
-        let r = unipose9d::eval::record::PredictionRecord::failed("d", "1", i, "x");
+        let r = unipose9d::tools::eval::record::PredictionRecord::failed("d", "1", i, "x");
         s.push_str(&serde_json::to_string(&r).unwrap());
         s.push('\n');
     }

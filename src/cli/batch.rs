@@ -6,9 +6,9 @@ use std::time::Duration;
 
 use anyhow::{Context, bail};
 use indicatif::{ProgressBar, ProgressStyle};
-use unipose9d::batch::{self, BatchOptions, ResultsFile, Shard};
-use unipose9d::dataset::{Dataset, DatasetOptions, Format};
 use unipose9d::estimator::{Estimator, EstimatorConfig};
+use unipose9d::tools::batch::{self, BatchOptions, ResultsFile, Shard};
+use unipose9d::tools::dataset::{Dataset, DatasetOptions, Format};
 
 #[derive(clap::Args, Debug)]
 pub struct BatchArgs {
@@ -174,7 +174,7 @@ fn failure_summary(
             frame.chain(j.objects.iter().map(|o| j.key(o)))
         })
         .collect();
-    let mut failed: Vec<(batch::RecordKey, String)> = unipose9d::batch::read_results(out.path())?
+    let mut failed: Vec<(batch::RecordKey, String)> = batch::read_results(out.path())?
         .into_iter()
         .filter(|r| keys.contains(&r.key()))
         .filter_map(|r| r.error.clone().map(|e| (r.key(), e)))

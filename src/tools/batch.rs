@@ -31,10 +31,10 @@ use std::time::Instant;
 
 use rayon::prelude::*;
 
-use crate::dataset::detections::{self, Detection};
-use crate::dataset::{Dataset, FrameRecord, MaskSource};
 use crate::estimator::{Estimate, Estimator};
-use crate::eval::record::{PredictionRecord, canonical_scene_id};
+use crate::tools::dataset::detections::{self, Detection};
+use crate::tools::dataset::{Dataset, FrameRecord, MaskSource};
+use crate::tools::eval::record::{PredictionRecord, canonical_scene_id};
 use crate::{Error, Result};
 
 /// Key of one object in a results file: (canonical scene id, image id, instance id).
@@ -287,7 +287,7 @@ pub fn plan(ds: &Dataset, opts: &BatchOptions) -> Result<Plan> {
                 .objects
                 .iter()
                 .map(|o| ObjectJob {
-                    inst_id: crate::eval::dataset_gt::instance_id(o),
+                    inst_id: crate::tools::eval::dataset_gt::instance_id(o),
                     obj_id: Some(o.obj_id),
                     class_name: o.category.clone(),
                     det_score: None,
