@@ -43,7 +43,14 @@ fn batch_cmd(data: &Path, weights: &Path, out: &Path) -> Command {
     c.args([
         "batch", "--format", "bop", "--preset", "fast", "--pairs", "128",
     ])
-    .args(["--seed", "5", "--quiet", "--name", "synth", "--allow-failures"])
+    .args([
+        "--seed",
+        "5",
+        "--quiet",
+        "--name",
+        "synth",
+        "--allow-failures",
+    ])
     .arg("--dataset")
     .arg(data)
     .arg("--weights")

@@ -41,16 +41,6 @@ struct Case {
     fsize: Option<u64>,
 }
 
-fn case(name: &str, args: &[&dyn AsRef<std::ffi::OsStr>], needles: &[&str]) -> Case {
-    Case {
-        name: name.to_string(),
-        args: args.iter().map(|a| a.as_ref().to_os_string()).collect(),
-        needles: needles.iter().map(|s| s.to_string()).collect(),
-        stdout: Stdout::Null,
-        fsize: None,
-    }
-}
-
 impl Case {
     fn stdout(mut self, s: Stdout) -> Self {
         self.stdout = s;
@@ -87,7 +77,9 @@ fn run_cases(cases: Vec<Case>, inputs: &Path, out: &Path) -> usize {
     let n = cases.len();
     for c in cases {
         let mut cmd = Command::new(BIN);
-        cmd.args(&c.args).stdin(Stdio::null()).stderr(Stdio::piped());
+        cmd.args(&c.args)
+            .stdin(Stdio::null())
+            .stderr(Stdio::piped());
         let mut pipe_reader = None;
         match c.stdout {
             Stdout::Null => {
@@ -225,10 +217,10 @@ impl Fixture {
         bad("eps.safetensors", &|c| c.vit.layer_norm_eps = -1e-6);
         let mut nan = tensors.clone();
         let t = &nan["pair_encoder.0.fc1.weight"];
-        let shape = t.dims().to_vec();
+        let (shape, dev) = (t.dims().to_vec(), t.device().clone());
         nan.insert(
             "pair_encoder.0.fc1.weight".into(),
-            Tensor::full(f32::NAN, shape, t.device()).unwrap(),
+            Tensor::full(f32::NAN, shape, &dev).unwrap(),
         );
         save_weights(&inputs.join("nan.safetensors"), &nan, &cfg, &[]).unwrap();
         std::fs::create_dir(inputs.join("weights_dir")).unwrap();
@@ -286,15 +278,14 @@ impl Fixture {
     }
 }
 
-fn os(args: Vec<OsString>) -> Vec<Box<OsString>> {
-    args.into_iter().map(Box::new).collect()
-}
-
 fn with_args(name: &str, args: Vec<OsString>, needles: &[&str]) -> Case {
-    let a = os(args);
-    let refs: Vec<&dyn AsRef<std::ffi::OsStr>> =
-        a.iter().map(|b| b.as_ref() as &dyn AsRef<std::ffi::OsStr>).collect();
-    case(name, &refs, needles)
+    Case {
+        name: name.to_string(),
+        args,
+        needles: needles.iter().map(|s| s.to_string()).collect(),
+        stdout: Stdout::Null,
+        fsize: None,
+    }
 }
 
 /// A 1-bit grey PNG of `side`² pixels, all zero: about 65 KB for 23160² (streamed, never held).
@@ -303,7 +294,6 @@ fn huge_png(path: &Path, side: u32) {
     let mut enc = png::Encoder::new(f, side, side);
     enc.set_color(png::ColorType::Grayscale);
     enc.set_depth(png::BitDepth::One);
-    enc.set_compression(png::Compression::High);
     let mut w = enc.write_header().unwrap();
     let mut s = w.stream_writer().unwrap();
     let row = vec![0u8; side.div_ceil(8) as usize];
@@ -327,7 +317,10 @@ fn weights_configs_and_sizes() {
         with_args(
             "weights neighbours [1e9, 16, 32]",
             f.estimate(&[&"--weights", &w("neighbours1e9.safetensors")]),
-            &["neighbours1e9.safetensors", "pointnet.neighbours[0] = 1000000000"],
+            &[
+                "neighbours1e9.safetensors",
+                "pointnet.neighbours[0] = 1000000000",
+            ],
         ),
         with_args(
             "weights image_size 28000",
@@ -361,14 +354,20 @@ fn weights_configs_and_sizes() {
         ),
         with_args(
             "--config num_pairs 1e8",
-            f.estimate(&[&"--config", &cfg("pairs.cfg.json", r#"{"num_pairs": 100000000}"#)]),
+            f.estimate(&[
+                &"--config",
+                &cfg("pairs.cfg.json", r#"{"num_pairs": 100000000}"#),
+            ]),
             &["pairs.cfg.json", "num_pairs"],
         ),
         with_args(
             "--config preprocess.num_points 1e8",
             f.estimate(&[
                 &"--config",
-                &cfg("points.cfg.json", r#"{"preprocess": {"num_points": 100000000}}"#),
+                &cfg(
+                    "points.cfg.json",
+                    r#"{"preprocess": {"num_points": 100000000}}"#,
+                ),
             ]),
             &["points.cfg.json", "num_points"],
         ),
@@ -387,7 +386,10 @@ fn weights_configs_and_sizes() {
             "--config sampler steps 1e9",
             f.estimate(&[
                 &"--config",
-                &cfg("steps.cfg.json", r#"{"sampler": {"num_steps": 1000000000}}"#),
+                &cfg(
+                    "steps.cfg.json",
+                    r#"{"sampler": {"num_steps": 1000000000}}"#,
+                ),
             ]),
             &["steps.cfg.json", "num_steps"],
         ),
@@ -446,7 +448,10 @@ fn images_cameras_and_depth() {
             "cx = 1e9",
             f.estimate(&[
                 &"--intrinsics",
-                &k("cx1e9.json", &format!(r#"{{{fx}, "cx": 1e9, "cy": 123.5}}"#)),
+                &k(
+                    "cx1e9.json",
+                    &format!(r#"{{{fx}, "cx": 1e9, "cy": 123.5}}"#),
+                ),
             ]),
             &["rgb.png", "cx = 1000000000", "--force"],
         ),
@@ -454,7 +459,10 @@ fn images_cameras_and_depth() {
             "cx = -5000",
             f.estimate(&[
                 &"--intrinsics",
-                &k("cxneg.json", &format!(r#"{{{fx}, "cx": -5000, "cy": 123.5}}"#)),
+                &k(
+                    "cxneg.json",
+                    &format!(r#"{{{fx}, "cx": -5000, "cy": 123.5}}"#),
+                ),
             ]),
             &["rgb.png", "cx = -5000", "--force"],
         ),
@@ -472,7 +480,12 @@ fn images_cameras_and_depth() {
         with_args(
             "--depth-scale 0.0001",
             f.estimate(&[&"--depth-scale", &"0.0001"]),
-            &["depth.png", "mask_0.png", "median valid depth", "--depth-scale"],
+            &[
+                "depth.png",
+                "mask_0.png",
+                "median valid depth",
+                "--depth-scale",
+            ],
         ),
         with_args(
             "--depth-scale 1e6",
@@ -513,7 +526,12 @@ fn outputs_are_never_overwritten_or_half_written() {
         ),
         with_args(
             "--out x.png --overlay x.png",
-            f.estimate(&[&"--out", &f.output("x.png"), &"--overlay", &f.output("x.png")]),
+            f.estimate(&[
+                &"--out",
+                &f.output("x.png"),
+                &"--overlay",
+                &f.output("x.png"),
+            ]),
             &["--overlay", "x.png", "--out"],
         ),
         with_args(
@@ -603,28 +621,42 @@ fn solve_and_standard_output() {
         edit(&mut v);
         f.write(name, v.to_string())
     };
-    let neg = with("neg.json", &|v| v["sizes"][0] = serde_json::json!([-1.0, -1.0, -1.0]));
-    let zero = with("zero.json", &|v| v["sizes"][3] = serde_json::json!([0.0, 0.1, 0.1]));
+    let neg = with("neg.json", &|v| {
+        v["sizes"][0] = serde_json::json!([-1.0, -1.0, -1.0])
+    });
+    let zero = with("zero.json", &|v| {
+        v["sizes"][3] = serde_json::json!([0.0, 0.1, 0.1])
+    });
     let huge = with("huge.json", &|v| {
         v["config"] = serde_json::json!({"hops": 64, "hypotheses": 16777216})
     });
     let short = with("short.json", &|v| {
         v["nocs_2"].as_array_mut().unwrap().pop();
     });
-    let solve = |p: &Path| -> Vec<OsString> {
-        vec!["solve".into(), "--input".into(), p.into()]
-    };
+    let solve = |p: &Path| -> Vec<OsString> { vec!["solve".into(), "--input".into(), p.into()] };
     let cases = vec![
-        with_args("solve negative sizes", solve(&neg), &["neg.json", "sizes[0]"]),
+        with_args(
+            "solve negative sizes",
+            solve(&neg),
+            &["neg.json", "sizes[0]"],
+        ),
         with_args("solve zero size", solve(&zero), &["zero.json", "sizes[3]"]),
         with_args(
             "solve hops 64 hypotheses 2^24",
             solve(&huge),
             &["huge.json", "ransac.h"],
         ),
-        with_args("solve arrays of unequal length", solve(&short), &["short.json"]),
-        with_args("info > /dev/full", vec!["info".into()], &["standard output"])
-            .stdout(Stdout::Full),
+        with_args(
+            "solve arrays of unequal length",
+            solve(&short),
+            &["short.json"],
+        ),
+        with_args(
+            "info > /dev/full",
+            vec!["info".into()],
+            &["standard output"],
+        )
+        .stdout(Stdout::Full),
         with_args("info | closed pipe", vec!["info".into()], &[]).stdout(Stdout::ClosedPipe),
         with_args(
             "solve > /dev/full",
@@ -700,7 +732,7 @@ fn fuzz_seeds_cut_short() {
                 ],
                 other => panic!("no command for fuzz target {other}"),
             };
-            cases.push(with_args(&name, args, &[&name]));
+            cases.push(with_args(&name, args, &[name.as_str()]));
         }
     }
     assert!(cases.len() >= 20, "{} seeds", cases.len());

@@ -89,11 +89,12 @@ pub fn run(args: BatchArgs) -> anyhow::Result<()> {
     if let Some(dir) = args.out.parent().filter(|d| !d.as_os_str().is_empty()) {
         std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
     }
-    let mut inputs: Vec<&Path> = vec![&args.weights];
+    let mut inputs: Vec<&Path> = vec![args.weights.as_path()];
     inputs.extend(args.detections.as_deref());
     inputs.extend(args.config.as_deref());
-    unipose9d::io::check_output_paths(&inputs, &[("--out", &args.out)])?;
-    let mut cfg = super::estimate::load_config(args.config.as_deref(), &args.preset, &args.weights)?;
+    unipose9d::io::check_output_paths(&inputs, &[("--out", args.out.as_path())])?;
+    let mut cfg =
+        super::estimate::load_config(args.config.as_deref(), &args.preset, &args.weights)?;
     if let Some(p) = args.pairs {
         cfg.num_pairs = p;
     }
@@ -161,11 +162,7 @@ pub fn run(args: BatchArgs) -> anyhow::Result<()> {
 
 /// Prints the failed records of this shard (new and already in the file) and the unreadable
 /// scenes; an error (exit 1) when there are any, unless `--allow-failures`.
-fn failure_summary(
-    args: &BatchArgs,
-    plan: &batch::Plan,
-    out: &ResultsFile,
-) -> anyhow::Result<()> {
+fn failure_summary(args: &BatchArgs, plan: &batch::Plan, out: &ResultsFile) -> anyhow::Result<()> {
     let keys: std::collections::BTreeSet<batch::RecordKey> = plan
         .jobs
         .iter()
@@ -214,7 +211,7 @@ fn failure_summary(
 
 pub fn merge(args: MergeArgs) -> anyhow::Result<()> {
     let inputs: Vec<&Path> = args.inputs.iter().map(PathBuf::as_path).collect();
-    unipose9d::io::check_output_paths(&inputs, &[("merge output", &args.out)])?;
+    unipose9d::io::check_output_paths(&inputs, &[("merge output", args.out.as_path())])?;
     let n = batch::merge(&args.out, &args.inputs)?;
     eprintln!(
         "merged {} files → {} records in {}",

@@ -63,7 +63,7 @@ pub fn resolve_config(spec: &str) -> anyhow::Result<ModelConfig> {
 pub fn run(args: ConvertArgs) -> anyhow::Result<()> {
     let cfg = resolve_config(&args.config)?;
     let paths: Vec<&Path> = args.inputs.iter().map(|p| p.as_path()).collect();
-    unipose9d::io::check_output_paths(&paths, &[("-o", &args.output)])?;
+    unipose9d::io::check_output_paths(&paths, &[("-o", args.output.as_path())])?;
     let conv = convert_checkpoints(&paths, cfg.vit.depth)?;
     let shapes: BTreeMap<String, Vec<usize>> = conv
         .tensors

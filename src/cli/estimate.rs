@@ -509,17 +509,17 @@ pub fn run(args: EstimateArgs) -> anyhow::Result<()> {
         image_id,
     } = job;
     // Outputs are checked before the work: none may be an input or another output.
-    let mut inputs: Vec<&Path> = vec![&rgb, &depth, &args.weights];
+    let mut inputs: Vec<&Path> = vec![rgb.as_path(), depth.as_path(), args.weights.as_path()];
     inputs.extend(args.intrinsics.as_deref());
     inputs.extend(args.config.as_deref());
     inputs.extend(args.mask.iter().map(PathBuf::as_path));
     inputs.extend(args.mask_ids.as_deref());
-    let mut outputs: Vec<(&str, &Path)> = vec![("--out", &args.out)];
+    let mut outputs: Vec<(&str, &Path)> = vec![("--out", args.out.as_path())];
     if let Some(p) = &args.overlay {
-        outputs.push(("--overlay", p));
+        outputs.push(("--overlay", p.as_path()));
     }
     if let Some(p) = &args.rrd {
-        outputs.push(("--rrd", p));
+        outputs.push(("--rrd", p.as_path()));
     }
     io::check_output_paths(&inputs, &outputs)?;
     check_plausible(args.force, &frame, &masks)?;

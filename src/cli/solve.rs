@@ -122,7 +122,7 @@ fn read_input(path: &Path) -> Result<SolveInput, Error> {
 
 pub fn run(args: SolveArgs) -> anyhow::Result<()> {
     if let Some(out) = &args.out {
-        unipose9d::io::check_output_paths(&[&args.input], &[("--out", out)])?;
+        unipose9d::io::check_output_paths(&[args.input.as_path()], &[("--out", out.as_path())])?;
     }
     let input = read_input(&args.input)?;
     let pairs = PairInput {

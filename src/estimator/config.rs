@@ -75,7 +75,8 @@ impl EstimatorConfig {
         let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
         let cfg: Self = serde_json::from_str(&text)
             .map_err(|e| Error::bad_file(path, format!("not a valid estimator config: {e}")))?;
-        cfg.validate()?;
+        cfg.validate()
+            .map_err(|e| Error::bad_file(path, e.to_string()))?;
         Ok(cfg)
     }
     /// Checks every part.
@@ -85,7 +86,10 @@ impl EstimatorConfig {
         self.ransac.validate()?;
         if !(2..=MAX_PAIRS).contains(&self.num_pairs) {
             return Err(Error::Config {
-                message: format!("num_pairs must be in 2..={MAX_PAIRS}, got {}", self.num_pairs),
+                message: format!(
+                    "num_pairs must be in 2..={MAX_PAIRS}, got {}",
+                    self.num_pairs
+                ),
             });
         }
         if self.precision == Precision::Bf16 {

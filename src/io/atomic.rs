@@ -37,12 +37,42 @@ fn temp_path(path: &Path) -> Result<PathBuf> {
         )
     })?;
     let n = COUNTER.fetch_add(1, Ordering::Relaxed);
-    let tmp = format!(
-        ".{}.tmp-{}-{n}",
-        name.to_string_lossy(),
-        std::process::id()
-    );
+    let tmp = format!(".{}.tmp-{}-{n}", name.to_string_lossy(), std::process::id());
     Ok(path.with_file_name(tmp))
+}
+
+/// Removes temporary files of `path` left by processes that no longer run (a writer killed with
+/// SIGKILL cannot remove its own); Linux only (process ids looked up in `/proc`).
+fn remove_stale_temps(path: &Path) {
+    let (Some(dir), Some(name)) = (path.parent(), path.file_name()) else {
+        return;
+    };
+    let proc = Path::new("/proc/self");
+    if !proc.exists() {
+        return;
+    }
+    let dir = if dir.as_os_str().is_empty() {
+        Path::new(".")
+    } else {
+        dir
+    };
+    let prefix = format!(".{}.tmp-", name.to_string_lossy());
+    let Ok(entries) = std::fs::read_dir(dir) else {
+        return;
+    };
+    for e in entries.flatten() {
+        let file = e.file_name();
+        let file = file.to_string_lossy();
+        let Some(rest) = file.strip_prefix(&prefix) else {
+            continue;
+        };
+        let Some(pid) = rest.split('-').next().and_then(|p| p.parse::<u32>().ok()) else {
+            continue;
+        };
+        if pid != std::process::id() && !Path::new("/proc").join(pid.to_string()).exists() {
+            let _ = std::fs::remove_file(e.path());
+        }
+    }
 }
 
 /// Writes `path` atomically with the output of `write` (see the module docs). Errors name `path`.
@@ -66,6 +96,7 @@ pub fn write_atomic_with(
     drop(file);
     std::fs::rename(&tmp, path).map_err(|e| Error::io(path, e))?;
     guard.0 = None;
+    remove_stale_temps(path);
     if let Some(dir) = path.parent() {
         let dir = if dir.as_os_str().is_empty() {
             Path::new(".")
@@ -113,7 +144,10 @@ pub fn check_output_paths(inputs: &[&Path], outputs: &[(&str, &Path)]) -> Result
         if let Some((_, input)) = ins.iter().find(|(p, _)| *p == r) {
             return Err(Error::invalid(
                 what(),
-                format!("is also an input ({}); refusing to overwrite it", input.display()),
+                format!(
+                    "is also an input ({}); refusing to overwrite it",
+                    input.display()
+                ),
             ));
         }
         if let Some((_, other)) = seen.iter().find(|(p, _)| *p == r) {
@@ -184,9 +218,15 @@ mod tests {
         let same = dir.path().join("sub/../a.png");
         std::fs::create_dir(dir.path().join("sub")).unwrap();
         let e = check_output_paths(&[&a], &[("--out", &same)]).unwrap_err();
-        assert!(e.to_string().contains("--out") && e.to_string().contains("input"), "{e}");
+        assert!(
+            e.to_string().contains("--out") && e.to_string().contains("input"),
+            "{e}"
+        );
         let e = check_output_paths(&[], &[("--out", &out), ("--overlay", &out)]).unwrap_err();
-        assert!(e.to_string().contains("--overlay") && e.to_string().contains("--out"), "{e}");
+        assert!(
+            e.to_string().contains("--overlay") && e.to_string().contains("--out"),
+            "{e}"
+        );
         let e = check_output_paths(&[], &[("--out", Path::new("/nonexistent-dir/o"))]).unwrap_err();
         assert!(e.to_string().contains("not writable"), "{e}");
         let e = check_output_paths(&[], &[("--out", dir.path())]).unwrap_err();

@@ -242,7 +242,10 @@ pub fn load_network(path: &Path, cfg: Option<&ModelConfig>) -> Result<(UniPose9D
     if !bounds.is_empty() {
         return Err(Error::IncompatibleWeights {
             path: path.to_path_buf(),
-            problems: bounds.into_iter().map(|p| format!("model config: {p}")).collect(),
+            problems: bounds
+                .into_iter()
+                .map(|p| format!("model config: {p}"))
+                .collect(),
         });
     }
     for p in &mut problems {

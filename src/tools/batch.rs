@@ -467,13 +467,15 @@ fn result_record(
             r.class_name.clone_from(&o.class_name);
             r.score = Some(o.det_score.unwrap_or(e.inlier_ratio));
             let t = &e.timings;
-            r.timings_ms = (!plan.no_timings).then(|| BTreeMap::from([
-                ("preprocess".to_string(), t.preprocess_s * 1e3),
-                ("encode".to_string(), t.encode_s * 1e3),
-                ("sampler".to_string(), t.sampler_s * 1e3),
-                ("pose".to_string(), t.pose_s * 1e3),
-                ("total".to_string(), total_ms),
-            ]));
+            r.timings_ms = (!plan.no_timings).then(|| {
+                BTreeMap::from([
+                    ("preprocess".to_string(), t.preprocess_s * 1e3),
+                    ("encode".to_string(), t.encode_s * 1e3),
+                    ("sampler".to_string(), t.sampler_s * 1e3),
+                    ("pose".to_string(), t.pose_s * 1e3),
+                    ("total".to_string(), total_ms),
+                ])
+            });
             r
         }
         Err(err) => base_record(plan, job, Some(o), Some(err.to_string())),
@@ -508,7 +510,7 @@ fn estimate_frame(
                 what: "frame".into(),
                 message: format!("{e} (batch --force accepts it)"),
             })
-            .and_then(|()| o.mask.load(frame.width(), frame.height()))
+            .and_then(|_| o.mask.load(frame.width(), frame.height()))
             .and_then(|m| frame.check_mask(&m).map(|()| m))
             .and_then(|m| {
                 if plan.force {
@@ -522,8 +524,7 @@ fn estimate_frame(
                             message: format!("{e} (batch --force accepts it)"),
                         })
                 }
-            })
-        {
+            }) {
             Ok(m) => {
                 slots.push(Ok(masks.len()));
                 masks.push(m);
