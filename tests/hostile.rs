@@ -118,7 +118,7 @@ fn run_cases(cases: Vec<Case>, inputs: &Path, out: &Path) -> usize {
                 Ok(())
             });
         }
-        let mut child = cmd.spawn().unwrap();
+        let child = cmd.spawn().unwrap();
         // The reading end is closed before the child writes anything.
         drop(pipe_reader);
         drop(cmd);
@@ -493,8 +493,8 @@ fn images_cameras_and_depth() {
             &["depth.png", "median valid depth", "--depth-scale"],
         ),
         with_args(
-            "--depth-scale -1",
-            f.estimate(&[&"--depth-scale", &"-1"]),
+            "--depth-scale 0",
+            f.estimate(&[&"--depth-scale", &"0"]),
             &["depth.png", "depth scale"],
         ),
         with_args(

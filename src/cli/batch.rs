@@ -6,7 +6,7 @@ use std::time::Duration;
 
 use anyhow::{Context, bail};
 use indicatif::{ProgressBar, ProgressStyle};
-use unipose9d::estimator::{Estimator, EstimatorConfig};
+use unipose9d::estimator::Estimator;
 use unipose9d::tools::batch::{self, BatchOptions, ResultsFile, Shard};
 use unipose9d::tools::dataset::{Dataset, DatasetOptions, Format};
 
