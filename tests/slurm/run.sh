@@ -115,6 +115,8 @@ ARGS="--preset fast --pairs 256 --no-timings --allow-failures"
 # The array, as a user submits it (resources scaled down to this node).
 ln -s "$BIN" "$WORK/bin/unipose9d"
 cd "$WORK/submit"
+# Slurm opens --output before the script runs: its logs/ folder must exist at submission.
+mkdir -p logs
 JOB=$(PATH="$WORK/bin:$PATH" DATASET="$WORK/data" FORMAT=bop WEIGHTS="$WEIGHTS" SEED=7 \
     OUTDIR="$WORK/out" BATCH_ARGS="$ARGS" \
     sbatch --parsable --array=0-$((SHARDS - 1)) --cpus-per-task=1 --mem=512M --time=00:20:00 \
@@ -122,7 +124,7 @@ JOB=$(PATH="$WORK/bin:$PATH" DATASET="$WORK/data" FORMAT=bop WEIGHTS="$WEIGHTS" 
 JOB=${JOB%%;*}
 echo "submitted array job $JOB ($SHARDS tasks)"
 for _ in $(seq 600); do
-    [ -f "$WORK/out/results.jsonl" ] && [ -z "$(squeue -h 2>/dev/null)" ] && break
+    [ -z "$(squeue -h 2>/dev/null)" ] && break
     sleep 1
 done
 [ -f "$WORK/out/results.jsonl" ] || {
