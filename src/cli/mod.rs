@@ -10,6 +10,7 @@ macro_rules! outln {
 }
 
 pub mod batch;
+pub mod bench;
 pub mod convert;
 pub mod estimate;
 pub mod eval;

@@ -16,17 +16,20 @@ mod atomic;
 mod image;
 mod intrinsics;
 pub mod npy;
+mod view;
 
 pub use self::atomic::{check_output_paths, write_atomic, write_atomic_with};
 pub use self::image::{
     MAX_FILE_BYTES, MAX_IMAGE_PIXELS, MAX_IMAGE_SIDE, decode_depth_png, decode_mask,
     decode_mask_id, decode_rgb, image_size, load_depth, load_depth_png, load_depth_png_with,
-    load_mask, load_mask_id, load_mask_id_sized, load_mask_sized, load_rgb, read_file,
+    load_depth_units, load_mask, load_mask_id, load_mask_id_sized, load_mask_sized, load_rgb,
+    read_file,
 };
 pub use self::intrinsics::{
     CameraEntry, load_intrinsics, load_scene_camera, parse_camera_entry, parse_intrinsics,
     parse_scene_camera,
 };
+pub use self::view::{DepthView, FrameView, MaskView, RgbView};
 
 use crate::{Error, Result};
 use serde::{Deserialize, Serialize};
