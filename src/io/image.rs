@@ -246,7 +246,7 @@ pub fn load_depth_png(path: impl AsRef<Path>, depth_scale: f64) -> Result<DepthM
 pub fn load_depth_units(path: impl AsRef<Path>) -> Result<(usize, usize, Vec<u16>)> {
     let path = path.as_ref();
     let source = source_of(path);
-    match decode_image(&read_file(path)?, &source)? {
+    match decode_image(&read_file(path)?, &source, None)? {
         DynamicImage::ImageLuma16(g) => Ok((g.width() as usize, g.height() as usize, g.into_raw())),
         other => Err(Error::bad_file(
             source,
