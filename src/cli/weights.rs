@@ -51,3 +51,18 @@ fn load_embedded(_: EstimatorConfig) -> anyhow::Result<Estimator> {
          the embedded-weights feature)"
     )
 }
+
+/// The header of the compiled-in default model.
+#[cfg(feature = "embedded-weights")]
+pub fn embedded_header() -> anyhow::Result<unipose9d::model::loader::Header> {
+    Ok(unipose9d::model::loader::header_from_bytes(
+        unipose9d::model::embedded::DEFAULT_WEIGHTS,
+        Path::new(unipose9d::model::embedded::NAME),
+    )?)
+}
+
+/// Without the compiled-in model there is no header to read.
+#[cfg(not(feature = "embedded-weights"))]
+pub fn embedded_header() -> anyhow::Result<unipose9d::model::loader::Header> {
+    anyhow::bail!("no weights: give --weights FILE or set UNIPOSE9D_WEIGHTS")
+}

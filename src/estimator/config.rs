@@ -47,6 +47,9 @@ impl Default for EstimatorConfig {
     }
 }
 
+/// Largest number of pairs per object (each pair goes through the pair encoder and the sampler).
+pub const MAX_PAIRS: usize = 1 << 16;
+
 impl EstimatorConfig {
     /// The paper's setting (same as `Default`).
     pub fn paper() -> Self {
@@ -77,7 +80,8 @@ impl EstimatorConfig {
         let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
         let cfg: Self = serde_json::from_str(&text)
             .map_err(|e| Error::bad_file(path, format!("not a valid estimator config: {e}")))?;
-        cfg.validate()?;
+        cfg.validate()
+            .map_err(|e| Error::bad_file(path, e.to_string()))?;
         Ok(cfg)
     }
     /// Parses a JSON config (fields left out take the defaults) and validates it.
@@ -98,9 +102,12 @@ impl EstimatorConfig {
         self.preprocess.validate()?;
         self.sampler.validate()?;
         self.ransac.validate()?;
-        if self.num_pairs < 2 {
+        if !(2..=MAX_PAIRS).contains(&self.num_pairs) {
             return Err(Error::Config {
-                message: format!("num_pairs must be ≥ 2, got {}", self.num_pairs),
+                message: format!(
+                    "num_pairs must be in 2..={MAX_PAIRS}, got {}",
+                    self.num_pairs
+                ),
             });
         }
         if self.precision == Precision::Bf16 {

@@ -284,6 +284,16 @@ pub struct PointNet {
 impl PointNet {
     /// Weights under `vb` = `pointnet`; `d` = the common embedding width.
     pub fn new(vb: VarBuilder, cfg: &PointNetConfig, d: usize) -> Result<Self> {
+        if let Some(k) = cfg
+            .neighbours
+            .iter()
+            .find(|&&k| !(1..=super::config::MAX_NEIGHBOURS).contains(&k))
+        {
+            candle_core::bail!(
+                "pointnet config: neighbour count {k} must be in 1..={}",
+                super::config::MAX_NEIGHBOURS
+            );
+        }
         if cfg.radii.len() != cfg.neighbours.len() {
             candle_core::bail!(
                 "pointnet config: {} radii but {} neighbour counts",
