@@ -34,7 +34,9 @@ use rayon::prelude::*;
 use crate::dataset::detections::{self, Detection};
 use crate::dataset::{Dataset, FrameRecord, MaskSource};
 use crate::estimator::{Estimate, Estimator};
-use crate::eval::record::{PredictionRecord, canonical_scene_id};
+use crate::eval::record::{HypothesisRecord, PredictionRecord, canonical_scene_id};
+use crate::geometry::hypotheses::merge_equivalent;
+use crate::geometry::{HypothesisConfig, ObjectSymmetry, PoseHypothesis};
 use crate::{Error, Result};
 
 /// Key of one object in a results file: (canonical scene id, image id, instance id).
@@ -177,6 +179,9 @@ pub struct ObjectJob {
     /// Detector score, if the mask comes from a detections file.
     pub det_score: Option<f64>,
     pub mask: MaskSource,
+    /// The object model's symmetry from the dataset's model info, when it has one: pose
+    /// hypotheses equivalent under it are merged ([`crate::geometry::hypotheses::merge_equivalent`]).
+    pub symmetry: Option<ObjectSymmetry>,
 }
 
 /// One frame to process.
@@ -248,6 +253,12 @@ fn pending<'a>(j: &'a FrameJob, done: &BTreeSet<RecordKey>) -> Vec<&'a ObjectJob
         .collect()
 }
 
+/// The symmetry of model `obj_id` in the dataset's model info, if it has any.
+fn model_symmetry(ds: &Dataset, obj_id: u64) -> Option<ObjectSymmetry> {
+    let sym = ds.models.get(&obj_id)?.symmetry();
+    (!sym.is_none()).then(|| sym.object_symmetry())
+}
+
 /// Lists the frames and objects of `opts.shard`. Frames without objects are dropped, except those
 /// with a metadata problem (they get a frame-level failed record).
 pub fn plan(ds: &Dataset, opts: &BatchOptions) -> Result<Plan> {
@@ -274,6 +285,7 @@ pub fn plan(ds: &Dataset, opts: &BatchOptions) -> Result<Plan> {
                     class_name: None,
                     det_score: det.score,
                     mask: det.mask.clone(),
+                    symmetry: det.obj_id.and_then(|id| model_symmetry(ds, id)),
                 })
                 .collect(),
             None => f
@@ -285,6 +297,7 @@ pub fn plan(ds: &Dataset, opts: &BatchOptions) -> Result<Plan> {
                     class_name: o.category.clone(),
                     det_score: None,
                     mask: o.mask.clone(),
+                    symmetry: model_symmetry(ds, o.obj_id),
                 })
                 .collect(),
         };
@@ -434,13 +447,27 @@ fn base_record(
     r
 }
 
-/// The record of one estimated (or failed) object.
+/// A ranked hypothesis as a record entry.
+fn hypothesis_record(h: &PoseHypothesis) -> HypothesisRecord {
+    let p = &h.camera_from_object;
+    HypothesisRecord {
+        rotation: crate::eval::rotation::mat3_to_rows(&p.rotation),
+        translation: p.translation.to_array(),
+        size: p.size.to_array(),
+        weight: h.weight,
+        inliers: h.inliers,
+    }
+}
+
+/// The record of one estimated (or failed) object; with `hypotheses` (the estimator was asked
+/// for more than one) it carries the ranked hypotheses, merged under the model's symmetry.
 fn result_record(
     plan: &Plan,
     job: &FrameJob,
     o: &ObjectJob,
     result: Result<Estimate>,
     total_ms: f64,
+    hypotheses: Option<&HypothesisConfig>,
 ) -> PredictionRecord {
     match result {
         Ok(e) => {
@@ -465,6 +492,13 @@ fn result_record(
                 ("pose".to_string(), t.pose_s * 1e3),
                 ("total".to_string(), total_ms),
             ]));
+            if let Some(cfg) = hypotheses {
+                let list = match &o.symmetry {
+                    Some(sym) => merge_equivalent(&e.hypotheses, cfg, sym),
+                    None => e.hypotheses.clone(),
+                };
+                r.hypotheses = Some(list.iter().map(hypothesis_record).collect());
+            }
             r
         }
         Err(err) => base_record(plan, job, Some(o), Some(err.to_string())),
@@ -509,6 +543,8 @@ fn estimate_frame(
                 .collect(),
         };
     let per_object_ms = t0.elapsed().as_secs_f64() * 1e3 / todo.len().max(1) as f64;
+    let cfg = est.config();
+    let hypotheses = (cfg.hypotheses > 1).then_some(&cfg.hypothesis);
     todo.iter()
         .zip(slots)
         .map(|(o, slot)| {
@@ -518,7 +554,7 @@ fn estimate_frame(
                     .unwrap_or_else(|| Err(Error::invalid("estimate", "no result for the mask"))),
                 Err(e) => Err(e),
             };
-            result_record(plan, job, o, result, per_object_ms)
+            result_record(plan, job, o, result, per_object_ms, hypotheses)
         })
         .collect()
 }

@@ -75,6 +75,42 @@ pub fn draw_poses(rgb: &RgbImage, k: &Intrinsics, poses: &[Pose9D]) -> RgbImage 
     img
 }
 
+/// Opacity of the hypothesis of rank `r ≥ 1` in [`draw_hypotheses`]: 0.75, 0.45, 0.27, …
+pub fn hypothesis_alpha(r: usize) -> f64 {
+    0.75 * 0.6f64.powi(r.saturating_sub(1) as i32)
+}
+
+/// Draws ranked pose hypotheses: for each object (`objects[i]`, best first), the lower-ranked
+/// hypotheses as box outlines in the object's colour, fading with rank
+/// ([`hypothesis_alpha`], blended over the image), then the top hypotheses exactly as
+/// [`draw_poses`] draws them. With one hypothesis per object this is [`draw_poses`].
+pub fn draw_hypotheses(rgb: &RgbImage, k: &Intrinsics, objects: &[Vec<Pose9D>]) -> RgbImage {
+    let mut img = rgb.clone();
+    let w = thickness(&img);
+    for (i, hyps) in objects.iter().enumerate() {
+        let colour = BOX_COLOURS[i % BOX_COLOURS.len()];
+        for (r, pose) in hyps.iter().enumerate().skip(1).rev() {
+            let mut layer = img.clone();
+            let c = box_corners(pose);
+            for a in 0..8usize {
+                for bit in [1usize, 2, 4] {
+                    if a & bit == 0 {
+                        segment(&mut layer, k, c[a], c[a | bit], colour, w);
+                    }
+                }
+            }
+            let alpha = hypothesis_alpha(r);
+            for (d, l) in img.data.iter_mut().zip(&layer.data) {
+                if d != l {
+                    *d = (f64::from(*d) * (1.0 - alpha) + f64::from(*l) * alpha).round() as u8;
+                }
+            }
+        }
+    }
+    let tops: Vec<Pose9D> = objects.iter().filter_map(|h| h.first().copied()).collect();
+    draw_poses(&img, k, &tops)
+}
+
 /// A 3D segment, clipped to `z ≥ 1 cm`, projected and drawn.
 fn segment(img: &mut RgbImage, k: &Intrinsics, a: DVec3, b: DVec3, c: [u8; 3], w: i64) {
     const ZMIN: f64 = 0.01;
@@ -157,5 +193,27 @@ mod tests {
         // A pose behind the camera draws nothing.
         let behind = Pose9D::new(DMat3::IDENTITY, DVec3::new(0.0, 0.0, -1.0), pose.size);
         assert_eq!(draw_poses(&rgb, &k, &[behind]).data, rgb.data);
+    }
+
+    #[test]
+    fn hypotheses_fade_behind_the_top_pose() {
+        let rgb = RgbImage::from_raw(64, 48, vec![0; 64 * 48 * 3]).unwrap();
+        let k = Intrinsics::new(60.0, 60.0, 31.5, 23.5).unwrap();
+        let top = Pose9D::new(
+            DMat3::IDENTITY,
+            DVec3::new(0.0, 0.0, 1.0),
+            DVec3::new(0.3, 0.2, 0.1),
+        );
+        // One hypothesis per object: exactly draw_poses.
+        let one = draw_hypotheses(&rgb, &k, &[vec![top]]);
+        assert_eq!(one.data, draw_poses(&rgb, &k, &[top]).data);
+        // A second, shifted hypothesis: its far edge is the object colour at 75 % over black.
+        let alt = Pose9D::new(DMat3::IDENTITY, DVec3::new(0.25, 0.0, 1.0), top.size);
+        let two = draw_hypotheses(&rgb, &k, &[vec![top, alt]]);
+        // Right edge of alt: x = 31.5 + 60 · 0.4 / 1.05 ≈ 54.4 (front face at z = 1.05).
+        let c = BOX_COLOURS[0];
+        let faded = c.map(|v| (f64::from(v) * 0.75).round() as u8);
+        assert_eq!(two.pixel(54, 23), faded);
+        assert_eq!(one.pixel(54, 23), [0, 0, 0]);
     }
 }

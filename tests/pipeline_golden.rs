@@ -1,7 +1,7 @@
 //! Full-pipeline golden cases (issue 4 "Must show"): the engine, fed the reference's draws
 //! (pairs, initial noise, RANSAC hypotheses) and network inputs, must reproduce the PyTorch
 //! reference's sampler trajectory, NOCS, per-hop RANSAC integers and final pose
-//! (`conformance/README.md`, "Pipeline cases").
+//! (`conformance/README.md`, "Pipeline cases"); asking for 4 pose hypotheses changes none of it.
 
 use std::path::Path;
 
@@ -90,8 +90,34 @@ fn run_case(name: &str) {
         noise: f32s(t("draw.noise")),
         hypotheses,
     };
-    let mut out = est.estimate_prepared(vec![prep], &[draws]).unwrap();
+    let mut out = est
+        .estimate_prepared(vec![prep.clone()], std::slice::from_ref(&draws))
+        .unwrap();
     let (e, tr) = out.remove(0).unwrap();
+    // Ranked hypotheses leave the estimate as it is: with M = 4 every field but the hypotheses
+    // (and the timings) is bit for bit the M = 1 estimate checked below, whose only hypothesis is
+    // its pose.
+    let cfg4 = EstimatorConfig {
+        hypotheses: 4,
+        ..cfg.clone()
+    };
+    let est4 = Estimator::from_network(case.network().unwrap(), cfg4).unwrap();
+    let (e4, _) = est4
+        .estimate_prepared(vec![prep], &[draws])
+        .unwrap()
+        .remove(0)
+        .unwrap();
+    assert_eq!(e.hypotheses.len(), 1);
+    assert_eq!(e.hypotheses[0].camera_from_object, e.camera_from_object);
+    assert_eq!(e.hypotheses[0].weight, 1.0);
+    assert_eq!(e4.hypotheses[0].camera_from_object, e.camera_from_object);
+    assert!((1..=4).contains(&e4.hypotheses.len()));
+    let strip = |x: &unipose9d::estimator::Estimate| unipose9d::estimator::Estimate {
+        hypotheses: Vec::new(),
+        timings: Default::default(),
+        ..x.clone()
+    };
+    assert_eq!(strip(&e4), strip(&e), "{name}: M = 4 changed the estimate");
 
     // Box sizes and the sampler trajectory (after every network step).
     let bs: Vec<f32> = tr.box_size.iter().flatten().copied().collect();

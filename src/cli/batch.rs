@@ -40,6 +40,10 @@ pub struct BatchArgs {
     /// Pairs per object (overrides the preset and --config).
     #[arg(long)]
     pub pairs: Option<usize>,
+    /// Up to this many ranked pose hypotheses per object in each record (`hypotheses`; overrides
+    /// the preset and --config).
+    #[arg(long)]
+    pub hypotheses: Option<usize>,
     /// EstimatorConfig JSON (missing fields take the defaults); overrides --preset.
     #[arg(long)]
     pub config: Option<PathBuf>,
@@ -81,6 +85,9 @@ pub fn run(args: BatchArgs) -> anyhow::Result<()> {
     };
     if let Some(p) = args.pairs {
         cfg.num_pairs = p;
+    }
+    if let Some(m) = args.hypotheses {
+        cfg.hypotheses = m;
     }
     cfg.seed = args.seed;
     let ds = Dataset::open(&args.dataset, format, &DatasetOptions::default())?;

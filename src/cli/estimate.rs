@@ -14,8 +14,8 @@ use unipose9d::eval::GtRecord;
 use unipose9d::geometry::Pose9D;
 use unipose9d::io::{self, Frame, Intrinsics, Mask};
 
-/// Version of the output JSON layout (`docs/CLI.md`).
-pub const SCHEMA_VERSION: u32 = 1;
+/// Version of the output JSON layout (`docs/CLI.md`). 2: each estimate has `hypotheses`.
+pub const SCHEMA_VERSION: u32 = 2;
 
 #[derive(clap::Args, Debug)]
 pub struct EstimateArgs {
@@ -63,6 +63,10 @@ pub struct EstimateArgs {
     /// EstimatorConfig JSON (missing fields take the defaults); overrides --preset.
     #[arg(long)]
     pub config: Option<PathBuf>,
+    /// Up to this many distinct, ranked pose hypotheses per object, each with a weight (the
+    /// estimate's `hypotheses`; the overlay draws them fading). Overrides the config.
+    #[arg(long)]
+    pub hypotheses: Option<usize>,
     /// The depth is a prediction (e.g. a monocular metric-depth network); recorded in the output.
     #[arg(long)]
     pub depth_predicted: bool,
@@ -285,11 +289,14 @@ fn config(args: &EstimateArgs) -> anyhow::Result<EstimatorConfig> {
     if let Some(s) = args.seed {
         cfg.seed = s;
     }
+    if let Some(m) = args.hypotheses {
+        cfg.hypotheses = m;
+    }
     Ok(cfg)
 }
 
-fn write_overlay(path: &Path, frame: &Frame, poses: &[Pose9D]) -> anyhow::Result<()> {
-    let img = unipose9d::overlay::draw_poses(&frame.rgb, &frame.intrinsics, poses);
+fn write_overlay(path: &Path, frame: &Frame, poses: &[Vec<Pose9D>]) -> anyhow::Result<()> {
+    let img = unipose9d::overlay::draw_hypotheses(&frame.rgb, &frame.intrinsics, poses);
     let buf = image::RgbImage::from_raw(img.width as u32, img.height as u32, img.data)
         .context("overlay buffer")?;
     buf.save(path)
@@ -463,7 +470,7 @@ pub fn run(args: EstimateArgs) -> anyhow::Result<()> {
         .map(|(index, (r, m))| match r {
             Ok(e) => {
                 let p = e.camera_from_object;
-                poses.push(p);
+                poses.push(std::iter::once(p).chain(e.hypotheses.iter().skip(1).map(|h| h.camera_from_object)).collect::<Vec<_>>());
                 ObjectOut {
                     truth: gt_of(index, Some(&p)),
                     index,

@@ -20,8 +20,9 @@ use super::iou::OrientedBox;
 use super::rotation::{Symmetry, mat3_from_rows};
 use crate::{Error, Result};
 
-/// Current `schema_version` of [`PredictionRecord`] and [`GtRecord`].
-pub const SCHEMA_VERSION: u32 = 1;
+/// Current `schema_version` of [`PredictionRecord`] and [`GtRecord`]. Version 2 added the
+/// optional `hypotheses` of a prediction; version 1 files read unchanged.
+pub const SCHEMA_VERSION: u32 = 2;
 
 fn default_schema() -> u32 {
     SCHEMA_VERSION
@@ -94,6 +95,45 @@ pub struct PredictionRecord {
     /// Why no estimate was produced; pose fields are then absent.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub error: Option<String>,
+    /// Ranked pose hypotheses (best first; the first is the pose above), when the estimator was
+    /// asked for more than one (`--hypotheses M`, schema 2).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub hypotheses: Option<Vec<HypothesisRecord>>,
+}
+
+/// One ranked pose hypothesis of a [`PredictionRecord`].
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct HypothesisRecord {
+    /// `camera_from_object` rotation, row-major 3×3.
+    pub rotation: [[f64; 3]; 3],
+    /// Box-centre translation, metres.
+    pub translation: [f64; 3],
+    /// Full box extents, metres.
+    pub size: [f64; 3],
+    /// Weight in the returned set (the weights sum to 1).
+    pub weight: f64,
+    /// Inlier pairs of the hypothesis.
+    #[serde(default)]
+    pub inliers: usize,
+}
+
+impl HypothesisRecord {
+    /// The hypothesis' box, or `None` when a value is not finite.
+    pub fn oriented_box(&self) -> Option<OrientedBox> {
+        let all = self.rotation.iter().flatten();
+        if all
+            .chain(self.translation.iter())
+            .chain(self.size.iter())
+            .any(|x| !x.is_finite())
+        {
+            return None;
+        }
+        Some(OrientedBox::new(
+            mat3_from_rows(&self.rotation),
+            DVec3::from_array(self.translation),
+            DVec3::from_array(self.size),
+        ))
+    }
 }
 
 impl PredictionRecord {
@@ -120,6 +160,7 @@ impl PredictionRecord {
             score: None,
             timings_ms: None,
             error: None,
+            hypotheses: None,
         }
     }
 
@@ -139,6 +180,7 @@ impl PredictionRecord {
             score: None,
             timings_ms: None,
             error: Some(error.into()),
+            hypotheses: None,
         }
     }
 
@@ -163,6 +205,21 @@ impl PredictionRecord {
             DVec3::from_array(t),
             DVec3::from_array(s),
         ))
+    }
+
+    /// The ranked boxes to score best-of-k on: the record's hypotheses in order, or its one box
+    /// when it has none (empty for an error record).
+    pub fn hypothesis_boxes(&self) -> Vec<(OrientedBox, f64)> {
+        let Some(top) = self.oriented_box() else {
+            return Vec::new();
+        };
+        match self.hypotheses.as_deref() {
+            Some(h) if !h.is_empty() => h
+                .iter()
+                .filter_map(|h| h.oriented_box().map(|b| (b, h.weight)))
+                .collect(),
+            _ => vec![(top, 1.0)],
+        }
     }
 
     /// Score, 1 when missing or not finite.

@@ -116,6 +116,20 @@ impl Symmetry {
             .any(|(i, a)| axes[i + 1..].iter().any(|b| a.cross(*b).length() > 1e-6))
     }
 
+    /// The symmetry in the geometry core's form, for telling pose hypotheses apart
+    /// ([`crate::geometry::hypotheses`]); a full symmetry becomes two continuous axes.
+    pub fn object_symmetry(&self) -> crate::geometry::ObjectSymmetry {
+        let continuous = if self.full {
+            vec![DVec3::X, DVec3::Y]
+        } else {
+            self.continuous.iter().map(|a| DVec3::from_array(*a)).collect()
+        };
+        crate::geometry::ObjectSymmetry {
+            discrete: self.discrete.iter().map(mat3_from_rows).collect(),
+            continuous,
+        }
+    }
+
     /// Discrete rotations including the identity (first).
     pub fn discrete_rotations(&self) -> Vec<DMat3> {
         let mut v = vec![DMat3::IDENTITY];

@@ -10,9 +10,11 @@
 //!
 //! Module map: [`pose`] (the 9D pose and its conversions), [`kabsch`] (faer reference and Horn
 //! fast path), [`calibration`] (SPEC §8 per-pair γ), [`ransac`] (one hop: batched SoA scoring),
-//! [`nhop`] (Algorithm 1).
+//! [`nhop`] (Algorithm 1), [`hypotheses`] (ranked distinct poses from the scored hops,
+//! [`solve_pairs_hypotheses`]).
 
 pub mod calibration;
+pub mod hypotheses;
 pub mod kabsch;
 pub mod nhop;
 pub mod pose;
@@ -20,8 +22,12 @@ pub mod ransac;
 pub mod synthetic;
 
 pub use calibration::{CalibratedPairs, PairInput, calibrate_pairs};
+pub use hypotheses::{HypothesisConfig, ObjectSymmetry, PoseHypothesis};
 pub use kabsch::{Rigid, Similarity, horn_rotation, kabsch, kabsch_fast, umeyama};
-pub use nhop::{HopReport, PoseSolution, draw_hypotheses, solve_pairs, solve_pairs_replay};
+pub use nhop::{
+    HopReport, PoseSolution, draw_hypotheses, solve_pairs, solve_pairs_hypotheses, solve_pairs_replay,
+    solve_pairs_replay_hypotheses,
+};
 pub use pose::{NocsNormalization, NocsRt, Pose9D};
 pub use ransac::RansacConfig;
 

@@ -22,7 +22,9 @@ use super::Point3;
 use super::calibration::{CalibratedPairs, PairInput, calibrate_pairs};
 use super::kabsch::{kabsch, polar_rotation};
 use super::pose::Pose9D;
-use super::ransac::{PairSoA, RansacConfig, draw_pair_indices, run_hop};
+use super::hypotheses::{HypothesisConfig, ObjectSymmetry, PoseHypothesis, RansacTrail, rank_hypotheses};
+use super::kabsch::Rigid;
+use super::ransac::{PairSoA, RansacConfig, draw_pair_indices, run_hop_scored};
 use crate::rng::Rng;
 use crate::{Error, Result};
 
@@ -79,7 +81,7 @@ pub fn solve_pairs<P: Point3, R: Rng + ?Sized>(
     let c = calibrate_pairs(input, config.min_nocs_distance)?;
     check_usable(&c)?;
     let draws = draw_hypotheses(rng, c.len(), config);
-    run(&c, config, &draws)
+    run(&c, config, &draws, false).map(|r| r.0)
 }
 
 /// Solves with explicit hypothesis draws (conformance "replay", SPEC §9): `draws[hop][h] =
@@ -97,6 +99,67 @@ pub fn solve_pairs_replay<P: Point3>(
     config.validate()?;
     let c = calibrate_pairs(input, config.min_nocs_distance)?;
     check_usable(&c)?;
+    check_draws(&c, config, draws)?;
+    run(&c, config, draws, false).map(|r| r.0)
+}
+
+/// As [`solve_pairs`], also returning up to `count` ranked, distinct pose hypotheses
+/// ([`super::hypotheses`]; `sym`: the object's symmetry, if known); the first is always the [`PoseSolution`]'s pose, which is exactly what
+/// [`solve_pairs`] returns for the same generator state.
+///
+/// # Errors
+/// As [`solve_pairs`], plus [`Error::Config`] for a bad `hyp` or `count`.
+pub fn solve_pairs_hypotheses<P: Point3, R: Rng + ?Sized>(
+    input: &PairInput<'_, P>,
+    config: &RansacConfig,
+    hyp: &HypothesisConfig,
+    count: usize,
+    sym: Option<&ObjectSymmetry>,
+    rng: &mut R,
+) -> Result<(PoseSolution, Vec<PoseHypothesis>)> {
+    config.validate()?;
+    let c = calibrate_pairs(input, config.min_nocs_distance)?;
+    check_usable(&c)?;
+    let draws = draw_hypotheses(rng, c.len(), config);
+    hypotheses_of(&c, config, &draws, hyp, count, sym)
+}
+
+/// As [`solve_pairs_replay`], also returning up to `count` ranked, distinct pose hypotheses
+/// ([`super::hypotheses`]); the first is the solution's pose.
+///
+/// # Errors
+/// As [`solve_pairs_replay`], plus [`Error::Config`] for a bad `hyp` or `count`.
+pub fn solve_pairs_replay_hypotheses<P: Point3>(
+    input: &PairInput<'_, P>,
+    config: &RansacConfig,
+    draws: &[Vec<[usize; 2]>],
+    hyp: &HypothesisConfig,
+    count: usize,
+    sym: Option<&ObjectSymmetry>,
+) -> Result<(PoseSolution, Vec<PoseHypothesis>)> {
+    config.validate()?;
+    let c = calibrate_pairs(input, config.min_nocs_distance)?;
+    check_usable(&c)?;
+    check_draws(&c, config, draws)?;
+    hypotheses_of(&c, config, draws, hyp, count, sym)
+}
+
+fn hypotheses_of(
+    c: &CalibratedPairs,
+    config: &RansacConfig,
+    draws: &[Vec<[usize; 2]>],
+    hyp: &HypothesisConfig,
+    count: usize,
+    sym: Option<&ObjectSymmetry>,
+) -> Result<(PoseSolution, Vec<PoseHypothesis>)> {
+    hyp.validate(count)?;
+    let (sol, trail) = run(c, config, draws, count > 1)?;
+    let list = rank_hypotheses(c, &sol, trail.as_ref(), hyp, count, sym);
+    Ok((sol, list))
+}
+
+/// Replay draws must match the config's shape and index distinct kept pairs.
+fn check_draws(c: &CalibratedPairs, config: &RansacConfig, draws: &[Vec<[usize; 2]>]) -> Result<()> {
     if draws.len() != config.hops {
         return Err(Error::ShapeMismatch {
             message: format!(
@@ -128,7 +191,7 @@ pub fn solve_pairs_replay<P: Point3>(
             }
         }
     }
-    run(&c, config, draws)
+    Ok(())
 }
 
 /// Draws `config.hops × config.hypotheses` hypotheses (pairs of distinct kept-pair indices in
@@ -199,11 +262,13 @@ fn lower_median_size(c: &CalibratedPairs) -> f64 {
         .unwrap_or(0.0)
 }
 
+/// Algorithm 1 over calibrated pairs; with `keep`, also every hop's scored hypotheses.
 fn run(
     c: &CalibratedPairs,
     config: &RansacConfig,
     draws: &[Vec<[usize; 2]>],
-) -> Result<PoseSolution> {
+    keep: bool,
+) -> Result<(PoseSolution, Option<RansacTrail>)> {
     let k = c.len();
     let tau0 = config
         .tau0
@@ -219,8 +284,12 @@ fn run(
     let mut tau = tau0;
     let mut hops = Vec::with_capacity(draws.len());
     let mut best: Option<(usize, super::ransac::HopOutcome)> = None;
+    let mut scored: Vec<Vec<(u32, Rigid)>> = Vec::new();
     for (h, hop_draws) in draws.iter().enumerate() {
-        let out = run_hop(c, &soa, hop_draws, tau);
+        let (out, scores) = run_hop_scored(c, &soa, hop_draws, tau);
+        if keep {
+            scored.push(scores);
+        }
         hops.push(HopReport {
             tau,
             inliers: out.inliers,
@@ -277,7 +346,16 @@ fn run(
             inlier_mask[c.kept[i]] = *m;
         }
     }
-    Ok(PoseSolution {
+    let trail = match (&best, keep) {
+        (Some((h, out)), true) => Some(RansacTrail {
+            soa,
+            hops: scored,
+            tau: hops[*h].tau,
+            mask: out.mask.clone(),
+        }),
+        _ => None,
+    };
+    let sol = PoseSolution {
         camera_from_object: Pose9D::new(rigid.rotation, rigid.translation, size),
         inlier_mask,
         inliers,
@@ -288,5 +366,6 @@ fn run(
         tau0,
         kept_pairs: k,
         dropped_pairs: c.dropped(),
-    })
+    };
+    Ok((sol, trail))
 }

@@ -334,6 +334,17 @@ pub const BATCH: usize = 16;
 /// Runs one RANSAC hop with threshold `tau` over the given draws (kept-pair indices, each
 /// `< c.len()` and distinct — checked by the caller).
 pub fn run_hop(c: &CalibratedPairs, soa: &PairSoA, draws: &[[usize; 2]], tau: f64) -> HopOutcome {
+    run_hop_scored(c, soa, draws, tau).0
+}
+
+/// As [`run_hop`], also returning every hypothesis' `(inlier count, rigid)` in draw order (the
+/// candidates of [`super::hypotheses`]).
+pub fn run_hop_scored(
+    c: &CalibratedPairs,
+    soa: &PairSoA,
+    draws: &[[usize; 2]],
+    tau: f64,
+) -> (HopOutcome, Vec<(u32, Rigid)>) {
     let tau2 = tau_squared(tau);
     let scores: Vec<(u32, Rigid)> = draws
         .par_chunks(BATCH)
@@ -359,12 +370,13 @@ pub fn run_hop(c: &CalibratedPairs, soa: &PairSoA, draws: &[[usize; 2]], tau: f6
         },
     ));
     let mask = inlier_mask(soa, &ScoringTransform::new(&rigid, soa.origin), tau2);
-    HopOutcome {
+    let out = HopOutcome {
         best_hypothesis: best,
         inliers: count as usize,
         rigid,
         mask,
-    }
+    };
+    (out, scores)
 }
 
 #[cfg(test)]

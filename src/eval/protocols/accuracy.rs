@@ -7,6 +7,8 @@
 //! objects with IoU above the threshold) and 5°2 cm / 10°5 cm accuracy. These are accuracies, not
 //! APs: every object has exactly one prediction (from its own mask), so there is nothing to rank.
 //! A ground truth without a usable prediction counts as a failure (IoU 0, 180°, infinite distance).
+//! When the predictions carry ranked hypotheses, the report adds their best-of-k (oracle) scores
+//! and weight calibration ([`super::best_of`]).
 
 use std::collections::BTreeMap;
 
@@ -46,6 +48,9 @@ pub struct AccuracyReport {
     pub all: AccuracyRow,
     pub per_class: BTreeMap<String, AccuracyRow>,
     pub input: InputStats,
+    /// Best-of-k and weight calibration, when the predictions carry several hypotheses.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub hypotheses: Option<super::best_of::BestOfReport>,
 }
 
 fn row(iou: &[f64], deg: &[f64], cm: &[f64], missing: usize) -> AccuracyRow {
@@ -92,6 +97,7 @@ pub fn evaluate(cfg: &EvalConfig, gts: &[GtRecord], preds: &[PredictionRecord]) 
         all: row(&iou, &deg, &cm, missing),
         per_class,
         input,
+        hypotheses: super::best_of::evaluate(cfg, gts, preds),
     }
 }
 
@@ -122,6 +128,9 @@ impl AccuracyReport {
         s.push_str(&format!("\n## Per class\n\n| Class {head}"));
         for (k, r) in &self.per_class {
             s.push_str(&line(k, r));
+        }
+        if let Some(h) = &self.hypotheses {
+            s.push_str(&h.markdown());
         }
         s.push_str(&super::stats_markdown(&self.input));
         s

@@ -14,6 +14,7 @@
 //!   the acceptance table of our trained model on synthetic data (`weights/README.md`).
 
 pub mod accuracy;
+pub mod best_of;
 pub mod nocs;
 pub mod omni6d;
 pub mod pace;
