@@ -76,7 +76,11 @@ proptest! {
         prop_assert!(deg(&b.camera_from_object.rotation, &r_b) < 2.0,
             "second hypothesis {:.1}° from B", deg(&b.camera_from_object.rotation, &r_b));
         prop_assert!(a.inliers > b.inliers);
-        prop_assert!(hyps.windows(2).all(|w| w[0].inliers >= w[1].inliers || w[1].weight <= w[0].weight));
+        prop_assert!(hyps[1..].windows(2).all(|w| w[0].inliers >= w[1].inliers));
+        let total: usize = hyps.iter().map(|h| h.inliers).sum();
+        for h in &hyps {
+            prop_assert!((h.weight - h.inliers as f64 / total as f64).abs() < 1e-12);
+        }
         let sum: f64 = hyps.iter().map(|h| h.weight).sum();
         prop_assert!((sum - 1.0).abs() < 1e-12);
         let share_a = a.weight / (a.weight + b.weight);

@@ -1,8 +1,8 @@
 //! Pose hypotheses through the CLI with the shipped weights on the committed sample frame
 //! (`samples/synth/000000`): the default (one hypothesis) reproduces, field for field and bit for
 //! bit, the estimates pinned before hypotheses existed (`tests/data/sample_estimate_m1.json`);
-//! `--hypotheses 4` keeps those estimates as the top hypothesis and adds up to three more, ranked
-//! by inliers, with weights summing to 1, and the overlay draws them.
+//! `--hypotheses 4` keeps those estimates as the top hypothesis and adds up to three more, in
+//! decreasing claimed inliers, with weights summing to 1, and the overlay draws them.
 
 use std::path::{Path, PathBuf};
 use std::process::Command;
@@ -84,7 +84,8 @@ fn four_hypotheses_keep_the_top_pose_and_rank_the_rest() {
         let w: Vec<f64> = h.iter().map(|x| x["weight"].as_f64().unwrap()).collect();
         let n: Vec<u64> = h.iter().map(|x| x["inliers"].as_u64().unwrap()).collect();
         assert!((w.iter().sum::<f64>() - 1.0).abs() < 1e-12, "{w:?}");
-        assert!(n.windows(2).all(|p| p[0] >= p[1]), "not ranked: {n:?}");
+        // The first is the N-hop solution; the others come in decreasing claimed inliers.
+        assert!(n[1..].windows(2).all(|p| p[0] >= p[1]), "not ranked: {n:?}");
         assert_eq!(n[0], {
             let r = o["estimate"]["inlier_ratio"].as_f64().unwrap();
             let k = o["estimate"]["kept_pairs"].as_f64().unwrap();

@@ -15,6 +15,8 @@
 //!    accepted if it is [`distinct`] from every accepted hypothesis. The loop stops when the best
 //!    candidate has fewer than `max(2, ⌈min_support · n₀⌉)` unclaimed inliers (`n₀`: the
 //!    solution's inliers) or no candidate is left;
+//!    The accepted hypotheses after the first therefore come in non-increasing claimed inliers;
+//!    the first (the solution, scored only within its own hop) can have fewer than the second.
 //! 3. **weights**: `w_i = n_i / Σ_j n_j` over the returned set, `n_i` the pairs hypothesis `i`
 //!    claimed (for the first, the solution's inliers). The pairs are disjoint, so the weights
 //!    are each hypothesis' share of the consensus evidence.
