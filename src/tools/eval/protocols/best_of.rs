@@ -13,8 +13,8 @@ use serde::{Deserialize, Serialize};
 
 use super::omni6d::score_object;
 use super::{EvalConfig, assemble, num, pct};
-use crate::eval::ap::median;
-use crate::eval::record::{GtRecord, PredictionRecord};
+use crate::tools::eval::ap::median;
+use crate::tools::eval::record::{GtRecord, PredictionRecord};
 
 /// A hypothesis is *right* when its symmetry-aware rotation error is under this (degrees).
 pub const RIGHT_DEG: f64 = 15.0;
