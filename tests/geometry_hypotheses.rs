@@ -163,24 +163,21 @@ fn known_symmetry_merges_the_flip() {
         let (sol, plain) =
             solve_pairs_hypotheses(&p.input(), &cfg, &hyp, 4, None, &mut rng.clone()).unwrap();
         assert!(plain.len() >= 2);
-        let merged = solve_pairs_hypotheses(
-            &p.input(),
-            &cfg,
-            &hyp,
-            4,
-            Some(&sym),
-            &mut rng,
-        )
-        .unwrap()
-        .1;
+        let merged = solve_pairs_hypotheses(&p.input(), &cfg, &hyp, 4, Some(&sym), &mut rng)
+            .unwrap()
+            .1;
         assert_eq!(merged[0].camera_from_object, sol.camera_from_object);
         for h in &merged[1..] {
             let d = sym.rotation_distance_deg(
                 &h.camera_from_object.rotation,
                 &sol.camera_from_object.rotation,
             );
-            let dt = (h.camera_from_object.translation - sol.camera_from_object.translation).length();
-            assert!(d > hyp.rotation_deg || dt > hyp.translation_m, "seed {seed}: {d}° {dt} m");
+            let dt =
+                (h.camera_from_object.translation - sol.camera_from_object.translation).length();
+            assert!(
+                d > hyp.rotation_deg || dt > hyp.translation_m,
+                "seed {seed}: {d}° {dt} m"
+            );
         }
         assert!(merged.len() < plain.len(), "seed {seed}");
     }

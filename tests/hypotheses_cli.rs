@@ -105,7 +105,14 @@ fn bad_hypothesis_count_is_refused() {
     let out = dir.path().join("pose.json");
     let o = Command::new(env!("CARGO_BIN_EXE_unipose9d"))
         .current_dir(root())
-        .args(["estimate", "--frame", "samples/synth/000000", "--hypotheses", "0", "--out"])
+        .args([
+            "estimate",
+            "--frame",
+            "samples/synth/000000",
+            "--hypotheses",
+            "0",
+            "--out",
+        ])
         .arg(&out)
         .output()
         .unwrap();

@@ -470,7 +470,11 @@ pub fn run(args: EstimateArgs) -> anyhow::Result<()> {
         .map(|(index, (r, m))| match r {
             Ok(e) => {
                 let p = e.camera_from_object;
-                poses.push(std::iter::once(p).chain(e.hypotheses.iter().skip(1).map(|h| h.camera_from_object)).collect::<Vec<_>>());
+                poses.push(
+                    std::iter::once(p)
+                        .chain(e.hypotheses.iter().skip(1).map(|h| h.camera_from_object))
+                        .collect::<Vec<_>>(),
+                );
                 ObjectOut {
                     truth: gt_of(index, Some(&p)),
                     index,

@@ -25,8 +25,8 @@ pub use calibration::{CalibratedPairs, PairInput, calibrate_pairs};
 pub use hypotheses::{HypothesisConfig, ObjectSymmetry, PoseHypothesis};
 pub use kabsch::{Rigid, Similarity, horn_rotation, kabsch, kabsch_fast, umeyama};
 pub use nhop::{
-    HopReport, PoseSolution, draw_hypotheses, solve_pairs, solve_pairs_hypotheses, solve_pairs_replay,
-    solve_pairs_replay_hypotheses,
+    HopReport, PoseSolution, draw_hypotheses, solve_pairs, solve_pairs_hypotheses,
+    solve_pairs_replay, solve_pairs_replay_hypotheses,
 };
 pub use pose::{NocsNormalization, NocsRt, Pose9D};
 pub use ransac::RansacConfig;

@@ -20,10 +20,12 @@ use serde::{Deserialize, Serialize};
 
 use super::Point3;
 use super::calibration::{CalibratedPairs, PairInput, calibrate_pairs};
+use super::hypotheses::{
+    HypothesisConfig, ObjectSymmetry, PoseHypothesis, RansacTrail, rank_hypotheses,
+};
+use super::kabsch::Rigid;
 use super::kabsch::{kabsch, polar_rotation};
 use super::pose::Pose9D;
-use super::hypotheses::{HypothesisConfig, ObjectSymmetry, PoseHypothesis, RansacTrail, rank_hypotheses};
-use super::kabsch::Rigid;
 use super::ransac::{PairSoA, RansacConfig, draw_pair_indices, run_hop_scored};
 use crate::rng::Rng;
 use crate::{Error, Result};
@@ -159,7 +161,11 @@ fn hypotheses_of(
 }
 
 /// Replay draws must match the config's shape and index distinct kept pairs.
-fn check_draws(c: &CalibratedPairs, config: &RansacConfig, draws: &[Vec<[usize; 2]>]) -> Result<()> {
+fn check_draws(
+    c: &CalibratedPairs,
+    config: &RansacConfig,
+    draws: &[Vec<[usize; 2]>],
+) -> Result<()> {
     if draws.len() != config.hops {
         return Err(Error::ShapeMismatch {
             message: format!(

@@ -122,7 +122,10 @@ impl Symmetry {
         let continuous = if self.full {
             vec![DVec3::X, DVec3::Y]
         } else {
-            self.continuous.iter().map(|a| DVec3::from_array(*a)).collect()
+            self.continuous
+                .iter()
+                .map(|a| DVec3::from_array(*a))
+                .collect()
         };
         crate::geometry::ObjectSymmetry {
             discrete: self.discrete.iter().map(mat3_from_rows).collect(),

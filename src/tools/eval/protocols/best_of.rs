@@ -81,10 +81,7 @@ fn rows(objs: &[&Ranked], ks: &[usize]) -> Vec<BestOfRow> {
                 if n == 0 {
                     return f64::NAN;
                 }
-                objs.iter()
-                    .filter(|o| o.iter().take(k).any(f))
-                    .count() as f64
-                    / n as f64
+                objs.iter().filter(|o| o.iter().take(k).any(f)).count() as f64 / n as f64
             };
             BestOfRow {
                 k,
@@ -117,7 +114,9 @@ pub fn evaluate(
     let (mut n_pred, mut n_hyp) = (0usize, 0usize);
     for f in &frames {
         for (g, p) in f.gts.iter().zip(f.pair_by_instance()) {
-            let boxes = p.map(PredictionRecord::hypothesis_boxes).unwrap_or_default();
+            let boxes = p
+                .map(PredictionRecord::hypothesis_boxes)
+                .unwrap_or_default();
             let ranked: Ranked = if boxes.is_empty() {
                 vec![(180.0, f64::INFINITY, 0.0)]
             } else {
@@ -137,7 +136,10 @@ pub fn evaluate(
                 .push(ranked);
         }
     }
-    let mut ks: Vec<usize> = [1, 2, 4, max_m].into_iter().filter(|&k| k <= max_m).collect();
+    let mut ks: Vec<usize> = [1, 2, 4, max_m]
+        .into_iter()
+        .filter(|&k| k <= max_m)
+        .collect();
     ks.dedup();
     let all: Vec<&Ranked> = by_class.values().flatten().collect();
     let mut calibration: Vec<CalibrationBin> = WEIGHT_BINS
@@ -183,7 +185,8 @@ impl BestOfReport {
             "\n## Pose hypotheses (best of k, oracle)\n\nUp to {} hypotheses per object, {:.2} on average. For each k: the median over objects of the smallest rotation error (°) among the first k hypotheses, and the fraction (%) of objects with one of them within 10° 5 cm and within {RIGHT_DEG}°. k = 1 is the top-1 score.\n\n",
             self.max_hypotheses, self.mean_hypotheses
         );
-        let head = "| Class | k | Med° | 10°5cm | within 15° | objects |\n|---|---|---|---|---|---|\n";
+        let head =
+            "| Class | k | Med° | 10°5cm | within 15° | objects |\n|---|---|---|---|---|---|\n";
         s.push_str(head);
         let mut line = |name: &str, r: &BestOfRow| {
             s.push_str(&format!(
