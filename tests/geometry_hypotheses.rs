@@ -14,7 +14,7 @@ use unipose9d::rng::seeded;
 
 /// A noisy box problem whose pairs are split into a set that sees the true pose `A`, a set that
 /// sees `B = A·Sᵀ` (NOCS rotated by `S` about the box centre: the same observed points) and
-/// random-NOCS outliers. Returns the problem, `R_B` and the planted set sizes.
+/// random-NOCS outliers. Returns the problem and `R_B`.
 fn planted(
     seed: u64,
     share_b: f64,

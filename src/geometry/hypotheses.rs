@@ -79,10 +79,7 @@ impl HypothesisConfig {
                 "hypotheses must be in 1..={MAX_HYPOTHESES}, got {count}"
             ));
         }
-        if !(self.rotation_deg.is_finite()
-            && self.rotation_deg >= 0.0
-            && self.rotation_deg <= 180.0)
-        {
+        if !(0.0..=180.0).contains(&self.rotation_deg) {
             return bad(format!(
                 "hypothesis.rotation_deg must be in [0, 180], got {}",
                 self.rotation_deg
