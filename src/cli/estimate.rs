@@ -14,8 +14,8 @@ use unipose9d::geometry::Pose9D;
 use unipose9d::io::{self, Frame, Intrinsics, Mask};
 use unipose9d::tools::eval::GtRecord;
 
-/// Version of the output JSON layout (`docs/CLI.md`).
-pub const SCHEMA_VERSION: u32 = 1;
+/// Version of the output JSON layout (`docs/CLI.md`). 2: each estimate has `hypotheses`.
+pub const SCHEMA_VERSION: u32 = 2;
 
 #[derive(clap::Args, Debug)]
 pub struct EstimateArgs {
@@ -73,6 +73,10 @@ pub struct EstimateArgs {
     /// EstimatorConfig JSON (missing fields take the defaults); overrides --preset.
     #[arg(long)]
     pub config: Option<PathBuf>,
+    /// Up to this many distinct, ranked pose hypotheses per object, each with a weight (the
+    /// estimate's `hypotheses`; the overlay draws them fading). Overrides the config.
+    #[arg(long)]
+    pub hypotheses: Option<usize>,
     /// The depth is a prediction (e.g. a monocular metric-depth network); recorded in the output.
     #[arg(long)]
     pub depth_predicted: bool,
@@ -455,6 +459,9 @@ fn config(args: &EstimateArgs) -> anyhow::Result<EstimatorConfig> {
     if let Some(s) = args.seed {
         cfg.seed = s;
     }
+    if let Some(m) = args.hypotheses {
+        cfg.hypotheses = m;
+    }
     Ok(cfg)
 }
 
@@ -468,8 +475,8 @@ pub fn png_bytes(img: &unipose9d::io::RgbImage) -> anyhow::Result<Vec<u8>> {
     Ok(out.into_inner())
 }
 
-fn write_overlay(path: &Path, frame: &Frame, poses: &[Pose9D]) -> anyhow::Result<()> {
-    let img = unipose9d::tools::overlay::draw_poses(&frame.rgb, &frame.intrinsics, poses);
+fn write_overlay(path: &Path, frame: &Frame, poses: &[Vec<Pose9D>]) -> anyhow::Result<()> {
+    let img = unipose9d::tools::overlay::draw_hypotheses(&frame.rgb, &frame.intrinsics, poses);
     io::write_atomic(path, &png_bytes(&img)?)
         .with_context(|| format!("cannot write overlay {}", path.display()))
 }
@@ -732,7 +739,11 @@ pub fn run(args: EstimateArgs) -> anyhow::Result<()> {
         .map(|(index, (r, m))| {
             let record = ObjectRecord::new(index, &m.source, &r);
             match &r {
-                Ok(e) => poses.push(e.camera_from_object),
+                Ok(e) => poses.push(
+                    std::iter::once(e.camera_from_object)
+                        .chain(e.hypotheses.iter().skip(1).map(|h| h.camera_from_object))
+                        .collect::<Vec<_>>(),
+                ),
                 Err(e) => failures.push(format!("object {index} (mask {}): {e}", m.source)),
             }
             ObjectOut {

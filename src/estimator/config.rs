@@ -5,7 +5,7 @@ use std::path::Path;
 
 use serde::{Deserialize, Serialize};
 
-use crate::geometry::RansacConfig;
+use crate::geometry::{HypothesisConfig, RansacConfig};
 use crate::model::Precision;
 use crate::preprocess::PreprocessConfig;
 use crate::sampler::SamplerConfig;
@@ -31,6 +31,11 @@ pub struct EstimatorConfig {
     /// default, `RAYON_NUM_THREADS` if set). The estimator never runs on rayon's global pool.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub threads: Option<usize>,
+    /// Up to this many distinct ranked pose hypotheses per object (1; `Estimate::hypotheses`,
+    /// [`crate::geometry::hypotheses`]). 1 gives exactly the single-pose result.
+    pub hypotheses: usize,
+    /// How hypotheses are told apart (`docs/ARCHITECTURE.md`, "Pose hypotheses").
+    pub hypothesis: HypothesisConfig,
 }
 
 impl Default for EstimatorConfig {
@@ -41,6 +46,8 @@ impl Default for EstimatorConfig {
             sampler: SamplerConfig::default(),
             ransac: RansacConfig::default(),
             seed: 0,
+            hypotheses: 1,
+            hypothesis: HypothesisConfig::default(),
             precision: Precision::F32,
             threads: None,
         }
@@ -102,6 +109,7 @@ impl EstimatorConfig {
         self.preprocess.validate()?;
         self.sampler.validate()?;
         self.ransac.validate()?;
+        self.hypothesis.validate(self.hypotheses)?;
         if !(2..=MAX_PAIRS).contains(&self.num_pairs) {
             return Err(Error::Config {
                 message: format!(

@@ -4,7 +4,7 @@
 use serde::{Deserialize, Serialize};
 
 use crate::Result;
-use crate::geometry::{HopReport, Pose9D, PoseSolution};
+use crate::geometry::{HopReport, Pose9D, PoseHypothesis, PoseSolution};
 
 /// Wall-clock seconds per stage for one object (objects of one call run in parallel, so their
 /// times overlap).
@@ -37,6 +37,9 @@ pub struct Estimate {
     pub dropped_pairs: usize,
     /// Valid depth points in the mask (before sampling).
     pub valid_points: usize,
+    /// Up to `config.hypotheses` distinct poses, best first, with weights summing to 1; the
+    /// first is `camera_from_object` ([`crate::geometry::hypotheses`]).
+    pub hypotheses: Vec<PoseHypothesis>,
     pub timings: StageTimings,
 }
 
