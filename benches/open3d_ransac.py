@@ -7,7 +7,7 @@ Steps (all in this one run):
    T = 2048, 30% outliers, 2% noise: the data `benches/ransac.rs` solves).
 2. `RAYON_NUM_THREADS=1 cargo bench --bench ransac -- solve/` times our 3-hop solve
    (calibration + 3 x 512 hypotheses + final Kabsch); read from criterion's estimates.json.
-3. SPEC §8 calibration in numpy (per-pair gamma, scaled NOCS; same drop rule), flattened to 2T
+3. CONVENTIONS §8 calibration in numpy (per-pair gamma, scaled NOCS; same drop rule), flattened to 2T
    correspondences (scaled NOCS -> observed point), then Open3D's
    `registration_ransac_based_on_correspondence` with ransac_n = 4 (the 4 correspondences of our
    minimal sample), 512 iterations per hop at our three hop thresholds (tau0 = 0.1 max size, then

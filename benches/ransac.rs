@@ -1,4 +1,4 @@
-//! Geometry benchmarks (SPEC §8): one full 3-hop solve at T = 2048 pairs, H = 512 hypotheses per
+//! Geometry benchmarks (CONVENTIONS §8): one full 3-hop solve at T = 2048 pairs, H = 512 hypotheses per
 //! hop (the target: < 5 ms on one core — run with `RAYON_NUM_THREADS=1`), the scoring
 //! loop alone (residuals/s, runtime-dispatched AVX2 vs the SSE2 baseline build), and the 3×3
 //! minimal fit: Horn fast path vs the faer SVD Kabsch.

@@ -5,7 +5,7 @@ as in transformers' convert_dinov2_to_hf.py). Prints JSON with the max abs diffe
     cd conformance && PYTHONPATH=. .venv/bin/python check_hf_dinov2.py
 
 HF's `interpolate_pos_encoding` resizes the position grid with `size=(gh, gw)`, the hub code (and this
-reference, SPEC §3) with `scale_factor=((gh + 0.1)/37, (gw + 0.1)/37)`: the two differ on purpose, so at
+reference, CONVENTIONS §3) with `scale_factor=((gh + 0.1)/37, (gw + 0.1)/37)`: the two differ on purpose, so at
 224 px we compare (a) HF as shipped against the reference switched to `size=`, (b) HF with its
 interpolation replaced by the hub's `scale_factor` rule against the reference as is, and (c) HF as
 shipped against the reference as is (shows the size of the interpolation difference). At 518 px (the

@@ -86,7 +86,7 @@ def draw_pairs(n: int, t: int, rng: np.random.Generator) -> np.ndarray:
 
 
 def network_inputs(frame, n: int, t: int, seed: int, crop_hw=(224, 224)):
-    """Inputs of a network case from a synthetic frame: sampled points (SPEC §2.2), the ROI crop (SPEC §2.3;
+    """Inputs of a network case from a synthetic frame: sampled points (CONVENTIONS §2.2), the ROI crop (CONVENTIONS §2.3;
     for a non-square crop_hw, a rectangle of the same aspect around the mask box), pairs, x_t, t."""
     rng = np.random.default_rng(seed)
     _, uv, pts, _ = frame_points(frame, n, rng)
@@ -263,7 +263,7 @@ def case_preprocess():
               "roi_scale"]
     return save_case(
         "preprocess",
-        "SPEC §2 on a 128x96 synthetic RGB-D frame whose object touches the top/right border (the square ROI "
+        "CONVENTIONS §2 on a 128x96 synthetic RGB-D frame whose object touches the top/right border (the square ROI "
         "leaves the image: those pixels are zero). Valid pixels are listed row-major (v outer, u inner); "
         "draw.point_indices index that list (with replacement only when fewer than N).",
         "preprocess", None, None, params, tensors, stages)
@@ -414,7 +414,7 @@ def case_pose_synthetic():
                   "size_m": float(np.abs(res["pose.size"] - size).max())}}
     return save_pipeline_case(
         "pose_synthetic",
-        "Pose recovery only (SPEC §8), fed given NOCS: ground-truth NOCS of a synthetic ellipsoid "
+        "Pose recovery only (CONVENTIONS §8), fed given NOCS: ground-truth NOCS of a synthetic ellipsoid "
         "(0.01 noise, 30% of the pairs replaced by uniform outliers) and sizes (2% noise); calibration, "
         "3-hop RANSAC with draw.hypotheses, final pose; params.ground_truth and the reference's error.",
         None, None, params, tensors, dict(POSE_TOL), {"hop_diagnostics": hop_diagnostics(res)})
@@ -435,7 +435,7 @@ def hub_state_dict(model: M.UniPose9D) -> dict:
 
 
 def lora_names(depth: int):
-    """SPEC §3: w_a_000.. ordered block[-4] q, block[-4] v, block[-3] q, ..."""
+    """CONVENTIONS §3: w_a_000.. ordered block[-4] q, block[-4] v, block[-3] q, ..."""
     out = []
     for j, blk in enumerate(range(depth - 4, depth)):
         out.append((f"{2 * j:03d}", blk, "q"))

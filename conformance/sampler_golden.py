@@ -1,5 +1,5 @@
 #!/usr/bin/env python3
-"""Golden cases for the GM-ODE sampler (SPEC §7), computed with the plain-Python formulas of
+"""Golden cases for the GM-ODE sampler (CONVENTIONS §7), computed with the plain-Python formulas of
 `notes/gmflow_math.py` (standard library only, no torch). Writes `conformance/sampler_golden.json`,
 which `tests/sampler_golden.rs` replays against `unipose9d::sampler`.
 
@@ -19,7 +19,6 @@ import os
 import random
 
 HERE = os.path.dirname(os.path.abspath(__file__))
-DEFAULT_GMFLOW = os.path.join(HERE, '..', '..', 'shared', 'notes', 'gmflow_math.py')
 
 
 def load_gmflow(path):
@@ -31,7 +30,8 @@ def load_gmflow(path):
 
 def main():
     ap = argparse.ArgumentParser()
-    ap.add_argument('--gmflow', default=DEFAULT_GMFLOW)
+    ap.add_argument('--gmflow', required=True,
+                    help='a plain-Python statement of the formulas of docs/SAMPLER.md')
     ap.add_argument('--out', default=os.path.join(HERE, 'sampler_golden.json'))
     args = ap.parse_args()
     g = load_gmflow(args.gmflow)
@@ -80,7 +80,7 @@ def main():
                              step_inputs=[[inputs[b][i] for b in range(B)] for i in range(steps)],
                              final=finals))
 
-    # posterior means of the oracle x0-GM (SPEC §7 post_mean) at random points
+    # posterior means of the oracle x0-GM (CONVENTIONS §7 post_mean) at random points
     post = []
     for _ in range(8):
         s_src = rng.uniform(0.05, 1.0)

@@ -8,7 +8,7 @@ Losses: the GMFlow transition NLL of the NOCS head (``notes/gmflow_math.py``: ``
 point jitter, colour jitter + Gaussian noise, dynamic zoom-in (DZI: the square ROI is shifted and
 rescaled at random before cropping).
 
-The preprocessing is SPEC §2 (valid points, N samples, square ROI from the mask bbox, masked crop,
+The preprocessing is CONVENTIONS §2 (valid points, N samples, square ROI from the mask bbox, masked crop,
 bilinear resize, ImageNet normalization) applied per object; the network is ``unipose9d_ref.model``
 run batched with the same modules (so the trained ``state_dict`` has the canonical names of
 ``docs/WEIGHTS.md``).
@@ -121,7 +121,7 @@ def make_sample(item: dict, rng: np.random.Generator, cfg: dict, n_points: int, 
     if augment:
         pts = pts + rng.normal(0.0, 0.002, pts.shape)  # point jitter (2 mm)
     nocs = item["nocs"][idx]
-    # SPEC §2.3 square ROI from the mask bbox, with dynamic zoom-in when augmenting.
+    # CONVENTIONS §2.3 square ROI from the mask bbox, with dynamic zoom-in when augmenting.
     xmin, xmax, ymin, ymax = item["bbox"]
     w, h = xmax - xmin + 1, ymax - ymin + 1
     side = max(w, h)
@@ -183,7 +183,7 @@ def pairwise_d2(points: torch.Tensor) -> torch.Tensor:
 
 @torch.no_grad()
 def ball_query_batched(points: torch.Tensor, radius: float, k: int, d2: torch.Tensor | None = None) -> torch.Tensor:
-    """SPEC §4 ball query for a batch [B, N, 3] -> [B, N, k]: the same indices as
+    """CONVENTIONS §4 ball query for a batch [B, N, 3] -> [B, N, k]: the same indices as
     ``unipose9d_ref.model.ball_query`` (first k in index order with d2 < r², missing slots repeat the
     first one found), with a cumulative count instead of a sort. ``d2`` (``pairwise_d2``) can be
     shared between radii."""

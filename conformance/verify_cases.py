@@ -266,15 +266,15 @@ def pipeline_checks(name, d, meta, t):
 
 
 def sampler_vs_notes():
-    """The torch sampler (pipeline.gm_ode_sample) against shared/notes/gmflow_math.py's plain-Python
+    """The torch sampler (pipeline.gm_ode_sample) against a plain-Python statement (GMFLOW_MATH) of docs/SAMPLER.md's
     gm_ode_sample (order 1, 16 x 2) on the small golden model, 4 pairs."""
     import importlib.util
-    path = os.path.join(HERE, "..", "..", "shared", "notes", "gmflow_math.py")
-    for cand in (path, "/work/shared/notes/gmflow_math.py"):
+    path = os.environ.get("GMFLOW_MATH", "")
+    for cand in (path,):
         if os.path.exists(cand):
             break
     else:
-        return [(True, f"{'sampler':16s} shared/notes/gmflow_math.py not found: skipped")]
+        return [(True, f"{'sampler':16s} GMFLOW_MATH not set: skipped")]
     spec = importlib.util.spec_from_file_location("gmflow_math", cand)
     gm = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(gm)

@@ -5,13 +5,13 @@
 //! UniPose9D paper. No category label, CAD model, mean shape or reference view is needed.
 //!
 //! Stages (see `docs/ARCHITECTURE.md`):
-//! 1. [`preprocess`] — valid points, point sampling, ROI crop (paper §3.2, SPEC §2);
+//! 1. [`preprocess`] — valid points, point sampling, ROI crop (paper §3.2, CONVENTIONS §2);
 //! 2. [`model`] — DINOv2 visual branch, multi-radius PointNet, pair encoder, GM NOCS head and box head
 //!    (paper §3.2–3.3, supplement "Network Implementation Details");
 //! 3. [`sampler`] — the GM-ODE flow-matching sampler that turns the NOCS head into per-pair NOCS
-//!    (paper §3.3, SPEC §7);
+//!    (paper §3.3, CONVENTIONS §7);
 //! 4. [`geometry`] — pairwise scale calibration and N-hop RANSAC Kabsch–Umeyama (paper §3.4,
-//!    Algorithm 1, SPEC §8);
+//!    Algorithm 1, CONVENTIONS §8);
 //! 5. [`estimator`] — the orchestration of the four stages over every mask of a frame.
 //!
 //! Tooling (datasets, batch inference, benchmark scoring, synthetic data, golden cases,

@@ -1,5 +1,5 @@
-//! Preprocessing (paper §3.2, SPEC §2, in this fixed order): the valid points of a mask, the
-//! sampling of `N` of them, their back-projection (SPEC §1), the square ROI crop resized to
+//! Preprocessing (paper §3.2, CONVENTIONS §2, in this fixed order): the valid points of a mask, the
+//! sampling of `N` of them, their back-projection (CONVENTIONS §1), the square ROI crop resized to
 //! `S × S` exactly as PyTorch's `F.interpolate(mode="bilinear", align_corners=False,
 //! antialias=False)`, ImageNet normalisation, and the ROI scale `r`.
 //!
@@ -13,14 +13,14 @@
 //!
 //! `below(n)` is Lemire's multiply-and-reject on 64-bit draws: `m = next_u64() · n` (128-bit);
 //! while `low64(m) < (2^64 − n) mod n`, redraw; the result is `high64(m)`.
-//! Explicit indices can be supplied instead ([`preprocess_with_indices`], "replay", SPEC §9).
+//! Explicit indices can be supplied instead ([`preprocess_with_indices`], "replay", CONVENTIONS §9).
 
 use crate::io::{Frame, FrameView, Mask, MaskView, RgbImage, RgbView};
 use crate::rng::Rng;
 use crate::{Error, Result};
 use serde::{Deserialize, Serialize};
 
-/// Preprocessing parameters (SPEC §2 defaults).
+/// Preprocessing parameters (CONVENTIONS §2 defaults).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default)]
 pub struct PreprocessConfig {
@@ -95,7 +95,7 @@ pub struct Roi {
 }
 
 impl Roi {
-    /// The square around an inclusive bounding box `[xmin, xmax, ymin, ymax]` (SPEC §2.3):
+    /// The square around an inclusive bounding box `[xmin, xmax, ymin, ymax]` (CONVENTIONS §2.3):
     /// `side = max(w, h)`, `x0 = xmin − ⌊(side − w)/2⌋`, `y0 = ymin − ⌊(side − h)/2⌋`.
     pub fn from_bbox(bbox: [usize; 4]) -> Self {
         let [xmin, xmax, ymin, ymax] = bbox;
@@ -295,7 +295,7 @@ pub fn resize_bilinear(
     ))
 }
 
-/// The ROI crop of SPEC §2.3, before normalisation: the `side × side` square at (`x0`, `y0`) of
+/// The ROI crop of CONVENTIONS §2.3, before normalisation: the `side × side` square at (`x0`, `y0`) of
 /// the RGB image as floats 0..255, zero outside the image and outside the mask, resized to
 /// `size × size` (CHW).
 /// Errors: a buffer whose length does not match its size, or a mask of another size.
@@ -344,7 +344,7 @@ fn check_same_size(rgb: &RgbView<'_>, mask: &MaskView<'_>) -> Result<()> {
     Ok(())
 }
 
-/// The normalised ROI crop (CHW, `3 × S × S`) and its square for a mask (SPEC §2.3):
+/// The normalised ROI crop (CHW, `3 × S × S`) and its square for a mask (CONVENTIONS §2.3):
 /// [`crop_resized`], then `/255`, minus mean, over std per channel.
 pub fn roi_crop(rgb: &RgbImage, mask: &Mask, cfg: &PreprocessConfig) -> Result<(Vec<f32>, Roi)> {
     roi_crop_view(&rgb.view()?, &mask.view()?, cfg)
@@ -399,7 +399,7 @@ pub fn roi_scale(points: &[[f32; 3]]) -> f32 {
         .fold(0.0f64, f64::max) as f32
 }
 
-/// Preprocesses one object (SPEC §2), drawing the point sample from `rng` (module docs).
+/// Preprocesses one object (CONVENTIONS §2), drawing the point sample from `rng` (module docs).
 pub fn preprocess<R: Rng + ?Sized>(
     frame: &Frame,
     mask: &Mask,
@@ -422,7 +422,7 @@ pub fn preprocess_view<R: Rng + ?Sized>(
     finish(frame, mask, cfg, &valid, indices)
 }
 
-/// Preprocesses one object with explicit point indices (replay, SPEC §9): each index points into
+/// Preprocesses one object with explicit point indices (replay, CONVENTIONS §9): each index points into
 /// the row-major list of valid points and must be below its length.
 pub fn preprocess_with_indices(
     frame: &Frame,

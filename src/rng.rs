@@ -1,4 +1,4 @@
-//! Seeded randomness (SPEC §9): one ChaCha generator per estimate drives point sampling, pair
+//! Seeded randomness (CONVENTIONS §9): one ChaCha generator per estimate drives point sampling, pair
 //! sampling, initial noise and RANSAC draws, so a seed gives the same output on any thread count.
 
 pub use rand_chacha::ChaCha8Rng;

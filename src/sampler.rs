@@ -1,5 +1,5 @@
 //! GM-ODE sampler: turns the NOCS head's Gaussian-mixture velocity prediction into per-pair NOCS
-//! (paper §3.3 "Gaussian-mixture flow matching"; SPEC §6 "u → x0", SPEC §7).
+//! (paper §3.3 "Gaussian-mixture flow matching"; CONVENTIONS §6 "u → x0", CONVENTIONS §7).
 //!
 //! The NOCS head predicts, for every pair, a Gaussian mixture (GM) over the flow velocity
 //! `u = ε − x0` at the noisy NOCS `x_t = (1 − σ) x0 + σ ε`. [`sample`] integrates the probability-flow
@@ -13,8 +13,8 @@
 //! step (the pairs share the time). The per-pair mixture arithmetic is done in `f64` on plain slices,
 //! in parallel over pairs with rayon; the result does not depend on the thread count.
 //!
-//! Formulas follow `notes/gmflow_math.py` (GMFlow `FlowEulerODE` sampler, `output_mode = "mean"`),
-//! restated in `docs/ARCHITECTURE.md` ("Sampler").
+//! Formulas: `docs/SAMPLER.md` (GMFlow's `FlowEulerODE` sampler, `output_mode = "mean"`, derived
+//! there step by step) and `docs/CONVENTIONS.md` §7.
 
 use crate::model::kernels::best_isa;
 use crate::rng::Rng;
@@ -22,12 +22,12 @@ use crate::{Error, Result};
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
-/// Network time scale: the network sees `t = T_SCALE · σ` (SPEC §6).
+/// Network time scale: the network sees `t = T_SCALE · σ` (CONVENTIONS §6).
 pub const T_SCALE: f64 = 1000.0;
 /// Clamp used by GMFlow for σ and denominators.
 const EPS: f64 = 1e-6;
 
-/// Sampler settings (SPEC §7). `Default` is the paper's: 16 steps × 2 substeps, order 1, shift 1.
+/// Sampler settings (CONVENTIONS §7). `Default` is the paper's: 16 steps × 2 substeps, order 1, shift 1.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct SamplerConfig {
@@ -122,7 +122,7 @@ pub fn flow_schedule(n: usize, shift: f64) -> (Vec<f64>, Vec<f64>) {
 }
 
 /// A batch of Gaussian mixtures with a shared isotropic std per item, as the NOCS head outputs it
-/// (SPEC §6): for item `b`, component `k`, channel `c`.
+/// (CONVENTIONS §6): for item `b`, component `k`, channel `c`.
 #[derive(Clone, Debug, PartialEq)]
 pub struct GmOutput {
     /// Items B (pairs).
@@ -248,7 +248,7 @@ pub struct SampleOutput {
     pub trajectory: Option<Trajectory>,
 }
 
-/// Standard normals for the initial noise (SPEC §7, §9), documented exactly so that a replay can
+/// Standard normals for the initial noise (CONVENTIONS §7, §9), documented exactly so that a replay can
 /// reproduce them: Box–Muller on pairs of `u32` draws `(a, b)` from the generator, in `f64`:
 /// `u1 = (a + 1) / 2³²` ∈ (0, 1], `u2 = b / 2³²` ∈ [0, 1), `ρ = √(−2 ln u1)`,
 /// then the two normals `ρ cos(2π u2)`, `ρ sin(2π u2)` (in that order), rounded to `f32`.
@@ -327,7 +327,7 @@ struct GmRows<'a> {
     logstd: &'a [f32],
 }
 
-/// Runs the GM-ODE (SPEC §7) from `x_init` (`[B, C]` row-major, B = `x_init.len() / channels`).
+/// Runs the GM-ODE (CONVENTIONS §7) from `x_init` (`[B, C]` row-major, B = `x_init.len() / channels`).
 /// `record` keeps every intermediate state in [`SampleOutput::trajectory`].
 pub fn sample<H: GmHead + ?Sized>(
     head: &H,
@@ -469,7 +469,7 @@ fn step_items_body(
     let sb = ctx.sigmas[0];
     let ls_shift = sb.max(EPS).ln();
     for (b, x) in xs.chunks_exact_mut(c).enumerate() {
-        // u → x0 (SPEC §6): μ_x0 = x_t − σ μ_u, logstd_x0 = logstd_u + ln max(σ, 1e-6).
+        // u → x0 (CONVENTIONS §6): μ_x0 = x_t − σ μ_u, logstd_x0 = logstd_u + ln max(σ, 1e-6).
         scr.xb.copy_from_slice(x);
         for (m, mu) in scr
             .means
@@ -613,7 +613,7 @@ fn gm_mean(gm: &Gm, out: &mut [f64]) {
     gm_mean_into(&gm.means, &gm.logw, &mut w, out);
 }
 
-/// GM posterior mean (SPEC §7 `post_mean`): `E[x0 | x]` at σ from the x0-GM `(means [K, C],
+/// GM posterior mean (CONVENTIONS §7 `post_mean`): `E[x0 | x]` at σ from the x0-GM `(means [K, C],
 /// logw [K], logstd)` predicted at `(x_src, σ_src)` (LakonLab `gmflow_posterior_mean`);
 /// `(w [K], ν [C])` are scratch.
 #[inline(always)]

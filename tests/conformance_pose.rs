@@ -1,4 +1,4 @@
-//! Pose recovery (`geometry::solve_pairs_replay`, SPEC §8) against the PyTorch reference's pose
+//! Pose recovery (`geometry::solve_pairs_replay`, CONVENTIONS §8) against the PyTorch reference's pose
 //! stages, through the shared runner `unipose9d::tools::conformance`: in `pose_synthetic` and
 //! `pace_pose` (pose cases fed given NOCS) and in the pipeline cases (`pipeline_small`,
 //! `pipeline_small_order2`, `pipeline_vits14`, `pace_pipeline`), the same NOCS, sizes and

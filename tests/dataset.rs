@@ -1,4 +1,4 @@
-//! Dataset readers (issue 6): BOP and NOCS layouts, detections, and errors naming the file.
+//! Dataset readers: BOP and NOCS layouts, detections, and errors naming the file.
 #![cfg(feature = "tools")]
 #![allow(clippy::needless_range_loop)]
 

@@ -42,7 +42,7 @@ fn masks() -> Vec<Mask> {
     let a = Mask::from_bbox(W, H, 10, 20, 30, 40);
     let b = Mask::from_bbox(W, H, 55, 15, 30, 30);
     let empty = Mask::from_raw(W, H, vec![false; W * H]).unwrap();
-    // A 4×4 mask: 16 valid points, fewer than SPEC §2's 32.
+    // A 4×4 mask: 16 valid points, fewer than CONVENTIONS §2's 32.
     let c = Mask::from_bbox(W, H, 0, 0, 4, 4);
     vec![a, empty, b, c]
 }
@@ -90,7 +90,7 @@ fn estimates_every_object_and_reports_bad_ones() {
         "{:?}",
         out[1]
     );
-    // 16 px with depth: fewer than the 32 SPEC §2 needs.
+    // 16 px with depth: fewer than the 32 CONVENTIONS §2 needs.
     assert!(matches!(out[3], Err(Error::TooFew { .. })), "{:?}", out[3]);
 }
 

@@ -1,4 +1,4 @@
-//! Metric tests against hand-computed cases and properties (issue 6 "Must show").
+//! Metric tests against hand-computed cases and properties .
 #![cfg(feature = "tools")]
 
 use glam::{DMat3, DQuat, DVec3, EulerRot};

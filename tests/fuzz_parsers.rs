@@ -1,4 +1,4 @@
-//! Fuzz-style robustness tests for every input parser (issue 4 "Bad input"), run in CI: the seed
+//! Fuzz-style robustness tests for every input parser , run in CI: the seed
 //! inputs of `fuzz/seeds/<target>/` are mutated (bit flips, byte overwrites, truncation,
 //! duplication, splices) from a fixed seed and fed to the parser, which must return `Ok` or `Err`
 //! and never panic. The coverage-guided `cargo fuzz` targets in `fuzz/` do the same for longer.

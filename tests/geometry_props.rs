@@ -1,4 +1,4 @@
-//! Property tests of the geometry core (SPEC §8, §9): exact recovery, Horn fast path = faer
+//! Property tests of the geometry core (CONVENTIONS §8, §9): exact recovery, Horn fast path = faer
 //! Kabsch, conversions, determinism across thread counts, typed errors instead of panics, and the
 //! seeded accuracy criterion (rotation < 2°, translation < 2% of the size in ≥ 99% of 1000 trials
 //! per outlier setting).

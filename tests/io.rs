@@ -1,4 +1,4 @@
-//! Input loaders (issue 4 item 2 and "Bad input"): every bad file gives a typed error that names it.
+//! Input loaders : every bad file gives a typed error that names it.
 
 use image::{ImageBuffer, Luma, Rgb};
 use std::path::{Path, PathBuf};

@@ -1,4 +1,4 @@
-//! Full-size weights through the real file path, and peak memory (issue 3): the ViT-S/14 network's
+//! Full-size weights through the real file path, and peak memory: the ViT-S/14 network's
 //! golden weights written as one safetensors file (≈ 117 MB), loaded by memory map, must reproduce
 //! the `vits14_224` case, with the process's peak RSS under the weights' size + 300 MB.
 

@@ -51,7 +51,7 @@ fn check(name: &str) {
             "{name}: {stage} not compared"
         );
     }
-    // Integer stages are exact; the tolerances are issue 4's (NOCS 1e-3, 0.05°, 0.1 mm).
+    // Integer stages are exact; the tolerances are the pipeline cases' (NOCS 1e-3, 0.05°, 0.1 mm).
     for stage in [
         "calib.keep",
         "ransac.best",

@@ -1,4 +1,4 @@
-//! Preprocessing (SPEC §2): crop geometry, torch-exact bilinear resize, back-projection, ROI
+//! Preprocessing (CONVENTIONS §2): crop geometry, torch-exact bilinear resize, back-projection, ROI
 //! scale, sampling with and without replacement, determinism, and bad input.
 
 use unipose9d::Error;

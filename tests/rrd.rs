@@ -1,4 +1,4 @@
-//! `unipose9d estimate --rrd` (issue 4): with the `viz` feature the recording is read back with
+//! `unipose9d estimate --rrd`: with the `viz` feature the recording is read back with
 //! rerun's own decoder and every entity of `unipose9d::tools::viz` is checked against the frame and the
 //! pose JSON; without it `--rrd` must be refused with a clear message.
 //!

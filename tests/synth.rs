@@ -505,7 +505,7 @@ fn synth_cli_writes_two_scenes() {
 }
 
 /// The written files load through the engine's own loaders (`io::Frame::load`, `io::load_mask`) and
-/// preprocessing (SPEC §2); the sampled camera-frame points map through the inverse GT pose into
+/// preprocessing (CONVENTIONS §2); the sampled camera-frame points map through the inverse GT pose into
 /// the NOCS cube and onto the NOCS map.
 #[test]
 fn frames_load_through_io_and_preprocess() {

@@ -1,4 +1,4 @@
-"""DINOv2 ViT (SPEC §3), written from the DINOv2 paper/code conventions, hub key names.
+"""DINOv2 ViT (CONVENTIONS §3), written from the DINOv2 paper/code conventions, hub key names.
 
 LayerNorm eps from the config (1e-6), exact erf GELU, LayerScale, no classifier head, optional register
 tokens. Position embedding interpolation follows DINOv2's `interpolate_pos_encoding`:

@@ -1,5 +1,5 @@
 """UniPose9D network, PyTorch CPU float32 reference (paper §3.2-3.3, supplement "Network Implementation
-Details"; SPEC §3-§6). Module names are the canonical weight names of docs/WEIGHTS.md.
+Details"; CONVENTIONS §3-§6). Module names are the canonical weight names of docs/WEIGHTS.md.
 
 `run_network(model, inputs, params)` returns every intermediate stage, named as in conformance/README.md.
 """
@@ -17,7 +17,7 @@ from .dinov2 import DinoVisionTransformer
 
 
 class ResLayer(nn.Module):
-    """SPEC §5: out = fc2(relu(fc1(x))) + (fc0(x) if d_in != d_out else x)."""
+    """CONVENTIONS §5: out = fc2(relu(fc1(x))) + (fc0(x) if d_in != d_out else x)."""
 
     def __init__(self, d_in: int, d_out: int):
         super().__init__()
@@ -99,7 +99,7 @@ class UniPose9D(nn.Module):
 
 # ----------------------------------------------------------------------------- stage functions
 def grid_location(uv: torch.Tensor, x0: float, y0: float, side_w: float, side_h: float, gh: int, gw: int):
-    """SPEC §3: gx = (u + 0.5 - x0) * gw / side_w - 0.5 (grid units); computed in f64, rounded to f32."""
+    """CONVENTIONS §3: gx = (u + 0.5 - x0) * gw / side_w - 0.5 (grid units); computed in f64, rounded to f32."""
     uv64 = uv.double()
     gx = (uv64[:, 0] + 0.5 - x0) * gw / side_w - 0.5
     gy = (uv64[:, 1] + 0.5 - y0) * gh / side_h - 0.5
@@ -118,7 +118,7 @@ def bilinear_sample(grid: torch.Tensor, gxy: torch.Tensor) -> torch.Tensor:
 
 
 def ball_query(points: torch.Tensor, radius: float, k: int) -> torch.Tensor:
-    """SPEC §4 (PointNet++ ball query): for each i the first k indices j (index order) with
+    """CONVENTIONS §4 (PointNet++ ball query): for each i the first k indices j (index order) with
     |p_j - p_i|^2 < r^2, in f32 with d2 = dx*dx + dy*dy + dz*dz (left to right) and r2 = r_f32 * r_f32;
     missing slots repeat the first neighbour found. -> [N, k] int64."""
     p = points.float()
@@ -139,13 +139,13 @@ def ball_query(points: torch.Tensor, radius: float, k: int) -> torch.Tensor:
 
 
 def roi_scale(points: torch.Tensor) -> torch.Tensor:
-    """SPEC §2.4: r = max_i |p_i - c|, c = centroid; [1] f32."""
+    """CONVENTIONS §2.4: r = max_i |p_i - c|, c = centroid; [1] f32."""
     c = points.mean(dim=0, keepdim=True)
     return (points - c).norm(dim=1).max().reshape(1)
 
 
 def time_embedding(t: torch.Tensor, dim: int) -> torch.Tensor:
-    """SPEC §6: phi(t) = [cos(t f_i), sin(t f_i)], f_i = exp(-ln(10000) i / (dim/2 - 1)); computed in f64,
+    """CONVENTIONS §6: phi(t) = [cos(t f_i), sin(t f_i)], f_i = exp(-ln(10000) i / (dim/2 - 1)); computed in f64,
     rounded to f32 (t up to 1000 makes the f32 argument's rounding visible, ~6e-5)."""
     half = dim // 2
     i = torch.arange(half, dtype=torch.float64)

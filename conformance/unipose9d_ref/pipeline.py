@@ -1,5 +1,5 @@
-"""Full-pipeline reference (issue 4): GM-ODE sampler (SPEC §7) driven by given initial noise, pairwise
-scale calibration and N-hop RANSAC Kabsch (SPEC §8, paper Algorithm 1) fed given hypothesis draws.
+"""Full-pipeline reference (issue 4): GM-ODE sampler (CONVENTIONS §7) driven by given initial noise, pairwise
+scale calibration and N-hop RANSAC Kabsch (CONVENTIONS §8, paper Algorithm 1) fed given hypothesis draws.
 
 Sampler arithmetic is f32 (as the network); calibration and RANSAC are f64.
 """
@@ -15,7 +15,7 @@ from . import model as M
 EPS = 1e-6
 
 
-# ----------------------------------------------------------------------------- sampler (SPEC §7)
+# ----------------------------------------------------------------------------- sampler (CONVENTIONS §7)
 def parse_gm(raw: torch.Tensor, logstd: torch.Tensor, k: int, c: int):
     """raw [T, K*C + K] -> means [T, K, C] (index k*C + c), logw [T, K] (log-softmax), logstd [T, 1]."""
     t = raw.shape[0]
@@ -34,7 +34,7 @@ def gm_mean(means, logw):
 
 
 def posterior_mean(means, logw, logstd, x, x_b, sigma: float, sigma_b: float):
-    """SPEC §7 post_mean: E[x0 | x] from the x0-GM predicted at (x_b, sigma_b)."""
+    """CONVENTIONS §7 post_mean: E[x0 | x] from the x0-GM predicted at (x_b, sigma_b)."""
     s = max(sigma, EPS)
     sb = max(sigma_b, EPS)
     a, ab = 1 - s, 1 - sb
@@ -96,7 +96,7 @@ def gm_mul_iso_gaussian(means, logw, logstd, g_mean, g_var):
 @torch.no_grad()
 def gm_ode_sample_order2(model: M.UniPose9D, pair_feat: torch.Tensor, x_init: torch.Tensor, steps: int = 16,
                          substeps: int = 2, ca: float = 0.005):
-    """GMFlow's second-order GM correction (`gm_2nd_order` of shared/notes/gmflow_math.py, no guidance),
+    """GMFlow's second-order GM correction (docs/SAMPLER.md S5, no guidance),
     batched over pairs; GM arithmetic and x in f64, the network sees f32(x). -> (x [T, C] f32, traj)."""
     cfg = model.cfg
     k, c = cfg["gm_components"], cfg["nocs_channels"]
@@ -145,7 +145,7 @@ def gm_ode_sample_order2(model: M.UniPose9D, pair_feat: torch.Tensor, x_init: to
     return x.float(), torch.stack(traj)
 
 
-# ----------------------------------------------------------------------------- pose (SPEC §8)
+# ----------------------------------------------------------------------------- pose (CONVENTIONS §8)
 def kabsch(src: np.ndarray, dst: np.ndarray):
     """R, t minimizing sum |R src + t - dst|^2 (no scale), SVD with det fix; f64."""
     cs, cd = src.mean(axis=0), dst.mean(axis=0)
@@ -198,7 +198,7 @@ def pair_residuals(r, t, obj, cam):
 
 def ransac_nhop(obj, cam, sizes_inf, hyp, hops: int = 3, tau_factor0: float = 0.1, tau_factor: float = 0.05,
                 min_inlier_ratio: float = 0.1, grow: float = 1.5):
-    """N-hop RANSAC-Umeyama (SPEC §8). obj/cam [M, 2, 3] f64, sizes_inf [M] = |s_T|_inf of the kept pairs,
+    """N-hop RANSAC-Umeyama (CONVENTIONS §8). obj/cam [M, 2, 3] f64, sizes_inf [M] = |s_T|_inf of the kept pairs,
     hyp [hops, H, 2] indices into the kept pairs (distinct per row).
     Hop h: score every hypothesis with tau_h (pair inlier iff both residuals < tau), best = max score,
     ties to the lower index; then tau <- 0.05 mean_{inliers} |s|_inf if the best has >= 10% inlier pairs,
@@ -232,7 +232,7 @@ def ransac_nhop(obj, cam, sizes_inf, hyp, hops: int = 3, tau_factor0: float = 0.
 
 
 def recover_pose(points, pairs, nocs, sizes, hyp, **kw):
-    """SPEC §8 end to end -> dict of stage arrays."""
+    """CONVENTIONS §8 end to end -> dict of stage arrays."""
     keep, gamma, obj, cam = calibrate(points, pairs, nocs)
     s_kept = sizes[keep].astype(np.float64)
     s_inf = np.abs(s_kept).max(axis=1)

@@ -1,4 +1,4 @@
-"""Preprocessing (SPEC §2): valid points, sampling (replayed draws), ROI crop, resize, normalization."""
+"""Preprocessing (CONVENTIONS §2): valid points, sampling (replayed draws), ROI crop, resize, normalization."""
 from __future__ import annotations
 
 import numpy as np
@@ -10,7 +10,7 @@ IMAGENET_STD = (0.229, 0.224, 0.225)
 
 
 def valid_pixels(depth_m: np.ndarray, mask: np.ndarray, max_depth: float = 10.0) -> np.ndarray:
-    """SPEC §2.1: mask pixels with depth in (0, max_depth]. Returns [M, 2] (u, v) int64 in row-major
+    """CONVENTIONS §2.1: mask pixels with depth in (0, max_depth]. Returns [M, 2] (u, v) int64 in row-major
     order (v outer, u inner), the order the sampling draws index into."""
     ok = mask.astype(bool) & (depth_m > 0) & (depth_m <= max_depth)
     vs, us = np.nonzero(ok)  # row-major
@@ -18,7 +18,7 @@ def valid_pixels(depth_m: np.ndarray, mask: np.ndarray, max_depth: float = 10.0)
 
 
 def back_project(uv: np.ndarray, depth_m: np.ndarray, fx, fy, cx, cy) -> np.ndarray:
-    """SPEC §1: X = (u - cx) z / fx, Y = (v - cy) z / fy, Z = z; in f64, returned as f32."""
+    """CONVENTIONS §1: X = (u - cx) z / fx, Y = (v - cy) z / fy, Z = z; in f64, returned as f32."""
     u = uv[:, 0].astype(np.float64)
     v = uv[:, 1].astype(np.float64)
     z = depth_m[uv[:, 1], uv[:, 0]].astype(np.float64)
@@ -26,7 +26,7 @@ def back_project(uv: np.ndarray, depth_m: np.ndarray, fx, fy, cx, cy) -> np.ndar
 
 
 def square_roi(mask: np.ndarray):
-    """SPEC §2.3: bbox [xmin, xmax] x [ymin, ymax] (inclusive) -> (x0, y0, side, bbox)."""
+    """CONVENTIONS §2.3: bbox [xmin, xmax] x [ymin, ymax] (inclusive) -> (x0, y0, side, bbox)."""
     vs, us = np.nonzero(mask.astype(bool))
     xmin, xmax, ymin, ymax = int(us.min()), int(us.max()), int(vs.min()), int(vs.max())
     w, h = xmax - xmin + 1, ymax - ymin + 1
@@ -61,7 +61,7 @@ def resize_normalize(square: np.ndarray, out_h: int, out_w: int) -> torch.Tensor
 
 
 def crop_image(image: np.ndarray, mask: np.ndarray, size: int = 224):
-    """SPEC §2.3 end to end: -> (crop [1,3,size,size], x0, y0, side, bbox, square [3,side,side])."""
+    """CONVENTIONS §2.3 end to end: -> (crop [1,3,size,size], x0, y0, side, bbox, square [3,side,side])."""
     x0, y0, side, bbox = square_roi(mask)
     sq = cut_roi(image, mask, x0, y0, side, side)
     return resize_normalize(sq, size, size), x0, y0, side, bbox, sq

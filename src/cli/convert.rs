@@ -1,6 +1,6 @@
 //! `unipose9d convert`: PyTorch checkpoints → one safetensors weights file, without Python
 //! (candle's pickle reader; layouts in `unipose9d::model::checkpoint`): the DINOv2 hub `.pth`, a
-//! 3DCorrEnhance `.ckpt` (LoRA merged, SPEC §3) and the reference model's `state_dict` (also
+//! 3DCorrEnhance `.ckpt` (LoRA merged, CONVENTIONS §3) and the reference model's `state_dict` (also
 //! inside a Lightning `.ckpt`). Several inputs combine in order (e.g. hub `.pth`, then the
 //! 3DCorrEnhance `.ckpt`, then the UniPose9D heads). The output's metadata carries the model
 //! config, the format version and the sources' names and sha256 (`docs/WEIGHTS.md` "Metadata").

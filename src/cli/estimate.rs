@@ -1,5 +1,5 @@
-//! `unipose9d estimate`: 9D poses of the masked objects of one RGB-D frame (issue 4 item 4;
-//! library API [`unipose9d::estimator`]). Output schema: `docs/CLI.md` ("estimate").
+//! `unipose9d estimate`: 9D poses of the masked objects of one RGB-D frame (the
+//! library API is [`unipose9d::estimator`]). Output schema: `docs/CLI.md` ("estimate").
 //!
 //! Exit status: 0 when every object got a pose; 1 when any object failed (the JSON is still
 //! written, with an `error` for that object) or an input file is missing or bad (nothing written).

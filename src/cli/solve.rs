@@ -1,5 +1,5 @@
 //! `unipose9d solve --input pairs.json [--seed S] [--out pose.json]`: the pose solver alone
-//! (SPEC §8, `geometry::solve_pairs`), for debugging and for users with their own NOCS predictor.
+//! (CONVENTIONS §8, `geometry::solve_pairs`), for debugging and for users with their own NOCS predictor.
 //!
 //! Input: a JSON object with equal-length arrays `points_1`, `points_2` (observed camera-frame
 //! points of each pair, metres), `nocs_1`, `nocs_2` (predicted NOCS) and `sizes` (predicted metric

@@ -11,17 +11,17 @@ use crate::preprocess::PreprocessConfig;
 use crate::sampler::SamplerConfig;
 use crate::{Error, Result};
 
-/// Everything the estimator does besides the network weights. `Default` = the paper / SPEC.
+/// Everything the estimator does besides the network weights. `Default` = the paper / `docs/CONVENTIONS.md`.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct EstimatorConfig {
-    /// SPEC §2. `image_size` is replaced by the weights' model config at load time.
+    /// CONVENTIONS §2. `image_size` is replaced by the weights' model config at load time.
     pub preprocess: PreprocessConfig,
-    /// Pairs per object `T` (2048, SPEC §6).
+    /// Pairs per object `T` (2048, CONVENTIONS §6).
     pub num_pairs: usize,
-    /// SPEC §7.
+    /// CONVENTIONS §7.
     pub sampler: SamplerConfig,
-    /// SPEC §8.
+    /// CONVENTIONS §8.
     pub ransac: RansacConfig,
     /// Seed of the per-object generators ([`crate::estimator`] module docs).
     pub seed: u64,

@@ -1,21 +1,21 @@
 //! The library API: one RGB-D frame, its intrinsics and instance masks in, one 9D pose per mask
-//! out (paper §3, Fig. 2; SPEC §2, §6–§9).
+//! out (paper §3, Fig. 2; CONVENTIONS §2, §6–§9).
 //!
 //! [`Estimator::load`] reads the weights once (memory-mapped safetensors, `docs/WEIGHTS.md`);
 //! [`Estimator::estimate`] then runs, for every mask of a frame (objects in parallel over the
 //! rayon pool, each object's stages in order):
-//! 1. preprocessing ([`crate::preprocess`], SPEC §2): valid points, `N` sampled points, ROI crop;
+//! 1. preprocessing ([`crate::preprocess`], CONVENTIONS §2): valid points, `N` sampled points, ROI crop;
 //! 2. the network up to the pair features and box sizes ([`UniPose9DNet::encode`], once per
 //!    object), with `T` random pairs;
-//! 3. the GM-ODE sampler ([`crate::sampler`], SPEC §7) over the object's pairs: the NOCS head's
+//! 3. the GM-ODE sampler ([`crate::sampler`], CONVENTIONS §7) over the object's pairs: the NOCS head's
 //!    pair columns are computed once per pair, φ(t) once per step
 //!    ([`crate::model::heads::NocsHead::forward_split`]);
-//! 4. scale calibration and N-hop RANSAC Kabsch–Umeyama per object ([`crate::geometry`], SPEC §8).
+//! 4. scale calibration and N-hop RANSAC Kabsch–Umeyama per object ([`crate::geometry`], CONVENTIONS §8).
 //!
 //! An object that fails (empty mask, too few depth points, degenerate NOCS, …) gets its own
 //! `Err`; the other objects still come out.
 //!
-//! # Randomness (SPEC §9)
+//! # Randomness (CONVENTIONS §9)
 //! Object `k` of a call uses its own generator, `ChaCha8Rng::seed_from_u64(s_k)` on stream 0,
 //! with `s_k = object_seed(seed, "0", 0, Some(k))` ([`crate::rng::object_seed`], the one seed
 //! rule that `batch` and the bindings share; `estimate_with_seeds` takes the `s_k` directly), so
@@ -309,7 +309,7 @@ impl Estimator {
         traced(self.run(sources, draws, &frame_seeds(self.config.seed, n), true))
     }
 
-    /// Replay (SPEC §9): one pose per mask from the given draws, with traces. Empty
+    /// Replay (CONVENTIONS §9): one pose per mask from the given draws, with traces. Empty
     /// `hypotheses` are drawn from the object's generator as usual.
     pub fn estimate_replay(
         &self,

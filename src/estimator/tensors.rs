@@ -33,7 +33,7 @@ pub(super) fn rows3(t: &Tensor) -> Result<Vec<[f32; 3]>> {
     Ok(v.chunks_exact(3).map(|c| [c[0], c[1], c[2]]).collect())
 }
 
-/// The NOCS head as a [`GmHead`] over precomputed pair columns (SPEC §6 linear split).
+/// The NOCS head as a [`GmHead`] over precomputed pair columns (CONVENTIONS §6 linear split).
 pub(super) struct NetHead<'a> {
     pub(super) net: &'a UniPose9DNet,
     pub(super) pair: NocsPairPart,

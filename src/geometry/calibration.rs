@@ -1,10 +1,10 @@
-//! Pairwise scale calibration (paper §3.4 Eq. "scale_cal"; SPEC §8): for each pair
+//! Pairwise scale calibration (paper §3.4 Eq. "scale_cal"; CONVENTIONS §8): for each pair
 //! `γ_T = ‖p_i2 − p_i1‖ / ‖x̂_i2 − x̂_i1‖`, scaled NOCS `x^s = γ_T x̂`, correspondences
 //! `(x^s_i1, p_i1)` and `(x^s_i2, p_i2)`. A pair with `‖x̂_i2 − x̂_i1‖ < 1e-3` (configurable) or a
 //! non-finite γ is dropped.
 //!
 //! Non-finite *inputs* are rejected with [`Error::NonFinite`] rather than silently dropped (the
-//! issue asks for a typed error; `docs/ARCHITECTURE.md` lists this difference from SPEC §8).
+//! issue asks for a typed error; `docs/ARCHITECTURE.md` lists this difference from CONVENTIONS §8).
 
 use glam::DVec3;
 
@@ -114,7 +114,7 @@ impl CalibratedPairs {
     }
 }
 
-/// SPEC §8 calibration. Validates the input, then keeps every pair with
+/// CONVENTIONS §8 calibration. Validates the input, then keeps every pair with
 /// `‖x̂_i2 − x̂_i1‖ ≥ min_nocs_distance` and a finite γ.
 ///
 /// # Errors
@@ -182,7 +182,7 @@ mod tests {
             sizes: &s,
         };
         let c = calibrate_pairs(&input, 1e-3).unwrap();
-        // pair 1 has ‖Δx̂‖ = 5e-4 < 1e-3: dropped; pair 2 has γ = 0 (finite): kept (SPEC §8).
+        // pair 1 has ‖Δx̂‖ = 5e-4 < 1e-3: dropped; pair 2 has γ = 0 (finite): kept (CONVENTIONS §8).
         assert_eq!(c.kept, vec![0, 2]);
         assert_eq!(c.dropped(), 1);
         assert!((c.gamma[0] - 0.4).abs() < 1e-15);

@@ -1,5 +1,5 @@
 //! Kabsch (rigid) and Umeyama (similarity) alignment of corresponding point sets, the solver
-//! inside RANSAC-Umeyama (paper §3.4, Algorithm 1; SPEC §8 "Kabsch without scale (SVD, det fix)").
+//! inside RANSAC-Umeyama (paper §3.4, Algorithm 1; CONVENTIONS §8 "Kabsch without scale (SVD, det fix)").
 //!
 //! * [`kabsch`] / [`umeyama`] — the reference path: f64, weighted centroids and cross-covariance,
 //!   faer SVD, reflection fix `D = diag(1, 1, sign det(U Vᵀ))` (Umeyama 1991).

@@ -1,15 +1,15 @@
 //! Geometry core: 9D poses, Kabsch/Umeyama, pairwise scale calibration and N-hop RANSAC
-//! (paper §3.4 and supplement Algorithm 1; SPEC §1, §8, §9).
+//! (paper §3.4 and supplement Algorithm 1; CONVENTIONS §1, §8, §9).
 //!
 //! The entry points are [`solve_pairs`] (seeded RANSAC draws) and [`solve_pairs_replay`]
 //! (explicit hypothesis draws, for conformance). They take per-pair observed camera-frame points
 //! `p_i1, p_i2`, predicted NOCS `x̂_i1, x̂_i2` and per-pair metric sizes `ŝ` ([`PairInput`]),
-//! calibrate a scale per pair ([`calibrate_pairs`], SPEC §8), run N-hop RANSAC-Kabsch with the
+//! calibrate a scale per pair ([`calibrate_pairs`], CONVENTIONS §8), run N-hop RANSAC-Kabsch with the
 //! adaptive threshold of Algorithm 1 ([`RansacConfig`]) and return a [`PoseSolution`] holding
 //! `camera_from_object` as a [`Pose9D`].
 //!
 //! Module map: [`pose`] (the 9D pose and its conversions), [`kabsch`] (faer reference and Horn
-//! fast path), [`calibration`] (SPEC §8 per-pair γ), [`ransac`] (one hop: batched SoA scoring),
+//! fast path), [`calibration`] (CONVENTIONS §8 per-pair γ), [`ransac`] (one hop: batched SoA scoring),
 //! [`nhop`] (Algorithm 1), [`hypotheses`] (ranked distinct poses from the scored hops,
 //! [`solve_pairs_hypotheses`]).
 

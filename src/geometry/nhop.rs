@@ -1,5 +1,5 @@
 //! N-hop Kabsch–Umeyama with the adaptive threshold (supplement Algorithm 1; paper §3.4;
-//! SPEC §8): calibrate pairs, then for `hops` rounds run RANSAC-Umeyama(τ) ([`super::ransac`]),
+//! CONVENTIONS §8): calibrate pairs, then for `hops` rounds run RANSAC-Umeyama(τ) ([`super::ransac`]),
 //! keep the largest inlier set seen (strictly larger replaces, so earlier hops win ties), and
 //! set the next τ to `0.05 · mean_{T∈I} ‖ŝ_T‖∞` after a hop with ≥ 10% inlier pairs, else
 //! `1.5 τ`. The pose is a faer Kabsch over all correspondences of the best inlier set and the
@@ -86,7 +86,7 @@ pub fn solve_pairs<P: Point3, R: Rng + ?Sized>(
     run(&c, config, &draws, false).map(|r| r.0)
 }
 
-/// Solves with explicit hypothesis draws (conformance "replay", SPEC §9): `draws[hop][h] =
+/// Solves with explicit hypothesis draws (conformance "replay", CONVENTIONS §9): `draws[hop][h] =
 /// [a, b]`, indices into the **kept** pairs (`0..K` after calibration, input order), `a ≠ b`;
 /// `draws.len()` must equal `config.hops` and every hop must have `config.hypotheses` draws.
 ///

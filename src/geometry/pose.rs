@@ -1,7 +1,7 @@
 //! [`Pose9D`]: a 9D object pose — rotation, translation and metric box size — mapping object to
-//! camera (`p_cam = R p_obj + t`, SPEC §1), with conversions to the forms other tools use:
+//! camera (`p_cam = R p_obj + t`, CONVENTIONS §1), with conversions to the forms other tools use:
 //! unit quaternions, 4×4 rigid transforms, and the NOCS / PACE evaluation form "RT with a uniform
-//! scale + normalized scales" (paper §3.4 output; SPEC §1 conventions).
+//! scale + normalized scales" (paper §3.4 output; CONVENTIONS §1 conventions).
 
 use glam::{DMat3, DMat4, DQuat, DVec3, DVec4};
 use serde::{Deserialize, Serialize};
@@ -32,7 +32,7 @@ pub enum NocsNormalization {
     /// `scale = ‖size‖₂` and `scales = size / ‖size‖₂`.
     #[default]
     Diagonal,
-    /// This engine's NOCS space (SPEC §1): the longest side is 1, so `scale = max(size)`.
+    /// This engine's NOCS space (CONVENTIONS §1): the longest side is 1, so `scale = max(size)`.
     LongestSide,
 }
 

@@ -1,4 +1,4 @@
-//! One RANSAC-Umeyama hop over calibrated pairs (paper §3.4, Algorithm 1 line 4; SPEC §8, §9):
+//! One RANSAC-Umeyama hop over calibrated pairs (paper §3.4, Algorithm 1 line 4; CONVENTIONS §8, §9):
 //! `H` hypotheses, each a rigid Kabsch fit ([`kabsch_fast`]) to the 4 correspondences of 2
 //! distinct pairs; a pair is an inlier iff both residuals `‖R x^s + t − p‖` are under τ; score =
 //! inlier pairs; ties go to the lowest hypothesis index.
@@ -22,7 +22,7 @@ use super::kabsch::{Rigid, kabsch_fast};
 use crate::rng::Rng;
 use crate::{Error, Result};
 
-/// Configuration of the N-hop RANSAC-Kabsch solver. `Default` is the paper / SPEC §8 setting.
+/// Configuration of the N-hop RANSAC-Kabsch solver. `Default` is the paper / CONVENTIONS §8 setting.
 /// Missing JSON fields take their defaults.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
@@ -59,7 +59,7 @@ impl Default for RansacConfig {
 }
 
 impl RansacConfig {
-    /// The paper / SPEC §8 setting: 512 hypotheses, 3 hops, τ0 = 0.1·median‖ŝ‖∞, tighten 0.05,
+    /// The paper / CONVENTIONS §8 setting: 512 hypotheses, 3 hops, τ0 = 0.1·median‖ŝ‖∞, tighten 0.05,
     /// relax 1.5, 10% support, 10% weak ratio, drop `‖Δx̂‖ < 1e-3`.
     pub fn paper() -> Self {
         Self {

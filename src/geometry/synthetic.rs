@@ -1,5 +1,5 @@
 //! Seeded synthetic pair correspondences with a known pose, for property tests, benchmarks and
-//! the shipped `samples/pairs.json` (not part of the paper; it exercises SPEC §8).
+//! the shipped `samples/pairs.json` (not part of the paper; it exercises CONVENTIONS §8).
 //!
 //! Model ([`SyntheticSpec`]): rotation uniform on SO(3) (normalized Gaussian quaternion),
 //! translation uniform in a ball of radius `max_translation` (3 m), longest box side
@@ -7,7 +7,7 @@
 //! uniform factor in `[min_aspect, 1]` (0.2, so aspect ratios up to 5:1), the longest axis chosen
 //! at random (`min_aspect = 0` instead draws each side log-uniform on its own, aspect up to
 //! 100:1); `points` points uniform on the box surface;
-//! `pairs` pairs of distinct points; NOCS `x = p_obj / max(s)` (SPEC §1); observed points
+//! `pairs` pairs of distinct points; NOCS `x = p_obj / max(s)` (CONVENTIONS §1); observed points
 //! `R p_obj + t` plus i.i.d. Gaussian noise of standard deviation `noise · max(s)` per axis;
 //! exactly `round(outlier_ratio · pairs)` pairs (chosen at random) get both NOCS replaced by
 //! uniform draws in `[-0.5, 0.5]³`; the per-pair predicted size is the true size.
@@ -230,7 +230,7 @@ impl TrialErrors {
 }
 
 /// One accuracy trial: generates a problem from `seeded(seed)` and solves it with the same
-/// generator continuing (SPEC §9: one generator per estimate).
+/// generator continuing (CONVENTIONS §9: one generator per estimate).
 pub fn accuracy_trial(
     seed: u64,
     spec: &SyntheticSpec,

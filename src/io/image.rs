@@ -1,4 +1,4 @@
-//! Image decoding: RGB, 16-bit depth PNG and masks (SPEC §1), from files or buffers.
+//! Image decoding: RGB, 16-bit depth PNG and masks (CONVENTIONS §1), from files or buffers.
 
 use super::{BUFFER, DepthMap, Mask, RgbImage};
 use crate::{Error, Result};

@@ -1,4 +1,4 @@
-//! Intrinsics JSON (SPEC §1): `{fx, fy, cx, cy}`, a 3×3 `K` / `cam_K` (row-major 9-list or nested
+//! Intrinsics JSON (CONVENTIONS §1): `{fx, fy, cx, cy}`, a 3×3 `K` / `cam_K` (row-major 9-list or nested
 //! 3×3), a bare 3×3 array, or a BOP `scene_camera.json` (`{"<im_id>": {"cam_K": […],
 //! "depth_scale": …}}`) with one entry selected by image id.
 

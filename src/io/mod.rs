@@ -1,11 +1,11 @@
-//! Input loading (issue 4 "Build" item 2, SPEC §1): RGB images, depth maps, instance masks and
+//! Input loading (CONVENTIONS §1): RGB images, depth maps, instance masks and
 //! camera intrinsics, from files or from in-memory buffers, validated into a [`Frame`].
 //!
 //! - RGB: PNG or JPEG, 8-bit (grey and RGBA are converted; 16-bit PNG is reduced to 8 bits) →
 //!   [`RgbImage`] (H×W×3 `u8`, row-major).
 //! - Depth: 16-bit PNG with a BOP depth scale (millimetres per unit; 0 and 65535 mean "no
 //!   reading"), or a `.npy` array (`<f4`/`<f8` in metres, `<u2` in depth units) → [`DepthMap`]
-//!   (`f32` metres, 0 = no reading). SPEC §1.
+//!   (`f32` metres, 0 = no reading). CONVENTIONS §1.
 //! - Masks: any-nonzero PNG (0/255 or any value), or an instance-id PNG with one id → [`Mask`].
 //! - Intrinsics: JSON with `fx, fy, cx, cy`, a 3×3 `K`/`cam_K` (row-major 9-list or nested), or one
 //!   entry of a BOP `scene_camera.json` selected by image id → [`Intrinsics`], [`CameraEntry`].
@@ -199,7 +199,7 @@ pub const PLAUSIBLE_FOCAL: (f64, f64) = (0.05, 100.0);
 /// Plausible median object depth, metres: 1 cm to 100 m.
 pub const PLAUSIBLE_DEPTH_M: (f64, f64) = (0.01, 100.0);
 
-/// Pinhole intrinsics in pixels (OpenCV convention, SPEC §1): `u = fx X/Z + cx`, `v = fy Y/Z + cy`.
+/// Pinhole intrinsics in pixels (OpenCV convention, CONVENTIONS §1): `u = fx X/Z + cx`, `v = fy Y/Z + cy`.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct Intrinsics {
     pub fx: f64,
@@ -287,7 +287,7 @@ impl Intrinsics {
         ]
     }
 
-    /// Back-projects pixel (u, v) at depth `z` (m) into the camera frame (SPEC §1):
+    /// Back-projects pixel (u, v) at depth `z` (m) into the camera frame (CONVENTIONS §1):
     /// `X = (u − cx)·z / fx`, `Y = (v − cy)·z / fy`, `Z = z`, computed in f64 and rounded to f32
     /// (as the PyTorch reference does).
     pub fn back_project(&self, u: f64, v: f64, z: f32) -> [f32; 3] {

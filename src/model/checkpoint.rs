@@ -1,5 +1,5 @@
 //! Reading PyTorch checkpoints without Python (candle's pickle reader) and mapping them to the
-//! canonical weight names of `docs/WEIGHTS.md` (SPEC §3).
+//! canonical weight names of `docs/WEIGHTS.md` (CONVENTIONS §3).
 //!
 //! Three layouts are recognised, per tensor name:
 //! - the DINOv2 hub checkpoint (`dinov2_vits14_pretrain.pth`: `cls_token`, `pos_embed`,
@@ -139,7 +139,7 @@ pub struct Converted {
 }
 
 /// Reads the given checkpoints in order and maps them to canonical names, merging LoRA factors
-/// (SPEC §3) into the last four blocks' `attn.qkv.weight`. `depth` is the ViT depth.
+/// (CONVENTIONS §3) into the last four blocks' `attn.qkv.weight`. `depth` is the ViT depth.
 pub fn convert_checkpoints(paths: &[&Path], depth: usize) -> Result<Converted> {
     let mut out = Converted::default();
     let mut lora_a: BTreeMap<usize, (Tensor, String)> = BTreeMap::new();

@@ -1,4 +1,4 @@
-//! Model configuration (paper supplement "Network Implementation Details"; SPEC §3–§6).
+//! Model configuration (paper supplement "Network Implementation Details"; CONVENTIONS §3–§6).
 //!
 //! The same struct, serialized as JSON, is stored in every weights file's safetensors metadata
 //! (`unipose9d.config`) and in every golden case (`case.json` → `model_config`), so the PyTorch
@@ -6,7 +6,7 @@
 
 use serde::{Deserialize, Serialize};
 
-/// DINOv2 ViT backbone configuration (SPEC §3).
+/// DINOv2 ViT backbone configuration (CONVENTIONS §3).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct VitConfig {
@@ -33,7 +33,7 @@ pub struct VitConfig {
     pub interpolate_antialias: bool,
 }
 
-/// Multi-radius PointNet configuration (SPEC §4).
+/// Multi-radius PointNet configuration (CONVENTIONS §4).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct PointNetConfig {
@@ -47,7 +47,7 @@ pub struct PointNetConfig {
     pub fuse_dims: Vec<usize>,
 }
 
-/// The whole network (SPEC §3–§6).
+/// The whole network (CONVENTIONS §3–§6).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct ModelConfig {

@@ -1,4 +1,4 @@
-//! DINOv2 vision transformer (paper §3.2 and supplement "Network Implementation Details"; SPEC §3).
+//! DINOv2 vision transformer (paper §3.2 and supplement "Network Implementation Details"; CONVENTIONS §3).
 //!
 //! Written to the hub implementation (`facebookresearch/dinov2`, `vision_transformer.py`), not to
 //! candle-transformers' `dinov2.rs`: LayerNorm eps from the config (1e-6), exact erf GELU,

@@ -1,5 +1,5 @@
 //! Pair encoder, box-size head and Gaussian-mixture NOCS head (paper §3.3, supplement "Point Pair
-//! Feature Extraction" and "Prediction Heads"; SPEC §6).
+//! Feature Extraction" and "Prediction Heads"; CONVENTIONS §6).
 //!
 //! - Pair encoder: `[(p_i1 − p_i2)/r (3) ⊕ f_i1 ⊕ f_i2]` → ResLayer(3 + 4d → 512), 4 × ResLayer(512).
 //! - Box head: ResLayers 512 → 256 → 64 → 3, metric size in metres, no activation.
@@ -51,7 +51,7 @@ pub struct PairEncoder {
 /// `f_i1` and `f_i2` columns can be applied once per *point* and gathered per pair: one
 /// `[N, 2d] × [2d, 4·512]` product instead of two `[T, 3 + 4d] × [3 + 4d, 512]` ones (half the
 /// multiply-adds at N = 1024, T = 2048; the same function up to rounding, like the NOCS head's
-/// split in SPEC §6).
+/// split in CONVENTIONS §6).
 #[derive(Clone, Debug)]
 struct PairSplit {
     /// Rows `[fc1 ← f_i1; fc0 ← f_i1; fc1 ← f_i2; fc0 ← f_i2]`, each `[w, 2d]`: `[4w, 2d]`.

@@ -1,4 +1,4 @@
-//! Interpolation exactly as PyTorch computes it on the CPU (SPEC §3):
+//! Interpolation exactly as PyTorch computes it on the CPU (CONVENTIONS §3):
 //!
 //! - bicubic resize (`F.interpolate(mode="bicubic", align_corners=False)`), both with
 //!   `scale_factor=` (DINOv2's position-embedding interpolation, where the *scale factor*, not the

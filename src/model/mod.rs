@@ -1,4 +1,4 @@
-//! The network as candle modules (paper §3.2–3.3; SPEC §3–§6). Weight names: `docs/WEIGHTS.md`.
+//! The network as candle modules (paper §3.2–3.3; CONVENTIONS §3–§6). Weight names: `docs/WEIGHTS.md`.
 
 pub mod config;
 #[cfg(feature = "embedded-weights")]

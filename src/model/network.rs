@@ -1,4 +1,4 @@
-//! The whole UniPose9D network (paper §3.2–3.3; SPEC §3–§6): visual branch, geometric branch,
+//! The whole UniPose9D network (paper §3.2–3.3; CONVENTIONS §3–§6): visual branch, geometric branch,
 //! point features `f_i = [W_v f_img ⊕ W_g f_geo]`, ROI scale, pair encoder, box head and NOCS head.
 //!
 //! [`UniPose9DNet::forward_stages`] returns every intermediate under the stage names of
@@ -92,7 +92,7 @@ impl NetworkStages {
     }
 }
 
-/// ROI scale `r = max_i ‖p_i − c‖`, `c` the centroid (SPEC §2.4).
+/// ROI scale `r = max_i ‖p_i − c‖`, `c` the centroid (CONVENTIONS §2.4).
 pub fn roi_scale(points: &Tensor) -> Result<f32> {
     let c = points.mean_keepdim(0)?;
     let d = points.broadcast_sub(&c)?.sqr()?.sum(1)?.sqrt()?;

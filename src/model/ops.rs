@@ -4,7 +4,7 @@
 //! the fast CPU kernels of [`super::kernels`] (vectorized LayerNorm, erf GELU, softmax, fused
 //! attention, im2col convolution, fused Linear + ReLU); [`set_fast_kernels`]`(false)` switches the
 //! process back to candle's own ops (same math, for side-by-side benchmarks and cross-checks).
-//! Semantics are fixed by SPEC §3: LayerNorm with the configured epsilon (1e-6), exact erf GELU,
+//! Semantics are fixed by CONVENTIONS §3: LayerNorm with the configured epsilon (1e-6), exact erf GELU,
 //! softmax over the last dim, and a 3×3 convolution with padding 1 and bias.
 
 use std::sync::Arc;
@@ -53,7 +53,7 @@ fn packing_enabled() -> bool {
 /// A Linear layer's weight `[out, in]` (PyTorch layout), held once.
 ///
 /// Built while the fast kernels are on ([`set_fast_kernels`], the default) from an `f32` CPU
-/// tensor, it is packed for the Linear kernel ([`PackedMatrix`], issue 3) and the tensor is
+/// tensor, it is packed for the Linear kernel ([`PackedMatrix`]) and the tensor is
 /// dropped, so the process holds one copy of every weight. Otherwise (candle ops chosen, or
 /// another dtype or device) it keeps the tensor. Either form computes the same function in either
 /// mode: [`LinearWeight::to_tensor`] rebuilds the tensor for candle's ops when needed. Cloning
@@ -107,7 +107,7 @@ impl LinearWeight {
     }
 
     /// Input columns `[start, start + len)` (the part of the layer that sees one block of the
-    /// input, SPEC §6 split first layers), in the same form as `self`.
+    /// input, CONVENTIONS §6 split first layers), in the same form as `self`.
     pub fn columns(&self, start: usize, len: usize) -> Result<Self> {
         let (n, k) = self.dims();
         if start + len > k {

@@ -1,4 +1,4 @@
-//! Geometric branch: the multi-radius PointNet (paper §3.2, supplement "Geometric Branch"; SPEC §4).
+//! Geometric branch: the multi-radius PointNet (paper §3.2, supplement "Geometric Branch"; CONVENTIONS §4).
 //!
 //! For each of the N points and each radius `r_k` (0.02, 0.04, 0.08 m), a ball query among the same
 //! N points as PointNet++ does it: the first `K_k` (16, 32, 64) neighbours in index order with
@@ -20,7 +20,7 @@ use super::reslayer::{Lin, ResLayer, forward_chain, res_chain};
 const CHUNK_ROWS: usize = 4096;
 
 /// Indices `[N·K]` of the first `k` points within `radius` of each point, in index order, padded
-/// with the first one found (SPEC §4). The squared distance is compared with `radius²` in f32.
+/// with the first one found (CONVENTIONS §4). The squared distance is compared with `radius²` in f32.
 pub fn ball_query(points: &[[f32; 3]], radius: f32, k: usize) -> Vec<usize> {
     ball_query_multi(points, &[(radius, k)]).remove(0)
 }

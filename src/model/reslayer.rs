@@ -1,4 +1,4 @@
-//! ResLayer, the residual MLP block of the geometric branch and the heads (SPEC §5, CPPF++):
+//! ResLayer, the residual MLP block of the geometric branch and the heads (CONVENTIONS §5, CPPF++):
 //! `out = fc2(relu(fc1(x))) + (fc0(x) if d_in ≠ d_out else x)`, no activation after the sum.
 
 use candle_core::{Module, Result, Tensor};
@@ -41,7 +41,7 @@ impl Lin {
     }
 
     /// The columns `[start, start + len)` of the weight (no bias): the part of the layer that sees
-    /// one block of the input (SPEC §6, split first layers).
+    /// one block of the input (CONVENTIONS §6, split first layers).
     pub fn columns(&self, start: usize, len: usize) -> Result<LinearWeight> {
         self.weight.columns(start, len)
     }
@@ -51,7 +51,7 @@ impl Lin {
     }
 }
 
-/// `out = fc2(relu(fc1(x))) + (fc0(x) if d_in ≠ d_out else x)` (SPEC §5).
+/// `out = fc2(relu(fc1(x))) + (fc0(x) if d_in ≠ d_out else x)` (CONVENTIONS §5).
 #[derive(Clone, Debug)]
 pub struct ResLayer {
     pub fc0: Option<Lin>,

@@ -1,4 +1,4 @@
-//! Visual branch (paper §3.2, supplement "Visual Branch"; SPEC §3): DINOv2 patch tokens → 16×16
+//! Visual branch (paper §3.2, supplement "Visual Branch"; CONVENTIONS §3): DINOv2 patch tokens → 16×16
 //! grid → refine conv (3×3, padding 1, bias, no activation) → per-point bilinear sample at the
 //! point's pixel → Linear(D → d) (W_v).
 //!
@@ -16,7 +16,7 @@ use super::interpolate::bilinear_sample_hwc;
 use super::ops;
 use super::reslayer::Lin;
 
-/// Where the ROI crop sits in the original image (SPEC §2): top-left `(x0, y0)`, `side_w × side_h`
+/// Where the ROI crop sits in the original image (CONVENTIONS §2): top-left `(x0, y0)`, `side_w × side_h`
 /// pixels (square crops: both equal `side`).
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct CropWindow {

@@ -1,4 +1,4 @@
-//! Batch inference over a dataset (issue 6 "Build" items 1–2; `docs/BATCH.md`).
+//! Batch inference over a dataset (`docs/BATCH.md`).
 //!
 //! [`plan`] lists the frames and objects of one shard of a [`Dataset`] (masks from the dataset, or
 //! from a detections file); [`run`] estimates every object not yet in the results file and appends
@@ -14,7 +14,7 @@
 //! - **Sharding**: frame `(scene_id, im_id)` belongs to shard `shard_hash(scene_id, im_id) % N`
 //!   ([`Shard`]); the split depends on nothing else, so shards never overlap.
 //! - **Determinism**: object `(scene, im, inst)` draws from the seed [`object_seed`]`(seed, key)`
-//!   (SPEC §9: stream 0 of that seed), so its result does not depend on the order, the thread
+//!   (CONVENTIONS §9: stream 0 of that seed), so its result does not depend on the order, the thread
 //!   count, the shard or on what was already done. All objects of a frame go through the
 //!   estimator in one call ([`Estimator::estimate_with_seeds`]), so the sampler batches their
 //!   pairs; a resumed frame is estimated whole again and only its missing objects are written,

@@ -1,6 +1,6 @@
-//! Pose overlays (issue 4 "Build" item 4): each object's 3D box projected into the RGB image with
+//! Pose overlays: each object's 3D box projected into the RGB image with
 //! its axes from the box centre (red x, green y, blue z), pinhole projection with the frame's
-//! intrinsics (SPEC §1: OpenCV camera, pixel centres at integer coordinates).
+//! intrinsics (CONVENTIONS §1: OpenCV camera, pixel centres at integer coordinates).
 
 use glam::DVec3;
 

@@ -1,19 +1,19 @@
-//! Rerun recordings of one estimated frame (issue 4, "`--rrd out.rrd` writes a rerun recording";
+//! Rerun recordings of one estimated frame ("`--rrd out.rrd` writes a rerun recording";
 //! feature `viz`): the camera, the RGB image, the metric depth, each object's back-projected
-//! masked points, its 9D box and its axes, all in the OpenCV camera frame of SPEC §1.
+//! masked points, its 9D box and its axes, all in the OpenCV camera frame of CONVENTIONS §1.
 //!
 //! Frames and entities (metres throughout; `camera_from_object` as in [`Pose9D`]):
 //! - `world`: the camera frame itself (the camera sits at the origin), marked with
-//!   `ViewCoordinates::RDF` (x right, y down, z forward — OpenCV, SPEC §1);
+//!   `ViewCoordinates::RDF` (x right, y down, z forward — OpenCV, CONVENTIONS §1);
 //! - `world/camera`: an identity `Transform3D` (camera at the world origin) and a `Pinhole` with the
 //!   frame's `fx, fy` and image size. Rerun puts pixel *corners* at integer coordinates (the centre
-//!   of the top-left pixel is `(0.5, 0.5)`), SPEC §1 puts pixel *centres* there, so the logged
+//!   of the top-left pixel is `(0.5, 0.5)`), CONVENTIONS §1 puts pixel *centres* there, so the logged
 //!   principal point is `(cx + 0.5, cy + 0.5)`: the same camera, rays through the same pixels;
 //! - `world/camera/rgb`: the RGB image (`Image`, RGB8);
 //! - `world/camera/depth`: the depth (`DepthImage`, f32 metres, `meter = 1`; invalid pixels 0);
 //! - `world/objects/<i>/points`: object `i`'s masked pixels with depth in `(0, max_depth]`
 //!   back-projected with the intrinsics (`Points3D`, camera frame, coloured from the RGB image) —
-//!   the same valid points the estimator samples from (SPEC §2);
+//!   the same valid points the estimator samples from (CONVENTIONS §2);
 //! - `world/objects/<i>/box`: the estimated box (`Boxes3D`: centre = `translation`, half sizes =
 //!   `size / 2`, rotation = `rotation` as a quaternion), labelled `object <i>` (plus the class when
 //!   known), coloured like the PNG overlay ([`crate::tools::overlay::BOX_COLOURS`]);
@@ -78,7 +78,7 @@ pub struct VizObject<'a> {
 pub struct RrdOptions {
     /// Value of the `frame` sequence timeline (e.g. the BOP image id).
     pub frame_index: i64,
-    /// Largest valid depth (m) of the logged points; SPEC §2's default, 10 m.
+    /// Largest valid depth (m) of the logged points; CONVENTIONS §2's default, 10 m.
     pub max_depth: f32,
 }
 
@@ -240,7 +240,7 @@ pub fn log_frame(
     Ok(())
 }
 
-/// The masked pixels with depth in `(0, max_depth]`, back-projected (SPEC §1), and their colours.
+/// The masked pixels with depth in `(0, max_depth]`, back-projected (CONVENTIONS §1), and their colours.
 fn masked_points(frame: &Frame, mask: &Mask, max_depth: f32) -> (Vec<[f32; 3]>, Vec<rerun::Color>) {
     let w = frame.width();
     let mut points = Vec::new();

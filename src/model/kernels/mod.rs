@@ -1,4 +1,4 @@
-//! Fast CPU kernels for the network's hot operations (issue 3, "Must show" benchmark): LayerNorm,
+//! Fast CPU kernels for the network's hot operations: LayerNorm,
 //! exact-erf GELU, softmax, fused ViT attention, 3×3 (k×k) convolution by im2col + gemm, and a
 //! fused Linear + bias (+ ReLU).
 //!

@@ -1,10 +1,10 @@
-//! Linear layers with their weights packed once at load (issue 3: the ViT's and the heads'
+//! Linear layers with their weights packed once at load (the ViT's and the heads'
 //! matrix products).
 //!
 //! A Linear `y = x · Wᵀ` multiplies the same weight `W` `[n, k]` with a new activation `x`
 //! `[m, k]` at every call. A general gemm repacks `W` into its microkernel's panel layout at
 //! every call; for the network's shapes (m = 257 tokens, or T = 2048 pairs) that repacking took
-//! 22% of the ViT's time (`perf`, issue 3 note). [`PackedMatrix`] stores `W` in that layout once:
+//! 22% of the ViT's time (`perf`). [`PackedMatrix`] stores `W` in that layout once:
 //! panels of [`NR`] = 32 output columns, each panel `k × 32` contiguous
 //! (`panel[p][kk][j] = W[32p + j, kk]`, zero past `n`), 64-byte aligned. The kernel then streams
 //! `x` in place (row-major, no packing) and `W`'s panels.

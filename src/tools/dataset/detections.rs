@@ -1,4 +1,4 @@
-//! Detection files: masks from a detector instead of the ground truth (issue 6 "Build" item 1).
+//! Detection files: masks from a detector instead of the ground truth .
 //!
 //! A file is either JSON lines (one object per line) or one JSON array of objects (BOP results
 //! style). Each object:

@@ -1,4 +1,4 @@
-//! Dataset readers (issue 6 "Build" item 1, paper §4 and supplement "Dataset Details"): the BOP
+//! Dataset readers (paper §4 and supplement "Dataset Details"): the BOP
 //! layout ([`bop`]) and the NOCS REAL275/CAMERA layout ([`nocs`]), both turned into the same typed
 //! records — a [`Dataset`] of [`FrameRecord`]s, each with its [`ObjectRecord`]s — plus a reader for
 //! detection files ([`detections`]) that supply masks instead of the ground truth.
@@ -51,7 +51,7 @@ pub struct DatasetOptions {
     pub depth_scale: Option<f64>,
 }
 
-/// A rigid `camera_from_object` transform: `p_cam = R p_obj + t` (SPEC §1).
+/// A rigid `camera_from_object` transform: `p_cam = R p_obj + t` (CONVENTIONS §1).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct RigidPose {
     /// Rotation, row-major rows.

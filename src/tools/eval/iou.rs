@@ -1,4 +1,4 @@
-//! 3D IoU of two oriented boxes (paper §4 "Metrics and baselines"; SPEC §1 box convention).
+//! 3D IoU of two oriented boxes (paper §4 "Metrics and baselines"; CONVENTIONS §1 box convention).
 //!
 //! A box is the object's tight box: centre `t` (metres, camera frame), orientation `R`
 //! (`camera_from_object`) and full extents `s` (metres) along the object axes, so its corners are

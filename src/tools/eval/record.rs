@@ -1,8 +1,8 @@
-//! Result and ground-truth records (issue 6 "Build" 1 and 3; schema in `docs/EVAL.md`).
+//! Result and ground-truth records (schema in `docs/EVAL.md`).
 //!
 //! [`PredictionRecord`] is one JSON line of `results.jsonl` — one object in one frame: ids, the 9D
 //! box (`camera_from_object` rotation, row-major 3×3; box-centre translation in metres; full
-//! extents in metres, SPEC §1), a score, optional timings, or the error that prevented an
+//! extents in metres, CONVENTIONS §1), a score, optional timings, or the error that prevented an
 //! estimate. [`GtRecord`] is the evaluator's ground truth for one object (read from a BOP layout
 //! or from a GT JSONL file with this schema).
 //!

@@ -1,9 +1,9 @@
-//! Synthetic RGB-D scenes with exact 9D ground truth, written in BOP layout (issue 5, part 1).
+//! Synthetic RGB-D scenes with exact 9D ground truth, written in BOP layout (part 1).
 //!
 //! Procedural objects of ten categories ([`shapes`]) stand on a textured table; each view is ray
 //! cast exactly ([`render`]) into colour, depth, instance masks and NOCS maps, then degraded by a
 //! structured-light sensor model ([`noise`]) and written as a BOP scene ([`bop`]). Conventions follow
-//! SPEC §1: OpenCV camera, metres inside, `p_cam = R p_obj + t`, NOCS `x ∈ [−0.5, 0.5]³` with
+//! CONVENTIONS §1: OpenCV camera, metres inside, `p_cam = R p_obj + t`, NOCS `x ∈ [−0.5, 0.5]³` with
 //! `p_obj = γ x`, `γ = max(s)`. BOP files store translations in millimetres (see `docs/SYNTH.md`).
 //!
 //! Scenes are generated in parallel with rayon; scene `i` draws everything from its own ChaCha

@@ -11,7 +11,7 @@
 //! 4. holes — smooth value-noise blobs covering `hole_fraction` of the image, plus independent
 //!    speckle dropouts;
 //! 5. axial noise `N(0, σ(z)²)`, `σ(z) = sigma0 + sigma_z2 · z²`;
-//! 6. range limits. 0 means "no reading" (SPEC §1).
+//! 6. range limits. 0 means "no reading" (CONVENTIONS §1).
 //!
 //! Colour: exposure jitter, optional 3×3 optical blur, Gaussian noise, clamp and 8-bit quantisation.
 

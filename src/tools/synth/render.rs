@@ -3,7 +3,7 @@
 //!
 //! Every primitive is intersected analytically (slab test for boxes, a quadratic per cone frustum,
 //! planes for annuli, the closed-form capsule test), so depth, masks and NOCS are exact up to f64
-//! rounding. Camera rays use the SPEC §1 pixel convention: the ray of pixel (u, v) passes through
+//! rounding. Camera rays use the CONVENTIONS §1 pixel convention: the ray of pixel (u, v) passes through
 //! `((u − cx)/fx, (v − cy)/fy, 1)`, so the hit parameter *is* the depth `z`. Rays are mapped into an
 //! object's canonical frame as `o' = Rᵀ(o − t)/γ`, `d' = Rᵀd/γ` (same parameter), where the hit
 //! point is the NOCS coordinate directly.

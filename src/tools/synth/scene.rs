@@ -7,7 +7,7 @@
 //! `world_from_object = (R_y(yaw), (x, s_y / 2, z))` — or, for boxes, bricks, cans, bottles and
 //! brackets with probability `tipped_fraction`, lies on a side (`R_y(yaw) · R_tip`, a quarter or
 //! half turn about x or z, resting on a face of its tight box). A view stores `camera_from_world` and, per
-//! object, `camera_from_object = camera_from_world ∘ world_from_object` (SPEC §1, metres).
+//! object, `camera_from_object = camera_from_world ∘ world_from_object` (CONVENTIONS §1, metres).
 
 use glam::{DMat3, DVec3};
 

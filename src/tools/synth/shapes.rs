@@ -2,7 +2,7 @@
 //! primitives (oriented boxes, cone-frustum surfaces of revolution, annuli, capsules), each with a
 //! canonical frame, a declared symmetry and a solid texture.
 //!
-//! Canonical frame (SPEC §1): the object's tight axis-aligned box is centred at the origin; `+y` is
+//! Canonical frame (CONVENTIONS §1): the object's tight axis-aligned box is centred at the origin; `+y` is
 //! up (the revolution axis of revolved shapes, and the table normal when the object stands on it);
 //! `+z` is the front (the glyph side of boxes, the screen side of laptops, the open side of chairs);
 //! `+x = y × z`. The geometry is stored in NOCS units — the tight box scaled so its longest side is 1 —
