@@ -35,19 +35,22 @@ enum Command {
     Batch(cli::batch::BatchArgs),
     /// Join batch results files (shards) into one, sorted by key; the last duplicate wins.
     Merge(cli::batch::MergeArgs),
+    /// Time the paper-config network (golden weights, sample frame) on this CPU, stage by stage.
+    Bench(cli::bench::BenchArgs),
 }
 
-fn main() -> anyhow::Result<()> {
+fn main() -> std::process::ExitCode {
     let cli = Cli::parse();
-    match cli.command {
+    cli::stdout::finish(match cli.command {
         Command::Info => cli::info::run(),
         Command::Synth(args) => cli::synth::run(args),
         Command::Eval(args) => cli::eval::run(args),
-        Command::Golden(args) => cli::golden::run(args),
+        Command::Golden(args) => cli::golden::main(args),
         Command::Convert(args) => cli::convert::run(args),
         Command::Solve(args) => cli::solve::run(args),
         Command::Estimate(args) => cli::estimate::run(args),
         Command::Batch(args) => cli::batch::run(args),
         Command::Merge(args) => cli::batch::merge(args),
-    }
+        Command::Bench(args) => cli::bench::run(args),
+    })
 }

@@ -1,5 +1,5 @@
-//! Preprocessing (paper §3.2, SPEC §2, in this fixed order): the valid points of a mask, the
-//! sampling of `N` of them, their back-projection (SPEC §1), the square ROI crop resized to
+//! Preprocessing (paper §3.2, CONVENTIONS §2, in this fixed order): the valid points of a mask, the
+//! sampling of `N` of them, their back-projection (CONVENTIONS §1), the square ROI crop resized to
 //! `S × S` exactly as PyTorch's `F.interpolate(mode="bilinear", align_corners=False,
 //! antialias=False)`, ImageNet normalisation, and the ROI scale `r`.
 //!
@@ -12,14 +12,14 @@
 //! - `M < N`: with replacement, `N` draws `below(M)`.
 //!
 //! `below(n)` is [`crate::rng::below`] on 64-bit words (Lemire's multiply-and-reject).
-//! Explicit indices can be supplied instead ([`preprocess_with_indices`], "replay", SPEC §9).
+//! Explicit indices can be supplied instead ([`preprocess_with_indices`], "replay", CONVENTIONS §9).
 
-use crate::io::{Frame, Mask, RgbImage};
+use crate::io::{Frame, FrameView, Mask, MaskView, RgbImage, RgbView};
 use crate::rng::{Rng, Word};
 use crate::{Error, Result};
 use serde::{Deserialize, Serialize};
 
-/// Preprocessing parameters (SPEC §2 defaults).
+/// Preprocessing parameters (CONVENTIONS §2 defaults).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default)]
 pub struct PreprocessConfig {
@@ -36,6 +36,9 @@ pub struct PreprocessConfig {
     /// Per-channel standard deviation divided by after the mean (ImageNet).
     pub std: [f32; 3],
 }
+
+/// Largest number of sampled points per object (the PointNet's ball query is quadratic in it).
+pub const MAX_POINTS: usize = 16384;
 
 impl Default for PreprocessConfig {
     fn default() -> Self {
@@ -54,11 +57,18 @@ impl PreprocessConfig {
     /// Checks that the values make sense.
     pub fn validate(&self) -> Result<()> {
         let bad = |m: String| Err(Error::Config { message: m });
-        if self.num_points == 0 {
-            return bad("preprocess.num_points must be at least 1".into());
+        if self.num_points == 0 || self.num_points > MAX_POINTS {
+            return bad(format!(
+                "preprocess.num_points must be in 1..={MAX_POINTS}, got {}",
+                self.num_points
+            ));
         }
-        if self.image_size == 0 {
-            return bad("preprocess.image_size must be at least 1".into());
+        let max_side = crate::model::config::MAX_MODEL_IMAGE_SIZE;
+        if self.image_size == 0 || self.image_size > max_side {
+            return bad(format!(
+                "preprocess.image_size must be in 1..={max_side}, got {}",
+                self.image_size
+            ));
         }
         if !(self.max_depth.is_finite() && self.max_depth > 0.0) {
             return bad(format!(
@@ -84,7 +94,7 @@ pub struct Roi {
 }
 
 impl Roi {
-    /// The square around an inclusive bounding box `[xmin, xmax, ymin, ymax]` (SPEC §2.3):
+    /// The square around an inclusive bounding box `[xmin, xmax, ymin, ymax]` (CONVENTIONS §2.3):
     /// `side = max(w, h)`, `x0 = xmin − ⌊(side − w)/2⌋`, `y0 = ymin − ⌊(side − h)/2⌋`.
     pub fn from_bbox(bbox: [usize; 4]) -> Self {
         let [xmin, xmax, ymin, ymax] = bbox;
@@ -100,9 +110,14 @@ impl Roi {
 
     /// The square around a mask's set pixels; an error if the mask is empty.
     pub fn from_mask(mask: &Mask) -> Result<Self> {
+        Self::from_mask_view(&mask.view()?)
+    }
+
+    /// As [`Roi::from_mask`] for a borrowed mask.
+    pub fn from_mask_view(mask: &MaskView<'_>) -> Result<Self> {
         mask.bbox()
             .map(Self::from_bbox)
-            .ok_or_else(|| Error::invalid(format!("mask {}", mask.source), "the mask is empty"))
+            .ok_or_else(|| Error::invalid(format!("mask {}", mask.source()), "the mask is empty"))
     }
 }
 
@@ -134,21 +149,33 @@ pub struct Preprocessed {
 /// The valid pixels `(u, v)` of a mask (depth in `(0, max_depth]`), in row-major order.
 /// Errors: mask/frame size mismatch, empty mask, fewer than `cfg.min_points` valid points.
 pub fn valid_pixels(frame: &Frame, mask: &Mask, cfg: &PreprocessConfig) -> Result<Vec<[u32; 2]>> {
+    valid_pixels_view(&frame.view()?, &mask.view()?, cfg)
+}
+
+/// As [`valid_pixels`] for borrowed views.
+pub fn valid_pixels_view(
+    frame: &FrameView<'_>,
+    mask: &MaskView<'_>,
+    cfg: &PreprocessConfig,
+) -> Result<Vec<[u32; 2]>> {
     frame.check_mask(mask)?;
-    let w = frame.width();
+    let depth = frame.depth();
     let mut out = Vec::new();
     let mut any = false;
-    for (i, (&m, &z)) in mask.data.iter().zip(&frame.depth.data).enumerate() {
-        if m {
-            any = true;
-            if z > 0.0 && z <= cfg.max_depth {
-                out.push([(i % w) as u32, (i / w) as u32]);
+    for v in 0..frame.height() {
+        for u in 0..frame.width() {
+            if mask.get(u, v) {
+                any = true;
+                let z = depth.metres_at(u, v);
+                if z > 0.0 && z <= cfg.max_depth {
+                    out.push([u as u32, v as u32]);
+                }
             }
         }
     }
     if !any {
         return Err(Error::invalid(
-            format!("mask {}", mask.source),
+            format!("mask {}", mask.source()),
             "the mask is empty",
         ));
     }
@@ -256,39 +283,71 @@ pub fn resize_bilinear(
     ))
 }
 
-/// The ROI crop of SPEC §2.3, before normalisation: the `side × side` square at (`x0`, `y0`) of
+/// The ROI crop of CONVENTIONS §2.3, before normalisation: the `side × side` square at (`x0`, `y0`) of
 /// the RGB image as floats 0..255, zero outside the image and outside the mask, resized to
 /// `size × size` (CHW).
-pub fn crop_resized(rgb: &RgbImage, mask: &Mask, roi: Roi, size: usize) -> Vec<f32> {
-    let (w, h) = (rgb.width as i64, rgb.height as i64);
+/// Errors: a buffer whose length does not match its size, or a mask of another size.
+pub fn crop_resized(rgb: &RgbImage, mask: &Mask, roi: Roi, size: usize) -> Result<Vec<f32>> {
+    let (rgb, mask) = (rgb.view()?, mask.view()?);
+    check_same_size(&rgb, &mask)?;
+    Ok(crop_resized_view(&rgb, &mask, roi, size))
+}
+
+/// As [`crop_resized`] for borrowed views of the same size.
+pub fn crop_resized_view(
+    rgb: &RgbView<'_>,
+    mask: &MaskView<'_>,
+    roi: Roi,
+    size: usize,
+) -> Vec<f32> {
+    let (w, h) = (rgb.width() as i64, rgb.height() as i64);
     resize_bilinear_with(3, roi.side, roi.side, size, size, |c, y, x| {
         let (u, v) = (roi.x0 + x as i64, roi.y0 + y as i64);
         if u < 0 || v < 0 || u >= w || v >= h {
             return 0.0;
         }
-        let i = v as usize * rgb.width + u as usize;
-        if mask.data[i] {
-            rgb.data[i * 3 + c] as f32
+        let (u, v) = (u as usize, v as usize);
+        if mask.get(u, v) {
+            rgb.at(u, v, c) as f32
         } else {
             0.0
         }
     })
 }
 
-/// The normalised ROI crop (CHW, `3 × S × S`) and its square for a mask (SPEC §2.3):
-/// [`crop_resized`], then `/255`, minus mean, over std per channel.
-pub fn roi_crop(rgb: &RgbImage, mask: &Mask, cfg: &PreprocessConfig) -> Result<(Vec<f32>, Roi)> {
-    cfg.validate()?;
-    if (mask.width, mask.height) != (rgb.width, rgb.height) {
+fn check_same_size(rgb: &RgbView<'_>, mask: &MaskView<'_>) -> Result<()> {
+    if (mask.width(), mask.height()) != (rgb.width(), rgb.height()) {
         return Err(Error::ShapeMismatch {
             message: format!(
                 "mask {} is {}x{} but RGB {} is {}x{}",
-                mask.source, mask.width, mask.height, rgb.source, rgb.width, rgb.height
+                mask.source(),
+                mask.width(),
+                mask.height(),
+                rgb.source(),
+                rgb.width(),
+                rgb.height()
             ),
         });
     }
-    let roi = Roi::from_mask(mask)?;
-    let mut crop = crop_resized(rgb, mask, roi, cfg.image_size);
+    Ok(())
+}
+
+/// The normalised ROI crop (CHW, `3 × S × S`) and its square for a mask (CONVENTIONS §2.3):
+/// [`crop_resized`], then `/255`, minus mean, over std per channel.
+pub fn roi_crop(rgb: &RgbImage, mask: &Mask, cfg: &PreprocessConfig) -> Result<(Vec<f32>, Roi)> {
+    roi_crop_view(&rgb.view()?, &mask.view()?, cfg)
+}
+
+/// As [`roi_crop`] for borrowed views.
+pub fn roi_crop_view(
+    rgb: &RgbView<'_>,
+    mask: &MaskView<'_>,
+    cfg: &PreprocessConfig,
+) -> Result<(Vec<f32>, Roi)> {
+    cfg.validate()?;
+    check_same_size(rgb, mask)?;
+    let roi = Roi::from_mask_view(mask)?;
+    let mut crop = crop_resized_view(rgb, mask, roi, cfg.image_size);
     normalize(&mut crop, cfg);
     Ok((crop, roi))
 }
@@ -328,20 +387,30 @@ pub fn roi_scale(points: &[[f32; 3]]) -> f32 {
         .fold(0.0f64, f64::max) as f32
 }
 
-/// Preprocesses one object (SPEC §2), drawing the point sample from `rng` (module docs).
+/// Preprocesses one object (CONVENTIONS §2), drawing the point sample from `rng` (module docs).
 pub fn preprocess<R: Rng + ?Sized>(
     frame: &Frame,
     mask: &Mask,
     cfg: &PreprocessConfig,
     rng: &mut R,
 ) -> Result<Preprocessed> {
+    preprocess_view(&frame.view()?, &mask.view()?, cfg, rng)
+}
+
+/// As [`preprocess`] for borrowed views.
+pub fn preprocess_view<R: Rng + ?Sized>(
+    frame: &FrameView<'_>,
+    mask: &MaskView<'_>,
+    cfg: &PreprocessConfig,
+    rng: &mut R,
+) -> Result<Preprocessed> {
     cfg.validate()?;
-    let valid = valid_pixels(frame, mask, cfg)?;
+    let valid = valid_pixels_view(frame, mask, cfg)?;
     let indices = sample_indices(rng, valid.len(), cfg.num_points);
     finish(frame, mask, cfg, &valid, indices)
 }
 
-/// Preprocesses one object with explicit point indices (replay, SPEC §9): each index points into
+/// Preprocesses one object with explicit point indices (replay, CONVENTIONS §9): each index points into
 /// the row-major list of valid points and must be below its length.
 pub fn preprocess_with_indices(
     frame: &Frame,
@@ -349,8 +418,18 @@ pub fn preprocess_with_indices(
     cfg: &PreprocessConfig,
     indices: &[usize],
 ) -> Result<Preprocessed> {
+    preprocess_view_with_indices(&frame.view()?, &mask.view()?, cfg, indices)
+}
+
+/// As [`preprocess_with_indices`] for borrowed views.
+pub fn preprocess_view_with_indices(
+    frame: &FrameView<'_>,
+    mask: &MaskView<'_>,
+    cfg: &PreprocessConfig,
+    indices: &[usize],
+) -> Result<Preprocessed> {
     cfg.validate()?;
-    let valid = valid_pixels(frame, mask, cfg)?;
+    let valid = valid_pixels_view(frame, mask, cfg)?;
     if indices.is_empty() {
         return Err(Error::invalid("point indices", "no indices given"));
     }
@@ -359,7 +438,7 @@ pub fn preprocess_with_indices(
             "point indices",
             format!(
                 "index {bad} is out of range: mask {} has {} valid points",
-                mask.source,
+                mask.source(),
                 valid.len()
             ),
         ));
@@ -368,22 +447,22 @@ pub fn preprocess_with_indices(
 }
 
 fn finish(
-    frame: &Frame,
-    mask: &Mask,
+    frame: &FrameView<'_>,
+    mask: &MaskView<'_>,
     cfg: &PreprocessConfig,
     valid: &[[u32; 2]],
     indices: Vec<usize>,
 ) -> Result<Preprocessed> {
-    let k = &frame.intrinsics;
+    let k = frame.intrinsics();
     let mut points = Vec::with_capacity(indices.len());
     let mut uv = Vec::with_capacity(indices.len());
     for &i in &indices {
         let [u, v] = valid[i];
-        let z = frame.depth.at(u as usize, v as usize);
+        let z = frame.depth().metres_at(u as usize, v as usize);
         points.push(k.back_project(u as f64, v as f64, z));
         uv.push([u as f32, v as f32]);
     }
-    let (crop, roi) = roi_crop(&frame.rgb, mask, cfg)?;
+    let (crop, roi) = roi_crop_view(frame.rgb(), mask, cfg)?;
     Ok(Preprocessed {
         crop,
         image_size: cfg.image_size,

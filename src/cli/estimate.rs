@@ -1,5 +1,5 @@
-//! `unipose9d estimate`: 9D poses of the masked objects of one RGB-D frame (library API
-//! [`unipose9d::estimator`]). Output schema: `docs/CLI.md` ("estimate").
+//! `unipose9d estimate`: 9D poses of the masked objects of one RGB-D frame (the
+//! library API is [`unipose9d::estimator`]). Output schema: `docs/CLI.md` ("estimate").
 //!
 //! Exit status: 0 when every object got a pose; 1 when any object failed (the JSON is still
 //! written, with an `error` for that object) or an input file is missing or bad (nothing written).
@@ -9,13 +9,13 @@ use std::time::Instant;
 
 use anyhow::{Context, bail};
 use serde::Serialize;
-use unipose9d::estimator::{Estimate, Estimator, EstimatorConfig};
+use unipose9d::estimator::{EstimatorConfig, ObjectRecord};
 use unipose9d::geometry::Pose9D;
 use unipose9d::io::{self, Frame, Intrinsics, Mask};
 use unipose9d::tools::eval::GtRecord;
 
-/// Version of the output JSON layout (`docs/CLI.md`).
-pub const SCHEMA_VERSION: u32 = 1;
+/// Version of the output JSON layout (`docs/CLI.md`). 2: each estimate has `hypotheses`.
+pub const SCHEMA_VERSION: u32 = 2;
 
 #[derive(clap::Args, Debug)]
 pub struct EstimateArgs {
@@ -24,8 +24,10 @@ pub struct EstimateArgs {
     /// object's mask come from the dataset, and the poses are compared with its ground truth.
     #[arg(long, conflicts_with_all = ["rgb", "depth", "intrinsics", "mask", "mask_ids", "truth"])]
     pub frame: Option<PathBuf>,
-    /// Scene of --frame (when it is a split folder; default: the first scene).
-    #[arg(long, requires = "frame")]
+    /// Scene id: with --frame, the scene to take (when it is a split folder; default: the first
+    /// scene); with separate files, the scene the frame belongs to (picks its --detections and
+    /// enters the per-object seeds, as in `batch`; default 0).
+    #[arg(long)]
     pub scene_id: Option<u64>,
     /// RGB image (PNG or JPEG, 8-bit).
     #[arg(long, required_unless_present = "frame")]
@@ -39,6 +41,11 @@ pub struct EstimateArgs {
     /// Instance mask PNG (nonzero = object); repeat for several objects.
     #[arg(long)]
     pub mask: Vec<PathBuf>,
+    /// Detections file (JSONL or JSON array, the format `batch --detections` takes: PNG mask,
+    /// instance-id PNG, COCO RLE or bbox per detection; docs/DATASETS.md, docs/MASKS.md): the
+    /// objects are this frame's detections, in file order.
+    #[arg(long, conflicts_with_all = ["mask", "mask_ids"])]
+    pub detections: Option<PathBuf>,
     /// Instance-id PNG; objects are the ids given with --ids.
     #[arg(long, requires = "ids")]
     pub mask_ids: Option<PathBuf>,
@@ -48,13 +55,16 @@ pub struct EstimateArgs {
     /// Intrinsics JSON: fx, fy, cx, cy; a 3×3 K; or a BOP scene_camera.json (with --image-id).
     #[arg(long, required_unless_present = "frame")]
     pub intrinsics: Option<PathBuf>,
-    /// Image id selecting the entry of a BOP scene_camera.json.
+    /// Image id: the entry of a BOP scene_camera.json, the frame of --frame, the frame of
+    /// --detections and of --truth, and part of the per-object seeds (default 0).
     #[arg(long)]
     pub image_id: Option<u64>,
-    /// Weights (safetensors with the model config in its metadata; docs/WEIGHTS.md).
-    #[arg(long, default_value = "weights/unipose9d.safetensors")]
-    pub weights: PathBuf,
-    /// Seed of the per-object generators (point sample, pairs, noise, RANSAC).
+    /// Weights (safetensors with the model config in its metadata; docs/WEIGHTS.md). Default: the
+    /// model compiled into the binary (weights/unipose9d.safetensors).
+    #[arg(long, env = "UNIPOSE9D_WEIGHTS")]
+    pub weights: Option<PathBuf>,
+    /// Base seed: object (scene, image, instance) draws from object_seed(seed, key), the same rule
+    /// as `batch` (docs/BATCH.md "Determinism"). Default: the config's seed (0).
     #[arg(long)]
     pub seed: Option<u64>,
     /// Estimator preset: paper or fast.
@@ -63,9 +73,17 @@ pub struct EstimateArgs {
     /// EstimatorConfig JSON (missing fields take the defaults); overrides --preset.
     #[arg(long)]
     pub config: Option<PathBuf>,
+    /// Up to this many distinct, ranked pose hypotheses per object, each with a weight (the
+    /// estimate's `hypotheses`; the overlay draws them fading). Overrides the config.
+    #[arg(long)]
+    pub hypotheses: Option<usize>,
     /// The depth is a prediction (e.g. a monocular metric-depth network); recorded in the output.
     #[arg(long)]
     pub depth_predicted: bool,
+    /// Accept implausible intrinsics (principal point far outside the image, absurd focal length)
+    /// and implausible object depths (median depth in a mask outside 1 cm–100 m).
+    #[arg(long)]
+    pub force: bool,
     /// Output pose JSON.
     #[arg(long)]
     pub out: PathBuf,
@@ -115,21 +133,14 @@ struct Inputs {
     height: usize,
 }
 
+/// One object: the library's record (shared with the Python binding's `to_dict()`) and, with
+/// ground truth, the comparison.
 #[derive(Serialize)]
 struct ObjectOut {
-    index: usize,
-    mask: String,
-    ok: bool,
-    #[serde(skip_serializing_if = "Option::is_none")]
-    error: Option<String>,
-    #[serde(skip_serializing_if = "Option::is_none")]
-    camera_from_object: Option<Pose9D>,
-    #[serde(skip_serializing_if = "Option::is_none")]
-    matrix4: Option<[[f64; 4]; 4]>,
-    #[serde(skip_serializing_if = "Option::is_none")]
-    quaternion_wxyz: Option<[f64; 4]>,
-    #[serde(skip_serializing_if = "Option::is_none")]
-    estimate: Option<Estimate>,
+    #[serde(flatten)]
+    record: ObjectRecord,
+    /// The seed this object drew from: object_seed(config seed, (scene, image, instance)).
+    seed: u64,
     #[serde(skip_serializing_if = "Option::is_none")]
     truth: Option<TruthOut>,
 }
@@ -154,8 +165,15 @@ struct TruthOut {
     iou: Option<f64>,
 }
 
-/// Ground-truth records for the masks, in mask order.
-fn load_truth(args: &EstimateArgs, n: usize) -> anyhow::Result<Option<Vec<GtRecord>>> {
+/// Ground-truth records for the masks, in mask order. The ground-truth frame must be the input
+/// frame: same image size and intrinsics and, when both RGB files have the same format, the same
+/// RGB file content; otherwise it is an error (never a comparison with another scene).
+fn load_truth(
+    args: &EstimateArgs,
+    frame: &Frame,
+    rgb: &Path,
+    n: usize,
+) -> anyhow::Result<Option<Vec<GtRecord>>> {
     use unipose9d::tools::dataset::{Dataset, DatasetOptions, Format};
     let Some(dir) = &args.truth else {
         return Ok(None);
@@ -170,6 +188,14 @@ fn load_truth(args: &EstimateArgs, n: usize) -> anyhow::Result<Option<Vec<GtReco
             .with_context(|| format!("{}: no ground-truth objects", dir.display()))?,
     };
     let im = args.image_id.unwrap_or(0);
+    let canon = unipose9d::tools::eval::record::canonical_scene_id;
+    if let Some(rec) = ds
+        .frames
+        .iter()
+        .find(|f| canon(&f.scene_id.to_string()) == canon(&scene) && f.im_id == im)
+    {
+        check_truth_frame(dir, rec, frame, rgb)?;
+    }
     let insts: Vec<u64> = if args.truth_inst.is_empty() {
         (0..n as u64).collect()
     } else if args.truth_inst.len() == n {
@@ -192,6 +218,61 @@ fn load_truth(args: &EstimateArgs, n: usize) -> anyhow::Result<Option<Vec<GtReco
         })
         .collect::<anyhow::Result<Vec<_>>>()
         .map(Some)
+}
+
+/// Refuses a ground-truth frame that is not the input frame (image size, intrinsics, RGB file).
+fn check_truth_frame(
+    dir: &Path,
+    rec: &unipose9d::tools::dataset::FrameRecord,
+    frame: &Frame,
+    rgb: &Path,
+) -> anyhow::Result<()> {
+    let what = format!(
+        "--truth {}: scene {} image {} is not the input frame",
+        dir.display(),
+        rec.scene_id,
+        rec.im_id
+    );
+    if let Ok((w, h)) = image::image_dimensions(&rec.rgb_path)
+        && (w as usize, h as usize) != (frame.width(), frame.height())
+    {
+        bail!(
+            "{what}: its image {} is {w}×{h}, the input {} is {}×{}",
+            rec.rgb_path.display(),
+            rgb.display(),
+            frame.width(),
+            frame.height()
+        );
+    }
+    if let Some(cam) = &rec.camera {
+        let (a, b) = (&cam.intrinsics, &frame.intrinsics);
+        let close = |x: f64, y: f64| (x - y).abs() <= 1e-6 * x.abs().max(y.abs()).max(1.0);
+        if !(close(a.fx, b.fx) && close(a.fy, b.fy) && close(a.cx, b.cx) && close(a.cy, b.cy)) {
+            bail!(
+                "{what}: its intrinsics are fx {} fy {} cx {} cy {}, the input's fx {} fy {} cx {} cy {}",
+                a.fx,
+                a.fy,
+                a.cx,
+                a.cy,
+                b.fx,
+                b.fy,
+                b.cx,
+                b.cy
+            );
+        }
+    }
+    let ext = |p: &Path| p.extension().map(|e| e.to_ascii_lowercase());
+    if ext(&rec.rgb_path) == ext(rgb)
+        && let (Ok(x), Ok(y)) = (std::fs::read(&rec.rgb_path), std::fs::read(rgb))
+        && x != y
+    {
+        bail!(
+            "{what}: its RGB file {} differs from the input {} (same format, different content)",
+            rec.rgb_path.display(),
+            rgb.display()
+        );
+    }
+    Ok(())
 }
 
 /// The ground truth of instance `inst` in image `im` of scene `scene`.
@@ -226,24 +307,29 @@ fn truth_out(g: &GtRecord, est: Option<&Pose9D>) -> TruthOut {
     }
 }
 
-fn print_comparison(objects: &[ObjectOut]) {
+fn print_comparison(objects: &[ObjectOut]) -> anyhow::Result<()> {
     let v3 = |v: [f64; 3], k: f64| format!("({:7.3} {:7.3} {:7.3})", v[0] * k, v[1] * k, v[2] * k);
     for o in objects {
         let Some(t) = &o.truth else { continue };
-        println!("object {} ({}, {}):", o.index, t.class_name, o.mask);
-        match &o.camera_from_object {
+        outln!(
+            "object {} ({}, {}):",
+            o.record.index,
+            t.class_name,
+            o.record.mask
+        );
+        match &o.record.camera_from_object {
             Some(p) => {
-                println!(
+                outln!(
                     "  estimate      t = {} m  size = {} cm",
                     v3(p.translation.to_array(), 1.0),
                     v3(p.size.to_array(), 100.0)
                 );
-                println!(
+                outln!(
                     "  ground truth  t = {} m  size = {} cm",
                     v3(t.translation, 1.0),
                     v3(t.size, 100.0)
                 );
-                println!(
+                outln!(
                     "  errors: rotation {:.1}° (symmetry-aware), translation {:.2} cm, size {:.2} cm, IoU {:.2}",
                     t.rotation_error_deg.unwrap_or(f64::NAN),
                     t.translation_error_cm.unwrap_or(f64::NAN),
@@ -251,23 +337,25 @@ fn print_comparison(objects: &[ObjectOut]) {
                     t.iou.unwrap_or(f64::NAN)
                 );
             }
-            None => println!(
+            None => outln!(
                 "  no estimate; ground truth t = {} m  size = {} cm",
                 v3(t.translation, 1.0),
                 v3(t.size, 100.0)
             ),
         }
     }
+    Ok(())
 }
 
-fn load_masks(args: &EstimateArgs) -> anyhow::Result<Vec<Mask>> {
+fn load_masks(args: &EstimateArgs, frame: &Frame) -> anyhow::Result<Vec<Mask>> {
+    let (w, h) = (frame.width(), frame.height());
     let mut masks = Vec::new();
     for p in &args.mask {
-        masks.push(io::load_mask(p)?);
+        masks.push(io::load_mask_sized(p, w, h)?);
     }
     if let Some(p) = &args.mask_ids {
         for &id in &args.ids {
-            masks.push(io::load_mask_id(p, id)?);
+            masks.push(io::load_mask_id_sized(p, id, w, h)?);
         }
     }
     if masks.is_empty() {
@@ -276,15 +364,114 @@ fn load_masks(args: &EstimateArgs) -> anyhow::Result<Vec<Mask>> {
     Ok(masks)
 }
 
-fn config(args: &EstimateArgs) -> anyhow::Result<EstimatorConfig> {
-    let mut cfg = match &args.config {
-        Some(p) => EstimatorConfig::from_json_file(p)?,
-        None => EstimatorConfig::preset(&args.preset)?,
+/// The masks of one frame's detections (`--detections`), in file order; `scene`/`im` pick the
+/// frame (`None`: the file must hold one frame only). Returns the masks and the frame's ids.
+fn detection_masks(
+    path: &Path,
+    scene: Option<u64>,
+    im: Option<u64>,
+    frame: &Frame,
+) -> anyhow::Result<(Vec<Mask>, u64, u64)> {
+    use unipose9d::tools::dataset::detections::{by_frame, load_detections};
+    let by = by_frame(load_detections(path)?);
+    let picked: Vec<_> = by
+        .iter()
+        .filter(|((s, i), _)| scene.is_none_or(|x| x == *s) && im.is_none_or(|x| x == *i))
+        .collect();
+    let ((s, i), dets) = match picked.as_slice() {
+        [one] => *one,
+        [] => bail!(
+            "{}: no detections for scene {} image {}",
+            path.display(),
+            scene.map_or("(any)".into(), |s| s.to_string()),
+            im.map_or("(any)".into(), |i| i.to_string())
+        ),
+        many => bail!(
+            "{}: detections for {} frames; pick one with --scene-id and --image-id",
+            path.display(),
+            many.len()
+        ),
     };
+    let masks = dets
+        .iter()
+        .enumerate()
+        .map(|(k, d)| {
+            let m = d
+                .mask
+                .load(frame.width(), frame.height())
+                .with_context(|| {
+                    format!("{}: detection {k} of scene {s} image {i}", path.display())
+                })?;
+            Ok(match &d.mask {
+                unipose9d::tools::dataset::MaskSource::File(_)
+                | unipose9d::tools::dataset::MaskSource::InstanceId { .. } => m,
+                _ => m.with_source(format!("{}[{k}]", path.display())),
+            })
+        })
+        .collect::<anyhow::Result<Vec<_>>>()?;
+    Ok((masks, *s, *i))
+}
+
+/// The estimator settings of `--config` (or the preset), checked against the weights' model
+/// config before any work: a `preprocess.image_size` given in the file must be the weights'
+/// (the network only runs at its own size). Shared by `estimate` and `batch`.
+pub fn load_config(
+    config: Option<&Path>,
+    preset: &str,
+    weights: Option<&Path>,
+) -> anyhow::Result<EstimatorConfig> {
+    let Some(p) = config else {
+        return Ok(EstimatorConfig::preset(preset)?);
+    };
+    let cfg = EstimatorConfig::from_json_file(p)?;
+    let given = std::fs::read_to_string(p)
+        .ok()
+        .and_then(|t| serde_json::from_str::<serde_json::Value>(&t).ok())
+        .and_then(|v| v.pointer("/preprocess/image_size").and_then(|x| x.as_u64()));
+    if let Some(size) = given {
+        let name = super::weights::describe(weights);
+        let header = match weights {
+            Some(w) => unipose9d::model::loader::read_header(w)?,
+            None => super::weights::embedded_header()?,
+        };
+        if let Some(model) = header.config(Path::new(&name))?
+            && size != model.image_size as u64
+        {
+            bail!(
+                "{}: preprocess.image_size = {size} conflicts with the weights {} (image_size {}); \
+                 drop it from the config (the weights' size is used)",
+                p.display(),
+                name,
+                model.image_size
+            );
+        }
+    }
+    Ok(cfg)
+}
+
+fn config(args: &EstimateArgs) -> anyhow::Result<EstimatorConfig> {
+    let mut cfg = load_config(
+        args.config.as_deref(),
+        &args.preset,
+        args.weights.as_deref(),
+    )?;
     if let Some(s) = args.seed {
         cfg.seed = s;
     }
+    if let Some(m) = args.hypotheses {
+        cfg.hypotheses = m;
+    }
     Ok(cfg)
+}
+
+/// Encodes an RGB image as PNG into memory (written atomically by the caller).
+pub fn png_bytes(img: &unipose9d::io::RgbImage) -> anyhow::Result<Vec<u8>> {
+    let buf = image::RgbImage::from_raw(img.width as u32, img.height as u32, img.data.clone())
+        .context("image buffer")?;
+    let mut out = std::io::Cursor::new(Vec::new());
+    buf.write_to(&mut out, image::ImageFormat::Png)
+        .context("PNG encoding")?;
+    Ok(out.into_inner())
 }
 
 fn write_overlay(path: &Path, frame: &Frame, objects: &[ObjectOut]) -> anyhow::Result<()> {
@@ -292,7 +479,7 @@ fn write_overlay(path: &Path, frame: &Frame, objects: &[ObjectOut]) -> anyhow::R
     let items: Vec<OverlayObject> = objects
         .iter()
         .map(|o| OverlayObject {
-            pose: o.camera_from_object,
+            pose: o.record.camera_from_object,
             truth: o.truth.as_ref().map(|t| {
                 Pose9D::new(
                     unipose9d::geometry::mat3_from_rows(t.rotation),
@@ -301,17 +488,45 @@ fn write_overlay(path: &Path, frame: &Frame, objects: &[ObjectOut]) -> anyhow::R
                 )
             }),
             label: label(
-                o.index,
+                o.record.index,
                 o.truth.as_ref().map(|t| t.class_name.as_str()),
-                o.estimate.as_ref().map(|e| e.inlier_ratio),
+                o.record.estimate.as_ref().map(|e| e.inlier_ratio),
             ),
+            alternatives: o.record.estimate.as_ref().map_or_else(Vec::new, |e| {
+                e.hypotheses
+                    .iter()
+                    .skip(1)
+                    .map(|h| h.camera_from_object)
+                    .collect()
+            }),
         })
         .collect();
     let img = draw_overlay(&frame.rgb, &frame.intrinsics, &items);
-    let buf = image::RgbImage::from_raw(img.width as u32, img.height as u32, img.data)
-        .context("overlay buffer")?;
-    buf.save(path)
+    io::write_atomic(path, &png_bytes(&img)?)
         .with_context(|| format!("cannot write overlay {}", path.display()))
+}
+
+/// Refuses implausible intrinsics and object depths unless `--force` (then they only warn).
+fn check_plausible(force: bool, frame: &Frame, masks: &[Mask]) -> anyhow::Result<()> {
+    let mut problems = Vec::new();
+    if let Err(e) = frame.check_plausible() {
+        problems.push(e.to_string());
+    }
+    for m in masks {
+        if let Err(e) = frame.check_depth_plausible(m) {
+            problems.push(e.to_string());
+        }
+    }
+    if problems.is_empty() {
+        return Ok(());
+    }
+    if force {
+        for p in &problems {
+            eprintln!("warning (--force): {p}");
+        }
+        return Ok(());
+    }
+    bail!("{}\n(pass --force to estimate anyway)", problems.join("\n"))
 }
 
 /// Writes the rerun recording of `--rrd` (entities: `unipose9d::tools::viz`).
@@ -328,7 +543,7 @@ fn write_rrd(
         .zip(objects)
         .map(|(mask, o)| unipose9d::tools::viz::VizObject {
             mask,
-            camera_from_object: o.camera_from_object,
+            camera_from_object: o.record.camera_from_object,
             class: o.truth.as_ref().map(|t| t.class_name.clone()),
         })
         .collect();
@@ -358,6 +573,9 @@ fn check_rrd(_: &EstimateArgs) -> anyhow::Result<()> {
 struct Job {
     frame: Frame,
     masks: Vec<Mask>,
+    /// Each object's key `(scene, image, instance)`, as `batch` forms it; its seed is
+    /// `object_seed(seed, key)`.
+    keys: Vec<unipose9d::tools::batch::RecordKey>,
     truth: Option<Vec<GtRecord>>,
     rgb: PathBuf,
     depth: PathBuf,
@@ -398,9 +616,31 @@ fn bop_job(args: &EstimateArgs, dir: &Path) -> anyhow::Result<Job> {
             rec.im_id
         );
     }
+    let scene = unipose9d::tools::eval::record::canonical_scene_id(&rec.scene_id.to_string());
+    let key = |inst: u64| (scene.clone(), rec.im_id, Some(inst));
+    if let Some(p) = &args.detections {
+        // Detections replace the ground-truth masks; instance k = the k-th detection of the frame
+        // (as in `batch`), so there is no ground truth to pair them with.
+        let (masks, _, _) = detection_masks(p, Some(rec.scene_id), Some(rec.im_id), &frame)?;
+        return Ok(Job {
+            keys: (0..masks.len() as u64).map(key).collect(),
+            frame,
+            masks,
+            truth: None,
+            rgb: rec.rgb_path.clone(),
+            depth: rec.depth_path.clone(),
+            depth_scale: rec.camera.map_or(1.0, |c| c.depth_scale),
+            image_id: rec.im_id,
+        });
+    }
     let masks = (0..rec.objects.len())
         .map(|i| rec.load_mask(i, frame.width(), frame.height()))
         .collect::<Result<Vec<_>, _>>()?;
+    let keys = rec
+        .objects
+        .iter()
+        .map(|o| key(unipose9d::tools::eval::dataset_gt::instance_id(o)))
+        .collect();
     let (gts, _) = unipose9d::tools::eval::dataset_gt::gt_records(&ds, "frame", None);
     let truth: Vec<GtRecord> = rec
         .objects
@@ -414,6 +654,7 @@ fn bop_job(args: &EstimateArgs, dir: &Path) -> anyhow::Result<Job> {
     Ok(Job {
         frame,
         masks,
+        keys,
         truth,
         rgb: rec.rgb_path.clone(),
         depth: rec.depth_path.clone(),
@@ -430,16 +671,35 @@ fn file_job(args: &EstimateArgs) -> anyhow::Result<Job> {
     };
     let frame = Frame::load(rgb, depth, args.depth_scale, intrinsics, args.image_id)?
         .with_depth_predicted(args.depth_predicted);
-    let masks = load_masks(args)?;
-    let truth = load_truth(args, masks.len())?;
+    let (masks, scene, im) = match &args.detections {
+        Some(p) => {
+            let (m, s, i) = detection_masks(p, args.scene_id, args.image_id, &frame)?;
+            (m, s, i)
+        }
+        None => (
+            load_masks(args, &frame)?,
+            args.scene_id.unwrap_or(0),
+            args.image_id.unwrap_or(0),
+        ),
+    };
+    let truth = load_truth(args, &frame, rgb, masks.len())?;
+    // The instance of object k: its --truth-inst entry when given, else k.
+    let scene = unipose9d::tools::eval::record::canonical_scene_id(&scene.to_string());
+    let keys = (0..masks.len())
+        .map(|k| {
+            let inst = args.truth_inst.get(k).copied().unwrap_or(k as u64);
+            (scene.clone(), im, Some(inst))
+        })
+        .collect();
     Ok(Job {
         frame,
         masks,
+        keys,
         truth,
         rgb: rgb.clone(),
         depth: depth.clone(),
         depth_scale: args.depth_scale,
-        image_id: args.image_id.unwrap_or(0),
+        image_id: im,
     })
 }
 
@@ -453,17 +713,40 @@ pub fn run(args: EstimateArgs) -> anyhow::Result<()> {
     let Job {
         frame,
         masks,
+        keys,
         truth,
         rgb,
         depth,
         depth_scale,
         image_id,
     } = job;
+    // Outputs are checked before the work: none may be an input or another output.
+    let mut inputs: Vec<&Path> = vec![rgb.as_path(), depth.as_path()];
+    inputs.extend(args.weights.as_deref());
+    inputs.extend(args.detections.as_deref());
+    inputs.extend(args.intrinsics.as_deref());
+    inputs.extend(args.config.as_deref());
+    inputs.extend(args.mask.iter().map(PathBuf::as_path));
+    inputs.extend(args.mask_ids.as_deref());
+    let mut outputs: Vec<(&str, &Path)> = vec![("--out", args.out.as_path())];
+    if let Some(p) = &args.overlay {
+        outputs.push(("--overlay", p.as_path()));
+    }
+    if let Some(p) = &args.rrd {
+        outputs.push(("--rrd", p.as_path()));
+    }
+    io::check_output_paths(&inputs, &outputs)?;
+    check_plausible(args.force, &frame, &masks)?;
     let t0 = Instant::now();
-    let est = Estimator::load(&args.weights, cfg)?;
+    let est = super::weights::load_estimator(args.weights.as_ref(), cfg)?;
     let load_s = t0.elapsed().as_secs_f64();
     let t1 = Instant::now();
-    let results = est.estimate(&frame, &masks);
+    let seed = est.config().seed;
+    let seeds: Vec<u64> = keys
+        .iter()
+        .map(|k| unipose9d::tools::batch::object_seed(seed, k))
+        .collect();
+    let results = est.estimate_with_seeds(&frame, &masks, &seeds)?;
     let estimate_s = t1.elapsed().as_secs_f64();
 
     let mut poses = Vec::new();
@@ -478,35 +761,20 @@ pub fn run(args: EstimateArgs) -> anyhow::Result<()> {
         .into_iter()
         .zip(&masks)
         .enumerate()
-        .map(|(index, (r, m))| match r {
-            Ok(e) => {
-                let p = e.camera_from_object;
-                poses.push(p);
-                ObjectOut {
-                    truth: gt_of(index, Some(&p)),
-                    index,
-                    mask: m.source.clone(),
-                    ok: true,
-                    error: None,
-                    camera_from_object: Some(p),
-                    matrix4: Some(p.matrix4_rows()),
-                    quaternion_wxyz: Some(p.quaternion_wxyz()),
-                    estimate: Some(e),
-                }
+        .map(|(index, (r, m))| {
+            let record = ObjectRecord::new(index, &m.source, &r);
+            match &r {
+                Ok(e) => poses.push(
+                    std::iter::once(e.camera_from_object)
+                        .chain(e.hypotheses.iter().skip(1).map(|h| h.camera_from_object))
+                        .collect::<Vec<_>>(),
+                ),
+                Err(e) => failures.push(format!("object {index} (mask {}): {e}", m.source)),
             }
-            Err(e) => {
-                failures.push(format!("object {index} (mask {}): {e}", m.source));
-                ObjectOut {
-                    truth: gt_of(index, None),
-                    index,
-                    mask: m.source.clone(),
-                    ok: false,
-                    error: Some(e.to_string()),
-                    camera_from_object: None,
-                    matrix4: None,
-                    quaternion_wxyz: None,
-                    estimate: None,
-                }
+            ObjectOut {
+                truth: gt_of(index, record.camera_from_object.as_ref()),
+                record,
+                seed: seeds[index],
             }
         })
         .collect();
@@ -520,7 +788,7 @@ pub fn run(args: EstimateArgs) -> anyhow::Result<()> {
             depth_scale,
             depth_predicted: frame.depth_predicted,
             intrinsics: frame.intrinsics,
-            weights: args.weights.display().to_string(),
+            weights: super::weights::describe(args.weights.as_deref()),
             width: frame.width(),
             height: frame.height(),
         },
@@ -529,9 +797,9 @@ pub fn run(args: EstimateArgs) -> anyhow::Result<()> {
         load_s,
         estimate_s,
     };
-    print_comparison(&out.objects);
-    let json = serde_json::to_string_pretty(&out)?;
-    std::fs::write(&args.out, json + "\n")
+    print_comparison(&out.objects)?;
+    let json = serde_json::to_string_pretty(&out)? + "\n";
+    io::write_atomic(&args.out, json.as_bytes())
         .with_context(|| format!("cannot write {}", args.out.display()))?;
     if let Some(p) = &args.overlay {
         write_overlay(p, &frame, &out.objects)?;
@@ -546,7 +814,7 @@ pub fn run(args: EstimateArgs) -> anyhow::Result<()> {
     }
     #[cfg(not(feature = "viz"))]
     let _ = image_id;
-    println!(
+    outln!(
         "{} of {} objects estimated in {:.2} s (weights loaded in {:.2} s) → {}",
         poses.len(),
         masks.len(),

@@ -6,7 +6,7 @@ use std::path::PathBuf;
 use anyhow::{Context, bail};
 use unipose9d::tools::dataset::{Dataset, DatasetOptions, Format};
 use unipose9d::tools::eval::dataset_gt::{gt_records, load_class_map};
-use unipose9d::tools::eval::protocols::{EvalConfig, Protocol, evaluate};
+use unipose9d::tools::eval::protocols::{Compat, EvalConfig, Protocol, evaluate};
 use unipose9d::tools::eval::record::{
     GtRecord, PredictionRecord, SCHEMA_VERSION, canonical_scene_id, read_jsonl,
 };
@@ -36,6 +36,15 @@ pub enum IouArg {
     Aabb,
 }
 
+#[derive(clap::ValueEnum, Clone, Copy, Debug)]
+pub enum CompatArg {
+    /// Our conventions (exact symmetric rotation errors, ties in input order).
+    Ours,
+    /// Each benchmark's own evaluation code (Omni6DPose 3.6° calibration, PACE 10° symmetry
+    /// steps, `argsort[::-1]` tie order); docs/EVAL.md.
+    Official,
+}
+
 #[derive(clap::Args, Debug)]
 pub struct EvalArgs {
     /// Results JSONL: one prediction record per line (schema in docs/EVAL.md).
@@ -57,9 +66,16 @@ pub struct EvalArgs {
     /// Dataset layout (default: bop when a subfolder has scene_camera.json, else nocs).
     #[arg(long)]
     pub format: Option<String>,
-    /// JSON map {obj_id: class name} for BOP datasets (default: models_info "category", else obj_<id>).
+    /// JSON map {obj_id: class name} for BOP datasets (default: models_info "category", else
+    /// obj_<id>). Predictions are scored under the class of their obj_id in this map, else under
+    /// their ground truth's class (never under the record's own class_name when a ground truth
+    /// matches).
     #[arg(long)]
     pub classes: Option<PathBuf>,
+    /// Conventions: ours, or official (each benchmark's own code, for comparison with published
+    /// tables; docs/EVAL.md "Deliberate differences").
+    #[arg(long, value_enum, default_value = "ours")]
+    pub compat: CompatArg,
     /// Method name in the tables.
     #[arg(long, default_value = "Ours")]
     pub method: String,
@@ -94,6 +110,7 @@ pub fn run(args: EvalArgs) -> anyhow::Result<()> {
             .unwrap_or_default()
     });
     let mut gt_problems = Vec::new();
+    let classes = args.classes.as_deref().map(load_class_map).transpose()?;
     let gts: Vec<GtRecord> = if args.dataset.is_file() {
         read_jsonl(&args.dataset)?
     } else {
@@ -102,7 +119,6 @@ pub fn run(args: EvalArgs) -> anyhow::Result<()> {
             None => detect_format(&args.dataset),
         };
         let ds = Dataset::open(&args.dataset, format, &DatasetOptions::default())?;
-        let classes = args.classes.as_deref().map(load_class_map).transpose()?;
         let (gts, problems) = gt_records(&ds, &name, classes.as_ref());
         for p in &problems {
             eprintln!("warning: {p}");
@@ -153,6 +169,11 @@ pub fn run(args: EvalArgs) -> anyhow::Result<()> {
         iou_mode,
         method: args.method.clone(),
         dataset: name,
+        compat: match args.compat {
+            CompatArg::Ours => Compat::Ours,
+            CompatArg::Official => Compat::Official,
+        },
+        class_map: classes.unwrap_or_default(),
         ..EvalConfig::default()
     };
     let protocol = match args.protocol {
@@ -169,11 +190,10 @@ pub fn run(args: EvalArgs) -> anyhow::Result<()> {
     let json_path = args.out.join("report.json");
     let mut json = serde_json::to_string_pretty(&report)?;
     json.push('\n');
-    std::fs::write(&json_path, json)
-        .with_context(|| format!("cannot write {}", json_path.display()))?;
+    unipose9d::io::write_atomic(&json_path, json.as_bytes())?;
     let md = report.markdown();
     let md_path = args.out.join("report.md");
-    std::fs::write(&md_path, &md).with_context(|| format!("cannot write {}", md_path.display()))?;
+    unipose9d::io::write_atomic(&md_path, md.as_bytes())?;
     let mut written = vec![
         json_path.display().to_string(),
         md_path.display().to_string(),
@@ -190,7 +210,7 @@ pub fn run(args: EvalArgs) -> anyhow::Result<()> {
     }
     // The headline table (up to the per-class section) on stdout.
     let head = md.split("\n## ").next().unwrap_or(&md);
-    println!("{head}");
+    outln!("{head}");
     eprintln!("wrote {}", written.join(", "));
     Ok(())
 }

@@ -5,28 +5,37 @@ use std::path::Path;
 
 use serde::{Deserialize, Serialize};
 
-use crate::geometry::RansacConfig;
+use crate::geometry::{HypothesisConfig, RansacConfig};
 use crate::model::Precision;
 use crate::preprocess::PreprocessConfig;
 use crate::sampler::SamplerConfig;
 use crate::{Error, Result};
 
-/// Everything the estimator does besides the network weights. `Default` = the paper / SPEC.
+/// Everything the estimator does besides the network weights. `Default` = the paper / `docs/CONVENTIONS.md`.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct EstimatorConfig {
-    /// SPEC §2. `image_size` is replaced by the weights' model config at load time.
+    /// CONVENTIONS §2. `image_size` is replaced by the weights' model config at load time.
     pub preprocess: PreprocessConfig,
-    /// Pairs per object `T` (2048, SPEC §6).
+    /// Pairs per object `T` (2048, CONVENTIONS §6).
     pub num_pairs: usize,
-    /// SPEC §7.
+    /// CONVENTIONS §7.
     pub sampler: SamplerConfig,
-    /// SPEC §8.
+    /// CONVENTIONS §8.
     pub ransac: RansacConfig,
     /// Seed of the per-object generators ([`crate::estimator`] module docs).
     pub seed: u64,
     /// Precision of the network's large matrix products (`f32`, the default, or `bf16`).
     pub precision: Precision,
+    /// Worker threads of the estimator's own thread pool; `None` = one per core (rayon's
+    /// default, `RAYON_NUM_THREADS` if set). The estimator never runs on rayon's global pool.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub threads: Option<usize>,
+    /// Up to this many distinct ranked pose hypotheses per object (1; `Estimate::hypotheses`,
+    /// [`crate::geometry::hypotheses`]). 1 gives exactly the single-pose result.
+    pub hypotheses: usize,
+    /// How hypotheses are told apart (`docs/ARCHITECTURE.md`, "Pose hypotheses").
+    pub hypothesis: HypothesisConfig,
 }
 
 impl Default for EstimatorConfig {
@@ -37,10 +46,16 @@ impl Default for EstimatorConfig {
             sampler: SamplerConfig::default(),
             ransac: RansacConfig::default(),
             seed: 0,
+            hypotheses: 1,
+            hypothesis: HypothesisConfig::default(),
             precision: Precision::F32,
+            threads: None,
         }
     }
 }
+
+/// Largest number of pairs per object (each pair goes through the pair encoder and the sampler).
+pub const MAX_PAIRS: usize = 1 << 16;
 
 impl EstimatorConfig {
     /// The paper's setting (same as `Default`).
@@ -72,17 +87,35 @@ impl EstimatorConfig {
         let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
         let cfg: Self = serde_json::from_str(&text)
             .map_err(|e| Error::bad_file(path, format!("not a valid estimator config: {e}")))?;
+        cfg.validate()
+            .map_err(|e| Error::bad_file(path, e.to_string()))?;
+        Ok(cfg)
+    }
+    /// Parses a JSON config (fields left out take the defaults) and validates it.
+    pub fn from_json_str(text: &str) -> Result<Self> {
+        let cfg: Self = serde_json::from_str(text).map_err(|e| Error::Config {
+            message: format!("not a valid estimator config: {e}"),
+        })?;
         cfg.validate()?;
         Ok(cfg)
     }
     /// Checks every part.
     pub fn validate(&self) -> Result<()> {
+        if self.threads == Some(0) {
+            return Err(Error::Config {
+                message: "threads must be at least 1 (leave it out for one per core)".into(),
+            });
+        }
         self.preprocess.validate()?;
         self.sampler.validate()?;
         self.ransac.validate()?;
-        if self.num_pairs < 2 {
+        self.hypothesis.validate(self.hypotheses)?;
+        if !(2..=MAX_PAIRS).contains(&self.num_pairs) {
             return Err(Error::Config {
-                message: format!("num_pairs must be ≥ 2, got {}", self.num_pairs),
+                message: format!(
+                    "num_pairs must be in 2..={MAX_PAIRS}, got {}",
+                    self.num_pairs
+                ),
             });
         }
         if self.precision == Precision::Bf16 {

@@ -1,4 +1,4 @@
-//! Intrinsics JSON (SPEC §1): `{fx, fy, cx, cy}`, a 3×3 `K` / `cam_K` (row-major 9-list or nested
+//! Intrinsics JSON (CONVENTIONS §1): `{fx, fy, cx, cy}`, a 3×3 `K` / `cam_K` (row-major 9-list or nested
 //! 3×3), a bare 3×3 array, or a BOP `scene_camera.json` (`{"<im_id>": {"cam_K": […],
 //! "depth_scale": …}}`) with one entry selected by image id.
 
@@ -81,6 +81,19 @@ fn matrix(v: &Value, what: &str, source: &str) -> Result<Intrinsics> {
 
 /// Intrinsics from one JSON object (`fx…` or `K`/`cam_K`, possibly under `intrinsics`).
 fn from_object(obj: &serde_json::Map<String, Value>, source: &str) -> Result<Option<Intrinsics>> {
+    let forms: Vec<&str> = ["fx", "K", "cam_K", "camera_matrix"]
+        .into_iter()
+        .filter(|k| obj.contains_key(*k))
+        .collect();
+    if forms.len() > 1 {
+        return Err(bad(
+            source,
+            format!(
+                "gives the intrinsics twice ({}); keep only one form",
+                forms.join(" and ")
+            ),
+        ));
+    }
     if obj.contains_key("fx") {
         let get = |name: &str| {
             obj.get(name)

@@ -38,6 +38,9 @@ pub struct OverlayObject {
     pub truth: Option<Pose9D>,
     /// The label text ([`label`]); empty for none.
     pub label: String,
+    /// Lower-ranked pose hypotheses, drawn under the estimate in thin lines of the object's
+    /// colour, fading with rank (75 %, 45 %, 27 %, … of the colour).
+    pub alternatives: Vec<Pose9D>,
 }
 
 /// The label of object `index`: `#index`, then the class when known, then the RANSAC inlier
@@ -84,6 +87,23 @@ pub fn draw_poses(rgb: &RgbImage, k: &Intrinsics, poses: &[Pose9D]) -> RgbImage 
             pose: Some(*p),
             truth: None,
             label: label(i, None, None),
+            alternatives: Vec::new(),
+        })
+        .collect();
+    draw_overlay(rgb, k, &objects)
+}
+
+/// Draws every object's ranked pose hypotheses (best first, labelled `#i`) onto a copy of
+/// `rgb`: the first as [`draw_poses`] does, the others fading with rank.
+pub fn draw_hypotheses(rgb: &RgbImage, k: &Intrinsics, poses: &[Vec<Pose9D>]) -> RgbImage {
+    let objects: Vec<OverlayObject> = poses
+        .iter()
+        .enumerate()
+        .map(|(i, v)| OverlayObject {
+            pose: v.first().copied(),
+            truth: None,
+            label: label(i, None, None),
+            alternatives: v.iter().skip(1).copied().collect(),
         })
         .collect();
     draw_overlay(rgb, k, &objects)
@@ -99,6 +119,20 @@ pub fn draw_overlay(rgb: &RgbImage, k: &Intrinsics, objects: &[OverlayObject]) -
     for o in objects {
         if let Some(t) = &o.truth {
             draw_box(&mut img, k, t, TRUTH_COLOUR, 1);
+        }
+    }
+    for (i, o) in objects.iter().enumerate() {
+        let colour = BOX_COLOURS[i % BOX_COLOURS.len()];
+        let mut fade = 0.75;
+        for alt in &o.alternatives {
+            draw_box(
+                &mut img,
+                k,
+                alt,
+                colour.map(|v| (f64::from(v) * fade).round() as u8),
+                1,
+            );
+            fade *= 0.6;
         }
     }
     for (i, o) in objects.iter().enumerate() {
@@ -259,7 +293,7 @@ fn clip(
         }
     }
     (t0 <= t1 && t0.is_finite() && t1.is_finite())
-        .then(|| ((x0 + dx * t0, y0 + dy * t0), (x0 + dx * t1, y0 + dy * t1)))
+        .then_some(((x0 + dx * t0, y0 + dy * t0), (x0 + dx * t1, y0 + dy * t1)))
 }
 
 #[cfg(test)]
@@ -322,6 +356,7 @@ mod tests {
                 pose: None,
                 truth: Some(pose),
                 label: String::new(),
+                alternatives: Vec::new(),
             }],
         );
         assert!(only_truth.data.chunks(3).any(|p| p[0] > 100));
@@ -338,11 +373,35 @@ mod tests {
                 pose: None,
                 truth: Some(pose),
                 label: label(0, Some("mug"), Some(0.62)),
+                alternatives: Vec::new(),
             }],
         );
         assert_ne!(labelled.data, only_truth.data);
         assert_eq!(label(3, Some("mug"), Some(0.624)), "#3 mug, 62% inliers");
         assert_eq!(label(2, None, Some(0.5)), "#2, 50% inliers");
         assert_eq!(label(1, None, None), "#1");
+    }
+
+    #[test]
+    fn hypotheses_fade_behind_the_top_pose() {
+        let (rgb, k, top) = setup();
+        // One hypothesis per object: exactly draw_poses.
+        let one = draw_hypotheses(&rgb, &k, &[vec![top]]);
+        assert_eq!(one.data, draw_poses(&rgb, &k, &[top]).data);
+        // A second, shifted hypothesis adds dimmer pixels in the object's colour.
+        let alt = Pose9D::new(
+            top.rotation,
+            top.translation + DVec3::new(0.1, 0.0, 0.0),
+            top.size,
+        );
+        let two = draw_hypotheses(&rgb, &k, &[vec![top, alt]]);
+        assert_ne!(two.data, one.data);
+        let c = BOX_COLOURS[0];
+        assert!(
+            two.data
+                .chunks(3)
+                .zip(one.data.chunks(3))
+                .any(|(a, b)| a != b && a[0] < c[0] && a[0] > 0)
+        );
     }
 }

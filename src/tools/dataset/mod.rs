@@ -52,7 +52,7 @@ pub struct DatasetOptions {
     pub depth_scale: Option<f64>,
 }
 
-/// A rigid `camera_from_object` transform: `p_cam = R p_obj + t` (SPEC §1).
+/// A rigid `camera_from_object` transform: `p_cam = R p_obj + t` (CONVENTIONS §1).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct RigidPose {
     /// Rotation, row-major rows.
@@ -83,8 +83,8 @@ impl MaskSource {
     /// Loads or builds the mask; `(width, height)` is the frame size (for RLE and boxes).
     pub fn load(&self, width: usize, height: usize) -> Result<Mask> {
         match self {
-            MaskSource::File(p) => io::load_mask(p),
-            MaskSource::InstanceId { path, id } => io::load_mask_id(path, *id),
+            MaskSource::File(p) => io::load_mask_sized(p, width, height),
+            MaskSource::InstanceId { path, id } => io::load_mask_id_sized(path, *id, width, height),
             MaskSource::Rle {
                 height: h,
                 width: w,

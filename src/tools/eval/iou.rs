@@ -1,4 +1,4 @@
-//! 3D IoU of two oriented boxes (paper §4 "Metrics and baselines"; SPEC §1 box convention).
+//! 3D IoU of two oriented boxes (paper §4 "Metrics and baselines"; CONVENTIONS §1 box convention).
 //!
 //! A box is the object's tight box, held as a [`Pose9D`] (the one pose/box type): centre `t`
 //! (metres, camera frame), orientation `R` (`camera_from_object`) and full extents `s` (metres)

@@ -5,7 +5,7 @@
 //!   continuous symmetries, Omni6DPose tags);
 //! - [`ap`]: NOCS-style AP, threshold sweeps, Omni6DPose AUC/VUS, cross-domain statistics.
 //!
-//! Conventions (SPEC §1): boxes are `camera_from_object` rotation, centre (m) and full extents (m)
+//! Conventions (CONVENTIONS §1): boxes are `camera_from_object` rotation, centre (m) and full extents (m)
 //! of the object's tight box. `docs/EVAL.md` documents every protocol.
 
 pub mod ap;
