@@ -315,10 +315,22 @@ mod tests {
     #[test]
     fn draws_box_and_axes_in_view() {
         let (rgb, k, pose) = setup();
-        let out = draw_poses(&rgb, &k, &[pose]);
-        assert_ne!(out.data, rgb.data);
+        assert_ne!(draw_poses(&rgb, &k, &[pose]).data, rgb.data);
+        // Without a label (which may cover the axes in this small image):
+        let out = draw_overlay(
+            &rgb,
+            &k,
+            &[OverlayObject {
+                pose: Some(pose),
+                ..Default::default()
+            }],
+        );
         // The x axis runs from the centre (31.5, 23.5) to the right in red.
-        let [r, g, b] = out.pixel(38, 23);
+        // (row 23 or 24: the line's y = 23.5 rounds to 24 in the line drawer)
+        let [r, g, b] = [out.pixel(38, 23), out.pixel(38, 24)]
+            .into_iter()
+            .max_by_key(|p| p[0])
+            .unwrap();
         assert!(r > 120 && g < 60 && b < 60, "{:?}", [r, g, b]);
         // A pose behind the camera draws nothing.
         let behind = Pose9D::new(DMat3::IDENTITY, DVec3::new(0.0, 0.0, -1.0), pose.size);
