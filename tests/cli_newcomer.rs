@@ -365,7 +365,8 @@ fn batch_prints_object_errors_as_text_when_quiet() {
         .output()
         .unwrap();
     let err = String::from_utf8_lossy(&o.stderr);
-    assert!(o.status.success(), "{err}");
+    // A failed record makes batch exit 1 (without --allow-failures), with the summary.
+    assert_eq!(o.status.code(), Some(1), "{err}");
     assert!(err.contains("error: scene 0 image 0 object 0: "), "{err}");
     assert!(!err.contains("Some("), "{err}");
 }
