@@ -790,7 +790,8 @@ fn gm_mul_iso_gaussian(gm: &Gm, g_mean: &[f64], g_var: f64) -> Gm {
 
 #[cfg(test)]
 mod tests {
-    //! Oracle checks ported from `notes/gmflow_math.py` (`main`, items 1–3) and the golden replay of
+    //! Oracle checks of the formulas of `docs/SAMPLER.md` (the three of its "Checks" section)
+    //! and the golden replay of
     //! `conformance/sampler_golden.json` (written by `conformance/sampler_golden.py`).
     use super::*;
     use crate::rng::seeded;
@@ -909,7 +910,7 @@ mod tests {
 
     #[test]
     fn posterior_mean_is_the_exact_conditional_mean() {
-        // gmflow_math.py [1]: the reweighted x0-GM of (x_src, σ_src) at (x_t, σ_t) is E[x0 | x_t].
+        // SAMPLER.md check [1]: the reweighted x0-GM of (x_src, σ_src) at (x_t, σ_t) is E[x0 | x_t].
         let data = GmData::random(5, 6, 0.3, 1);
         let mut rng = seeded(2);
         let mut worst = 0f64;
@@ -934,7 +935,7 @@ mod tests {
 
     #[test]
     fn substep_zero_identity() {
-        // gmflow_math.py [2]: the posterior at the source point is the plain mixture mean.
+        // SAMPLER.md check [2]: the posterior at the source point is the plain mixture mean.
         let data = GmData::random(5, 6, 0.3, 3);
         let x: Vec<f64> = standard_normals(&mut seeded(4), 6)
             .iter()
@@ -949,7 +950,7 @@ mod tests {
 
     #[test]
     fn gm_ode_order1_equals_exact_euler_and_converges() {
-        // gmflow_math.py [3]: with the exact network, GM-ODE 16×2 (order 1) is Euler-32 with the
+        // SAMPLER.md check [3]: with the exact network, GM-ODE 16×2 (order 1) is Euler-32 with the
         // exact velocity; it beats 16×1, and 32×2 gets closer still to a fine Euler reference.
         let data = GmData::random(5, 6, 0.3, 5);
         let items = 12;
@@ -996,7 +997,7 @@ mod tests {
         assert!((e16x2 - e32).abs() < 1e-3 * items as f64);
         assert!(e16x2 < 0.7 * e16x1, "16×2 {e16x2} vs 16×1 {e16x1}");
         assert!(e32x2 < 0.7 * e16x2, "32×2 {e32x2} vs 16×2 {e16x2}");
-        // Order 2 stays on the same accuracy level with the exact network (gmflow_math.py [3]).
+        // Order 2 stays on the same accuracy level with the exact network (SAMPLER.md check [3]).
         assert!(e_o2 < 1.2 * e16x2, "order 2 {e_o2} vs order 1 {e16x2}");
     }
 
