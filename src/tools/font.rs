@@ -11,7 +11,7 @@ pub static DEJAVU_SANS: &[u8] = include_bytes!("../../assets/fonts/DejaVuSans.tt
 /// The font, parsed (cheap: `ab_glyph` reads the tables in place).
 pub fn sans() -> FontRef<'static> {
     // The embedded file is a valid TrueType font (tested), so parsing cannot fail at run time.
-    FontRef::try_from_slice(DEJAVU_SANS).expect("embedded DejaVu Sans parses")
+    FontRef::try_from_slice(DEJAVU_SANS).expect("embedded DejaVu Sans parses") // ok: compiled-in font, not user input
 }
 
 #[cfg(test)]
