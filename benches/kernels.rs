@@ -10,7 +10,7 @@ use std::hint::black_box;
 
 use candle_core::{Device, Tensor};
 use criterion::{Criterion, criterion_group, criterion_main};
-use unipose9d::model::kernels;
+use unipose9d::model::kernels::{self, best_isa};
 
 fn rand(dims: &[usize], scale: f64) -> Tensor {
     (Tensor::rand(-1f32, 1f32, dims, &Device::Cpu).unwrap() * scale).unwrap()
@@ -25,7 +25,7 @@ fn layer_norm(c: &mut Criterion) {
         bn.iter(|| candle_nn::ops::layer_norm(black_box(&x), &w, &b, 1e-6).unwrap())
     });
     g.bench_function("kernel", |bn| {
-        bn.iter(|| kernels::layer_norm(black_box(&x), &w, &b, 1e-6).unwrap())
+        bn.iter(|| kernels::layer_norm(best_isa(), black_box(&x), &w, &b, 1e-6).unwrap())
     });
     g.finish();
 }
@@ -35,7 +35,7 @@ fn gelu(c: &mut Criterion) {
     let mut g = c.benchmark_group("gelu_erf_257x1536");
     g.bench_function("candle", |bn| bn.iter(|| black_box(&x).gelu_erf().unwrap()));
     g.bench_function("kernel", |bn| {
-        bn.iter(|| kernels::gelu_erf(black_box(&x)).unwrap())
+        bn.iter(|| kernels::gelu_erf(best_isa(), black_box(&x)).unwrap())
     });
     g.finish();
 }
@@ -47,7 +47,7 @@ fn softmax(c: &mut Criterion) {
         bn.iter(|| candle_nn::ops::softmax_last_dim(black_box(&x)).unwrap())
     });
     g.bench_function("kernel", |bn| {
-        bn.iter(|| kernels::softmax_last_dim(black_box(&x)).unwrap())
+        bn.iter(|| kernels::softmax_last_dim(best_isa(), black_box(&x)).unwrap())
     });
     g.finish();
 }
@@ -59,7 +59,7 @@ fn attention(c: &mut Criterion) {
         bn.iter(|| kernels::attention_reference(black_box(&qkv), 6).unwrap())
     });
     g.bench_function("kernel", |bn| {
-        bn.iter(|| kernels::attention(black_box(&qkv), 6).unwrap())
+        bn.iter(|| kernels::attention(best_isa(), black_box(&qkv), 6).unwrap())
     });
     g.finish();
 }
@@ -98,7 +98,7 @@ fn linear(c: &mut Criterion) {
         bn.iter(|| lin.forward(black_box(&x)).unwrap().relu().unwrap())
     });
     g.bench_function("kernel", |bn| {
-        bn.iter(|| kernels::linear(black_box(&x), &w, Some(&b), true).unwrap())
+        bn.iter(|| kernels::linear(best_isa(), black_box(&x), &w, Some(&b), true).unwrap())
     });
     g.finish();
 }

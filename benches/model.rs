@@ -3,17 +3,18 @@
 //! weights, base seed 1; T = 2048 pairs).
 //!
 //! `cargo bench --features cli --bench model` (set `RAYON_NUM_THREADS` / run on 2 cores to match
-//! torch's `set_num_threads(2)`). Group `kernels` uses the fast kernels (the default), group
-//! `candle_ops` the same network on candle's own ops (before/after in one run).
+//! torch's `set_num_threads(2)`). Group `kernels` uses the fast kernels (the default),
+//! `kernels_bf16` the bf16 tier (AMX / AVX512-BF16 where the CPU has them), group `candle_ops`
+//! the same network on candle's own ops (before/after in one run).
 
 use std::path::Path;
 
 use candle_core::{DType, Device, Module, Tensor};
 use criterion::{Criterion, criterion_group, criterion_main};
-use unipose9d::model::ModelConfig;
-use unipose9d::model::golden_init::golden_network;
+use unipose9d::model::golden_init::golden_network_with;
 use unipose9d::model::network::{NetworkInputs, roi_scale};
 use unipose9d::model::visual::CropWindow;
+use unipose9d::model::{KernelConfig, Kernels, ModelConfig, Precision};
 use unipose9d::rng::{Rng, seeded};
 
 fn bench(c: &mut Criterion) {
@@ -59,10 +60,15 @@ fn bench(c: &mut Criterion) {
     };
     let r = roi_scale(&points).expect("r");
 
-    for (group, fast) in [("kernels", true), ("candle_ops", false)] {
-        unipose9d::model::ops::set_fast_kernels(fast);
-        // Built after choosing the ops: the fast kernels hold their Linear weights packed.
-        let net = golden_network(&cfg, 1).expect("golden network");
+    let bf16 = Kernels::new(&KernelConfig::default(), Precision::Bf16);
+    let groups = [
+        ("kernels", Kernels::default()),
+        ("kernels_bf16", bf16),
+        ("candle_ops", Kernels::candle()),
+    ];
+    for (group, kernels) in groups {
+        // Each network holds its Linear weights as its kernels want them (packed f32 / bf16).
+        let net = golden_network_with(&cfg, 1, &kernels).expect("golden network");
         let enc = net.encode(&inputs).expect("encode");
         let (_, refined, _) = net.visual.grid(&crop).expect("grid");
         let mut g = c.benchmark_group(group);
@@ -133,7 +139,6 @@ fn bench(c: &mut Criterion) {
         });
         g.finish();
     }
-    unipose9d::model::ops::set_fast_kernels(true);
 }
 
 criterion_group!(benches, bench);

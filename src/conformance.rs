@@ -3,6 +3,11 @@
 //! tolerances (issue 3: per stage `max |got − expected| ≤ atol_rel · max |expected|`).
 //!
 //! The `unipose9d golden` command and the `tests/golden.rs` suite both go through [`run_path`].
+//!
+//! Each case also runs in the bf16 tier ([`Precision::Bf16`], [`run_case_with`]): the same
+//! reference outputs, compared under the case's `tolerances_bf16` (every compared stage must
+//! declare one; a missing one fails that stage). On a CPU without a bf16 path the network stays
+//! f32 and the bf16 tolerances hold trivially.
 
 use std::collections::{BTreeMap, HashMap};
 use std::fmt;
@@ -12,10 +17,10 @@ use candle_core::{DType, Device, Tensor};
 use candle_nn::VarBuilder;
 use serde::{Deserialize, Serialize};
 
-use crate::model::golden_init::golden_network;
-use crate::model::loader::{check_tensors, load_network};
+use crate::model::golden_init::golden_network_with;
+use crate::model::loader::{check_tensors, load_network_with};
 use crate::model::visual::CropWindow;
-use crate::model::{ModelConfig, NetworkInputs, UniPose9DNet};
+use crate::model::{KernelConfig, Kernels, ModelConfig, NetworkInputs, Precision, UniPose9DNet};
 use crate::{Error, Result};
 
 /// Where a case's weights come from.
@@ -72,6 +77,9 @@ pub struct CaseSpec {
     pub params: serde_json::Value,
     #[serde(default)]
     pub tolerances: BTreeMap<String, Tolerance>,
+    /// Per-stage tolerances of the bf16 tier (same reference outputs).
+    #[serde(default)]
+    pub tolerances_bf16: BTreeMap<String, Tolerance>,
 }
 
 /// The first element outside the tolerance.
@@ -159,6 +167,10 @@ pub struct CaseReport {
     pub stages: Vec<StageReport>,
     /// Set when the case's kind is not handled by this build (not counted as a pass).
     pub skipped: Option<String>,
+    /// The precision the case ran in.
+    pub precision: Precision,
+    /// What the large Linear layers ran on.
+    pub path: crate::model::MatmulPath,
 }
 
 impl CaseReport {
@@ -254,6 +266,8 @@ pub struct Case {
     pub tensors: HashMap<String, Tensor>,
     /// A safetensors weights file to use instead of the case's own weights.
     pub weights_override: Option<PathBuf>,
+    /// The kernels the network is built on.
+    pub kernels: Kernels,
 }
 
 impl Case {
@@ -271,6 +285,7 @@ impl Case {
             dir: dir.to_path_buf(),
             tensors,
             weights_override: None,
+            kernels: Kernels::default(),
         })
     }
 
@@ -304,8 +319,9 @@ impl Case {
     /// Builds the network the case's weights describe.
     pub fn network(&self) -> Result<UniPose9DNet> {
         let cfg = self.config()?;
+        let k = &self.kernels;
         if let Some(path) = &self.weights_override {
-            return Ok(load_network(path, Some(&cfg))?.0);
+            return Ok(load_network_with(path, Some(&cfg), k)?.0);
         }
         match &self.spec.weights {
             Some(WeightsSource::Generator {
@@ -318,14 +334,14 @@ impl Case {
                         format!("unknown weight generator {generator:?}"),
                     ));
                 }
-                golden_network(&cfg, *base_seed)
+                golden_network_with(&cfg, *base_seed, k)
             }
             Some(WeightsSource::File { file }) => {
-                Ok(load_network(&self.dir.join(file), Some(&cfg))?.0)
+                Ok(load_network_with(&self.dir.join(file), Some(&cfg), k)?.0)
             }
             Some(WeightsSource::Pth { pth }) => {
                 let path = self.dir.join(pth);
-                network_from_checkpoints(&[&path], &cfg)
+                network_from_checkpoints(&[&path], &cfg, k)
             }
             None => Err(Error::bad_file(
                 self.dir.join("case.json"),
@@ -336,7 +352,11 @@ impl Case {
 }
 
 /// Builds the network from PyTorch checkpoints (converted in memory), checking names and shapes.
-pub fn network_from_checkpoints(paths: &[&Path], cfg: &ModelConfig) -> Result<UniPose9DNet> {
+pub fn network_from_checkpoints(
+    paths: &[&Path],
+    cfg: &ModelConfig,
+    kernels: &Kernels,
+) -> Result<UniPose9DNet> {
     let conv = crate::model::checkpoint::convert_checkpoints(paths, cfg.vit.depth)?;
     let shapes = conv
         .tensors
@@ -346,7 +366,7 @@ pub fn network_from_checkpoints(paths: &[&Path], cfg: &ModelConfig) -> Result<Un
     let path = paths.last().map(|p| p.to_path_buf()).unwrap_or_default();
     check_tensors(&path, &shapes, cfg)?;
     let vb = VarBuilder::from_tensors(conv.tensors, DType::F32, &Device::Cpu);
-    Ok(UniPose9DNet::new(vb, cfg)?)
+    Ok(UniPose9DNet::with_kernels(vb, cfg, kernels)?)
 }
 
 /// Runs a network case.
@@ -378,8 +398,24 @@ fn run_network(case: &Case) -> Result<Vec<StageReport>> {
         let Some(expected) = case.tensors.get(&name) else {
             continue;
         };
-        let tol = case.spec.tolerances.get(&name).cloned().unwrap_or_default();
-        reports.push(compare(&name, &got, expected, &tol)?);
+        let declared = match case.kernels.precision() {
+            Precision::F32 => Some(case.spec.tolerances.get(&name).cloned().unwrap_or_default()),
+            Precision::Bf16 => case.spec.tolerances_bf16.get(&name).cloned(),
+        };
+        match declared {
+            Some(tol) => reports.push(compare(&name, &got, expected, &tol)?),
+            None => reports.push(StageReport {
+                stage: name.clone(),
+                max_abs: 0.0,
+                max_ref: 0.0,
+                max_rel: 0.0,
+                limit: 0.0,
+                failures: 0,
+                tolerance: Tolerance::default(),
+                first_bad: None,
+                error: Some("no bf16 tolerance declared (case.json tolerances_bf16)".into()),
+            }),
+        }
     }
     if reports.is_empty() {
         return Err(Error::bad_file(
@@ -399,14 +435,23 @@ pub fn run_case(dir: &Path) -> Result<CaseReport> {
 /// `unipose9d convert`, or full-size weights written from the golden generator) instead of the
 /// case's own.
 pub fn run_case_with_weights(dir: &Path, weights: Option<&Path>) -> Result<CaseReport> {
+    run_case_with(dir, weights, &Kernels::default())
+}
+
+/// Runs one case folder on `kernels` (their precision picks the tolerances), optionally with
+/// other weights as in [`run_case_with_weights`].
+pub fn run_case_with(dir: &Path, weights: Option<&Path>, kernels: &Kernels) -> Result<CaseReport> {
     let mut case = Case::load(dir)?;
     case.weights_override = weights.map(Path::to_path_buf);
+    case.kernels = *kernels;
     let mut rep = CaseReport {
         name: case.spec.name.clone(),
         dir: dir.to_path_buf(),
         kind: case.spec.kind.clone(),
         stages: Vec::new(),
         skipped: None,
+        precision: kernels.precision(),
+        path: kernels.matmul(),
     };
     match case.spec.kind.as_str() {
         "network" => rep.stages = run_network(&case)?,
@@ -437,7 +482,24 @@ pub fn case_dirs(path: &Path) -> Result<Vec<PathBuf>> {
 /// Runs every case under `path` (see [`case_dirs`]); a case that cannot be loaded or run is an
 /// error naming it.
 pub fn run_path(path: &Path) -> Result<Vec<CaseReport>> {
-    case_dirs(path)?.iter().map(|d| run_case(d)).collect()
+    run_path_with(path, &Kernels::default())
+}
+
+/// [`run_path`] on `kernels`.
+pub fn run_path_with(path: &Path, kernels: &Kernels) -> Result<Vec<CaseReport>> {
+    case_dirs(path)?
+        .iter()
+        .map(|d| run_case_with(d, None, kernels))
+        .collect()
+}
+
+/// The kernels of the bf16 tier on this CPU, at most up to `isa` (tests force each path).
+pub fn bf16_kernels(isa: crate::model::kernels::select::IsaCap) -> Kernels {
+    let cfg = KernelConfig {
+        isa,
+        ..KernelConfig::default()
+    };
+    Kernels::new(&cfg, Precision::Bf16)
 }
 
 #[cfg(test)]

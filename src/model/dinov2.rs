@@ -14,7 +14,7 @@ use candle_nn::VarBuilder;
 
 use super::config::VitConfig;
 use super::interpolate::{Resize, bicubic_hwc};
-use super::ops::{self, LinearWeight};
+use super::ops::{self, Kernels, LinearWeight};
 use super::reslayer::Lin;
 
 /// `torch.nn.LayerNorm` with weight and bias.
@@ -23,21 +23,23 @@ pub struct LayerNorm {
     pub weight: Tensor,
     pub bias: Tensor,
     pub eps: f64,
+    pub kernels: Kernels,
 }
 
 impl LayerNorm {
-    pub fn new(vb: VarBuilder, dim: usize, eps: f64) -> Result<Self> {
+    pub fn new(vb: VarBuilder, dim: usize, eps: f64, k: &Kernels) -> Result<Self> {
         Ok(LayerNorm {
             weight: vb.get(dim, "weight")?,
             bias: vb.get(dim, "bias")?,
             eps,
+            kernels: *k,
         })
     }
 }
 
 impl Module for LayerNorm {
     fn forward(&self, x: &Tensor) -> Result<Tensor> {
-        ops::layer_norm(x, &self.weight, &self.bias, self.eps)
+        ops::layer_norm(&self.kernels, x, &self.weight, &self.bias, self.eps)
     }
 }
 
@@ -51,12 +53,12 @@ pub struct PatchEmbed {
 }
 
 impl PatchEmbed {
-    pub fn new(vb: VarBuilder, cfg: &VitConfig) -> Result<Self> {
+    pub fn new(vb: VarBuilder, cfg: &VitConfig, k: &Kernels) -> Result<Self> {
         let p = cfg.patch_size;
         let vb = vb.pp("proj");
         let w = vb.get((cfg.embed_dim, 3, p, p), "weight")?;
         Ok(PatchEmbed {
-            weight: LinearWeight::new(w.reshape((cfg.embed_dim, 3 * p * p))?)?,
+            weight: LinearWeight::new(w.reshape((cfg.embed_dim, 3 * p * p))?, k)?,
             bias: vb.get(cfg.embed_dim, "bias")?,
             patch: p,
         })
@@ -89,16 +91,21 @@ pub struct Attention {
 }
 
 impl Attention {
-    pub fn new(vb: VarBuilder, cfg: &VitConfig) -> Result<Self> {
-        Self::new_scaled(vb, cfg, None)
+    pub fn new(vb: VarBuilder, cfg: &VitConfig, k: &Kernels) -> Result<Self> {
+        Self::new_scaled(vb, cfg, None, k)
     }
 
     /// With `proj` scaled by `gamma` (LayerScale folded in at load).
-    pub fn new_scaled(vb: VarBuilder, cfg: &VitConfig, gamma: Option<&Tensor>) -> Result<Self> {
+    pub fn new_scaled(
+        vb: VarBuilder,
+        cfg: &VitConfig,
+        gamma: Option<&Tensor>,
+        k: &Kernels,
+    ) -> Result<Self> {
         let d = cfg.embed_dim;
         Ok(Attention {
-            qkv: Lin::new(vb.pp("qkv"), d, 3 * d)?,
-            proj: Lin::new_scaled(vb.pp("proj"), d, d, gamma)?,
+            qkv: Lin::new(vb.pp("qkv"), d, 3 * d, k)?,
+            proj: Lin::new_scaled(vb.pp("proj"), d, d, gamma, k)?,
             num_heads: cfg.num_heads,
         })
     }
@@ -107,7 +114,8 @@ impl Attention {
 impl Module for Attention {
     fn forward(&self, x: &Tensor) -> Result<Tensor> {
         let qkv = self.qkv.forward(x)?;
-        self.proj.forward(&ops::attention(&qkv, self.num_heads)?)
+        let k = self.qkv.weight.kernels();
+        self.proj.forward(&ops::attention(k, &qkv, self.num_heads)?)
     }
 }
 
@@ -119,24 +127,30 @@ pub struct Mlp {
 }
 
 impl Mlp {
-    pub fn new(vb: VarBuilder, cfg: &VitConfig) -> Result<Self> {
-        Self::new_scaled(vb, cfg, None)
+    pub fn new(vb: VarBuilder, cfg: &VitConfig, k: &Kernels) -> Result<Self> {
+        Self::new_scaled(vb, cfg, None, k)
     }
 
     /// With `fc2` scaled by `gamma` (LayerScale folded in at load).
-    pub fn new_scaled(vb: VarBuilder, cfg: &VitConfig, gamma: Option<&Tensor>) -> Result<Self> {
+    pub fn new_scaled(
+        vb: VarBuilder,
+        cfg: &VitConfig,
+        gamma: Option<&Tensor>,
+        k: &Kernels,
+    ) -> Result<Self> {
         let d = cfg.embed_dim;
         let hidden = d * cfg.mlp_ratio;
         Ok(Mlp {
-            fc1: Lin::new(vb.pp("fc1"), d, hidden)?,
-            fc2: Lin::new_scaled(vb.pp("fc2"), hidden, d, gamma)?,
+            fc1: Lin::new(vb.pp("fc1"), d, hidden, k)?,
+            fc2: Lin::new_scaled(vb.pp("fc2"), hidden, d, gamma, k)?,
         })
     }
 }
 
 impl Module for Mlp {
     fn forward(&self, x: &Tensor) -> Result<Tensor> {
-        self.fc2.forward(&ops::gelu_erf(&self.fc1.forward(x)?)?)
+        let k = self.fc1.weight.kernels();
+        self.fc2.forward(&ops::gelu_erf(k, &self.fc1.forward(x)?)?)
     }
 }
 
@@ -156,17 +170,17 @@ pub struct Block {
 }
 
 impl Block {
-    pub fn new(vb: VarBuilder, cfg: &VitConfig) -> Result<Self> {
+    pub fn new(vb: VarBuilder, cfg: &VitConfig, k: &Kernels) -> Result<Self> {
         let d = cfg.embed_dim;
         let eps = cfg.layer_norm_eps;
         let ls1 = vb.pp("ls1").get(d, "gamma")?;
         let ls2 = vb.pp("ls2").get(d, "gamma")?;
-        let attn = Attention::new_scaled(vb.pp("attn"), cfg, Some(&ls1))?;
-        let mlp = Mlp::new_scaled(vb.pp("mlp"), cfg, Some(&ls2))?;
+        let attn = Attention::new_scaled(vb.pp("attn"), cfg, Some(&ls1), k)?;
+        let mlp = Mlp::new_scaled(vb.pp("mlp"), cfg, Some(&ls2), k)?;
         Ok(Block {
-            norm1: LayerNorm::new(vb.pp("norm1"), d, eps)?,
+            norm1: LayerNorm::new(vb.pp("norm1"), d, eps, k)?,
             attn,
-            norm2: LayerNorm::new(vb.pp("norm2"), d, eps)?,
+            norm2: LayerNorm::new(vb.pp("norm2"), d, eps, k)?,
             mlp,
         })
     }
@@ -176,7 +190,7 @@ impl Module for Block {
     fn forward(&self, x: &Tensor) -> Result<Tensor> {
         let h = self.norm1.forward(x)?;
         let qkv = self.attn.qkv.forward(&h)?;
-        let a = ops::attention(&qkv, self.attn.num_heads)?;
+        let a = ops::attention(&self.norm1.kernels, &qkv, self.attn.num_heads)?;
         let p = &self.attn.proj;
         let x = ops::linear_residual(&a, &p.weight, Some(&p.bias), x)?;
         let h = self.norm2.forward(&x)?;
@@ -214,7 +228,7 @@ pub struct DinoVisionTransformer {
 }
 
 impl DinoVisionTransformer {
-    pub fn new(vb: VarBuilder, cfg: &VitConfig) -> Result<Self> {
+    pub fn new(vb: VarBuilder, cfg: &VitConfig, k: &Kernels) -> Result<Self> {
         let d = cfg.embed_dim;
         let g0 = cfg.pos_embed_grid;
         let register_tokens = if cfg.num_register_tokens > 0 {
@@ -223,15 +237,15 @@ impl DinoVisionTransformer {
             None
         };
         let blocks = (0..cfg.depth)
-            .map(|i| Block::new(vb.pp("blocks").pp(i), cfg))
+            .map(|i| Block::new(vb.pp("blocks").pp(i), cfg, k))
             .collect::<Result<Vec<_>>>()?;
         Ok(DinoVisionTransformer {
-            patch_embed: PatchEmbed::new(vb.pp("patch_embed"), cfg)?,
+            patch_embed: PatchEmbed::new(vb.pp("patch_embed"), cfg, k)?,
             cls_token: vb.get((1, 1, d), "cls_token")?,
             pos_embed: vb.get((1, 1 + g0 * g0, d), "pos_embed")?,
             register_tokens,
             blocks,
-            norm: LayerNorm::new(vb.pp("norm"), d, cfg.layer_norm_eps)?,
+            norm: LayerNorm::new(vb.pp("norm"), d, cfg.layer_norm_eps, k)?,
             cfg: cfg.clone(),
         })
     }

@@ -15,6 +15,7 @@ use candle_nn::VarBuilder;
 use super::config::ModelConfig;
 use super::loader::expected_tensors;
 use super::network::UniPose9DNet;
+use super::ops::Kernels;
 use crate::Result;
 
 const GOLDEN: u64 = 0x9E37_79B9_7F4A_7C15;
@@ -127,7 +128,20 @@ pub fn golden_varbuilder(cfg: &ModelConfig, base_seed: u64) -> Result<VarBuilder
 
 /// The network with golden weights.
 pub fn golden_network(cfg: &ModelConfig, base_seed: u64) -> Result<UniPose9DNet> {
-    Ok(UniPose9DNet::new(golden_varbuilder(cfg, base_seed)?, cfg)?)
+    golden_network_with(cfg, base_seed, &Kernels::default())
+}
+
+/// [`golden_network`] on the given kernels.
+pub fn golden_network_with(
+    cfg: &ModelConfig,
+    base_seed: u64,
+    kernels: &Kernels,
+) -> Result<UniPose9DNet> {
+    Ok(UniPose9DNet::with_kernels(
+        golden_varbuilder(cfg, base_seed)?,
+        cfg,
+        kernels,
+    )?)
 }
 
 #[cfg(test)]

@@ -16,7 +16,7 @@ use candle_core::{Device, Module, Result, Tensor};
 use candle_nn::VarBuilder;
 
 use super::config::ModelConfig;
-use super::ops::{self, Act, LinearWeight};
+use super::ops::{self, Act, Kernels, LinearWeight};
 use super::reslayer::{Lin, ResLayer, forward_chain, res_chain};
 
 /// The sinusoidal time embedding of network times `t` (`t = 1000 σ`): `[T, width]`, cos first.
@@ -97,7 +97,7 @@ impl PairSplit {
         };
         let bias = |l: &Lin| l.bias.to_dtype(candle_core::DType::F32)?.to_vec1::<f32>();
         Ok(PairSplit {
-            point: LinearWeight::new(point)?,
+            point: LinearWeight::new(point, fc1.weight.kernels())?,
             dp1: dp(&w1)?,
             dp0: dp(&w0)?,
             b1: bias(fc1)?,
@@ -165,9 +165,9 @@ impl PairSplit {
 
 impl PairEncoder {
     /// Weights under `vb` = `pair_encoder`.
-    pub fn new(vb: VarBuilder, cfg: &ModelConfig) -> Result<Self> {
+    pub fn new(vb: VarBuilder, cfg: &ModelConfig, k: &Kernels) -> Result<Self> {
         let dims = vec![cfg.pair_dim; cfg.pair_layers];
-        let layers = res_chain(vb, 3 + 4 * cfg.embed_dim, &dims)?;
+        let layers = res_chain(vb, 3 + 4 * cfg.embed_dim, &dims, k)?;
         let Some(first) = layers.first() else {
             candle_core::bail!("pair encoder needs at least one ResLayer")
         };
@@ -234,9 +234,9 @@ pub struct BoxHead {
 
 impl BoxHead {
     /// Weights under `vb` = `box_head`.
-    pub fn new(vb: VarBuilder, cfg: &ModelConfig) -> Result<Self> {
+    pub fn new(vb: VarBuilder, cfg: &ModelConfig, k: &Kernels) -> Result<Self> {
         Ok(BoxHead {
-            layers: res_chain(vb, cfg.pair_dim, &cfg.box_dims)?,
+            layers: res_chain(vb, cfg.pair_dim, &cfg.box_dims, k)?,
         })
     }
 }
@@ -304,7 +304,7 @@ pub struct NocsHead {
 
 impl NocsHead {
     /// Weights under `vb` = `nocs_head`.
-    pub fn new(vb: VarBuilder, cfg: &ModelConfig) -> Result<Self> {
+    pub fn new(vb: VarBuilder, cfg: &ModelConfig, k: &Kernels) -> Result<Self> {
         let d_in = cfg.pair_dim + cfg.time_dim + cfg.nocs_channels;
         let mut dims = cfg.nocs_dims.clone();
         dims.push(cfg.gm_output_dim());
@@ -314,8 +314,8 @@ impl NocsHead {
                 cfg.nocs_dims.len()
             );
         }
-        let mlp = res_chain(vb.pp("mlp"), d_in, &dims)?;
-        let logstd = Lin::new(vb.pp("logstd"), dims[dims.len() - 2], 1)?;
+        let mlp = res_chain(vb.pp("mlp"), d_in, &dims, k)?;
+        let logstd = Lin::new(vb.pp("logstd"), dims[dims.len() - 2], 1, k)?;
         let first = &mlp[0];
         let (p, t, x) = (cfg.pair_dim, cfg.time_dim, cfg.nocs_channels);
         let fc1 = Split::new(&first.fc1, p, t, x)?;

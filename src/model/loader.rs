@@ -16,6 +16,7 @@ use candle_nn::VarBuilder;
 
 use super::config::ModelConfig;
 use super::network::UniPose9DNet;
+use super::ops::Kernels;
 use crate::{Error, Result};
 
 /// Metadata key of the model config (JSON).
@@ -225,6 +226,15 @@ pub fn check_tensors(
 /// Loads the network from a safetensors file. The config comes from `cfg` or, when `None`, from
 /// the file's metadata.
 pub fn load_network(path: &Path, cfg: Option<&ModelConfig>) -> Result<(UniPose9DNet, ModelConfig)> {
+    load_network_with(path, cfg, &Kernels::default())
+}
+
+/// [`load_network`] with every layer on `kernels` (weights packed for them as they are read).
+pub fn load_network_with(
+    path: &Path,
+    cfg: Option<&ModelConfig>,
+    kernels: &Kernels,
+) -> Result<(UniPose9DNet, ModelConfig)> {
     let header = read_header(path)?;
     let cfg = match cfg {
         Some(c) => c.clone(),
@@ -258,7 +268,7 @@ pub fn load_network(path: &Path, cfg: Option<&ModelConfig>) -> Result<(UniPose9D
         });
     }
     let vb = VarBuilder::from_backend(Box::new(MmapWeights::open(path)?), DType::F32, Device::Cpu);
-    let net = UniPose9DNet::new(vb, &cfg).map_err(|e| Error::BadWeights {
+    let net = UniPose9DNet::with_kernels(vb, &cfg, kernels).map_err(|e| Error::BadWeights {
         path: path.to_path_buf(),
         message: e.to_string(),
     })?;

@@ -15,4 +15,14 @@ pub mod reslayer;
 pub mod visual;
 
 pub use config::{ModelConfig, PointNetConfig, VitConfig};
+pub use kernels::select::{KernelConfig, Kernels, MatmulPath};
+
+/// TEMPORARY until main's `layout:` commit brings it.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Precision {
+    #[default]
+    F32,
+    Bf16,
+}
 pub use network::{NetworkInputs, NetworkStages, UniPose9DNet};

@@ -11,6 +11,7 @@ use candle_nn::VarBuilder;
 
 use super::config::ModelConfig;
 use super::heads::{BoxHead, NocsHead, NocsOutput, PairEncoder, time_embedding};
+use super::ops::Kernels;
 use super::pointnet::{PointNet, PointNetStages};
 use super::visual::{CropWindow, VisualBranch, VisualStages};
 
@@ -110,19 +111,33 @@ pub struct UniPose9DNet {
     pub pair_encoder: PairEncoder,
     pub box_head: BoxHead,
     pub nocs_head: NocsHead,
+    kernels: Kernels,
 }
 
 impl UniPose9DNet {
-    /// Builds the network from weights named as in `docs/WEIGHTS.md`.
+    /// Builds the network from weights named as in `docs/WEIGHTS.md`, on the default kernels
+    /// (fast, packed, f32, the best ISA of this CPU).
     pub fn new(vb: VarBuilder, cfg: &ModelConfig) -> Result<Self> {
+        Self::with_kernels(vb, cfg, &Kernels::default())
+    }
+
+    /// As [`UniPose9DNet::new`], every layer on `kernels` (weights packed for them once).
+    pub fn with_kernels(vb: VarBuilder, cfg: &ModelConfig, kernels: &Kernels) -> Result<Self> {
+        let k = kernels;
         Ok(UniPose9DNet {
             cfg: cfg.clone(),
-            visual: VisualBranch::new(vb.pp("visual"), cfg)?,
-            pointnet: PointNet::new(vb.pp("pointnet"), &cfg.pointnet, cfg.embed_dim)?,
-            pair_encoder: PairEncoder::new(vb.pp("pair_encoder"), cfg)?,
-            box_head: BoxHead::new(vb.pp("box_head"), cfg)?,
-            nocs_head: NocsHead::new(vb.pp("nocs_head"), cfg)?,
+            visual: VisualBranch::new(vb.pp("visual"), cfg, k)?,
+            pointnet: PointNet::new(vb.pp("pointnet"), &cfg.pointnet, cfg.embed_dim, k)?,
+            pair_encoder: PairEncoder::new(vb.pp("pair_encoder"), cfg, k)?,
+            box_head: BoxHead::new(vb.pp("box_head"), cfg, k)?,
+            nocs_head: NocsHead::new(vb.pp("nocs_head"), cfg, k)?,
+            kernels: *k,
         })
+    }
+
+    /// The kernels every layer runs on.
+    pub fn kernels(&self) -> &Kernels {
+        &self.kernels
     }
 
     /// Everything before the sampler: both branches, point features, ROI scale, pair features and
@@ -169,14 +184,14 @@ impl UniPose9DNet {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::model::golden_init::golden_network;
-    use crate::model::ops::set_fast_kernels;
+    use crate::model::golden_init::golden_network_with;
     use candle_core::Device;
 
     #[test]
     fn fast_kernels_agree_with_candle_ops_on_the_small_network() {
         let cfg = ModelConfig::small();
-        let net = golden_network(&cfg, 5).unwrap();
+        let net = golden_network_with(&cfg, 5, &Kernels::default()).unwrap();
+        let reference = golden_network_with(&cfg, 5, &Kernels::candle()).unwrap();
         let dev = Device::Cpu;
         let n = 64;
         let crop = Tensor::randn(0f32, 1.0, (1, 3, 112, 112), &dev).unwrap();
@@ -197,13 +212,11 @@ mod tests {
             .unwrap()
             .named()
             .unwrap();
-        set_fast_kernels(false);
-        let slow = net
+        let slow = reference
             .forward_stages(&inputs, &x_t, &t)
             .unwrap()
             .named()
             .unwrap();
-        set_fast_kernels(true);
         for ((name, a), (_, b)) in fast.iter().zip(&slow) {
             let a = a.to_dtype(candle_core::DType::F32).unwrap();
             let b = b.to_dtype(candle_core::DType::F32).unwrap();

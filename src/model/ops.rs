@@ -1,31 +1,29 @@
 //! Primitive tensor operations of the network, each behind one small function.
 //!
-//! Every module of the network calls these instead of candle's ops directly. By default they run
-//! the fast CPU kernels of [`super::kernels`] (vectorized LayerNorm, erf GELU, softmax, fused
-//! attention, im2col convolution, fused Linear + ReLU); [`set_fast_kernels`]`(false)` switches the
-//! process back to candle's own ops (same math, for side-by-side benchmarks and cross-checks).
+//! Every module of the network calls these instead of candle's ops directly. Which implementation
+//! runs is the [`Kernels`] value the network was built with (`KernelConfig` and `Precision` in
+//! the configuration, no process-wide switch): the fast CPU kernels of [`super::kernels`]
+//! (vectorized LayerNorm, erf GELU, softmax, fused attention, im2col convolution, packed Linear
+//! in f32 or, in the bf16 tier, bf16 on AMX / AVX512-BF16) or candle's own ops (same math, for
+//! side-by-side benchmarks and cross-checks). A Linear carries its choice in its
+//! [`LinearWeight`]; the other ops take it as their first argument.
 //! Semantics are fixed by SPEC §3: LayerNorm with the configured epsilon (1e-6), exact erf GELU,
 //! softmax over the last dim, and a 3×3 convolution with padding 1 and bias.
 
 use std::sync::Arc;
-use std::sync::atomic::{AtomicBool, Ordering};
 
 use candle_core::{D, DType, Result, Tensor};
 
 pub use super::kernels::Act;
-use super::kernels::{self, packed::PackedMatrix};
+pub use super::kernels::select::{KernelConfig, Kernels, MatmulPath};
+use super::kernels::{self, bf16::PackedBf16, packed::PackedMatrix};
 
-static FAST: AtomicBool = AtomicBool::new(true);
-
-/// Chooses the fast kernels (`true`, the default) or candle's own ops for the whole process.
-pub fn set_fast_kernels(on: bool) {
-    FAST.store(on, Ordering::Relaxed);
-}
-
-/// Whether the fast kernels are in use.
-pub fn fast_kernels() -> bool {
-    FAST.load(Ordering::Relaxed)
-}
+/// Smallest input width whose Linear runs in bf16 in the bf16 tier (narrower layers, such as
+/// the PointNet's 3-wide first layers and the NOCS head's `x_t` columns, stay f32).
+pub const BF16_MIN_K: usize = 32;
+/// Smallest output width whose Linear runs in bf16 (the box head's 3 outputs and the log-std's
+/// one stay f32).
+pub const BF16_MIN_N: usize = 16;
 
 fn candle_linear(x: &Tensor, w: &Tensor, b: Option<&Tensor>) -> Result<Tensor> {
     let dims = x.dims();
@@ -43,52 +41,70 @@ fn candle_linear(x: &Tensor, w: &Tensor, b: Option<&Tensor>) -> Result<Tensor> {
     y.reshape(out_dims)
 }
 
-/// Whether Linear weights are packed for our kernel (default) or kept as tensors for the `gemm`
-/// crate: `UNIPOSE9D_PACKED=0` chooses the latter (for side-by-side benchmarks).
-fn packing_enabled() -> bool {
-    static ON: std::sync::OnceLock<bool> = std::sync::OnceLock::new();
-    *ON.get_or_init(|| std::env::var("UNIPOSE9D_PACKED").map_or(true, |v| v != "0"))
-}
-
-/// A Linear layer's weight `[out, in]` (PyTorch layout), held once.
+/// A Linear layer's weight `[out, in]` (PyTorch layout), held once, with the [`Kernels`] it
+/// runs on.
 ///
-/// Built while the fast kernels are on ([`set_fast_kernels`], the default) from an `f32` CPU
-/// tensor, it is packed for the Linear kernel ([`PackedMatrix`], issue 3) and the tensor is
-/// dropped, so the process holds one copy of every weight. Otherwise (candle ops chosen, or
-/// another dtype or device) it keeps the tensor. Either form computes the same function in either
-/// mode: [`LinearWeight::to_tensor`] rebuilds the tensor for candle's ops when needed. Cloning
-/// shares the data.
+/// With the fast kernels and packed Linear chosen, an `f32` CPU tensor is packed for the Linear
+/// kernel ([`PackedMatrix`]; in the bf16 tier, for layers of at least [`BF16_MIN_K`] inputs and
+/// [`BF16_MIN_N`] outputs on a CPU with a bf16 path, converted to bf16 [`PackedBf16`]) and the
+/// tensor is dropped, so the process holds one copy of every weight. Otherwise it keeps the
+/// tensor. [`LinearWeight::to_tensor`] rebuilds the tensor when needed. Cloning shares the data.
 #[derive(Clone, Debug)]
-pub struct LinearWeight(Arc<WeightRepr>);
+pub struct LinearWeight {
+    repr: Arc<WeightRepr>,
+    kernels: Kernels,
+}
 
 #[derive(Debug)]
 enum WeightRepr {
     Packed(PackedMatrix),
+    Bf16(PackedBf16),
     Plain(Tensor),
 }
 
 impl LinearWeight {
-    /// From `w` `[out, in]`: packed when the fast kernels are on and `w` is `f32` on the CPU.
-    pub fn new(w: Tensor) -> Result<Self> {
+    /// From `w` `[out, in]`, held as `kernels` chooses.
+    pub fn new(w: Tensor, kernels: &Kernels) -> Result<Self> {
         let (n, k) = w.dims2()?;
-        if fast_kernels() && packing_enabled() && w.dtype() == DType::F32 && w.device().is_cpu() {
+        if kernels.packed() && w.dtype() == DType::F32 && w.device().is_cpu() {
             let rows = w.flatten_all()?.to_vec1::<f32>()?;
-            return Ok(LinearWeight(Arc::new(WeightRepr::Packed(
-                PackedMatrix::from_rows(&rows, n, k),
-            ))));
+            let repr = if kernels.matmul() != MatmulPath::F32 && k >= BF16_MIN_K && n >= BF16_MIN_N
+            {
+                WeightRepr::Bf16(PackedBf16::from_rows(&rows, n, k))
+            } else {
+                WeightRepr::Packed(PackedMatrix::from_rows(&rows, n, k))
+            };
+            return Ok(Self::from_repr(repr, kernels));
         }
-        Ok(Self::plain(w))
+        Ok(Self::from_repr(WeightRepr::Plain(w), kernels))
     }
 
-    /// Keeps `w` `[out, in]` as a tensor (never packed).
-    fn plain(w: Tensor) -> Self {
-        LinearWeight(Arc::new(WeightRepr::Plain(w)))
+    fn from_repr(repr: WeightRepr, kernels: &Kernels) -> Self {
+        LinearWeight {
+            repr: Arc::new(repr),
+            kernels: *kernels,
+        }
+    }
+
+    /// The kernels this layer runs on.
+    pub fn kernels(&self) -> &Kernels {
+        &self.kernels
+    }
+
+    /// What this layer's product runs on: the bf16 path when its weight is held in bf16, else
+    /// [`MatmulPath::F32`].
+    pub fn path(&self) -> MatmulPath {
+        match &*self.repr {
+            WeightRepr::Bf16(_) => self.kernels.matmul(),
+            _ => MatmulPath::F32,
+        }
     }
 
     /// `(out, in)`.
     pub fn dims(&self) -> (usize, usize) {
-        match &*self.0 {
+        match &*self.repr {
             WeightRepr::Packed(p) => (p.n(), p.k()),
+            WeightRepr::Bf16(p) => (p.n(), p.k()),
             WeightRepr::Plain(t) => {
                 let d = t.dims();
                 (d[0], d[1])
@@ -96,29 +112,35 @@ impl LinearWeight {
         }
     }
 
-    /// The weight as a tensor `[out, in]` (a copy when packed).
+    /// The weight as a tensor `[out, in]` (a copy when packed; bf16-rounded values when held in
+    /// bf16).
     pub fn to_tensor(&self) -> Result<Tensor> {
-        match &*self.0 {
-            WeightRepr::Packed(p) => {
-                Tensor::from_vec(p.to_rows(), (p.n(), p.k()), &candle_core::Device::Cpu)
-            }
+        let dev = &candle_core::Device::Cpu;
+        match &*self.repr {
+            WeightRepr::Packed(p) => Tensor::from_vec(p.to_rows(), (p.n(), p.k()), dev),
+            WeightRepr::Bf16(p) => Tensor::from_vec(p.to_rows(), (p.n(), p.k()), dev),
             WeightRepr::Plain(t) => Ok(t.clone()),
         }
     }
 
     /// Input columns `[start, start + len)` (the part of the layer that sees one block of the
-    /// input, SPEC §6 split first layers), in the same form as `self`.
+    /// input, SPEC §6 split first layers), held as the kernels choose for that width (columns of
+    /// a bf16 weight keep their bf16-rounded values).
     pub fn columns(&self, start: usize, len: usize) -> Result<Self> {
         let (n, k) = self.dims();
         if start + len > k {
             candle_core::bail!("columns {start}+{len} past the weight's {k} inputs")
         }
-        match &*self.0 {
-            WeightRepr::Packed(p) => Ok(LinearWeight(Arc::new(WeightRepr::Packed(
-                PackedMatrix::from_rows(&p.columns_to_rows(start, len), n, len),
-            )))),
-            WeightRepr::Plain(t) => Ok(Self::plain(t.narrow(1, start, len)?.contiguous()?)),
-        }
+        let rows = match &*self.repr {
+            WeightRepr::Packed(p) => p.columns_to_rows(start, len),
+            WeightRepr::Bf16(p) => p.columns_to_rows(start, len),
+            WeightRepr::Plain(t) => {
+                let part = t.narrow(1, start, len)?.contiguous()?;
+                return Ok(Self::from_repr(WeightRepr::Plain(part), &self.kernels));
+            }
+        };
+        let dev = &candle_core::Device::Cpu;
+        Self::new(Tensor::from_vec(rows, (n, len), dev)?, &self.kernels)
     }
 }
 
@@ -130,26 +152,32 @@ pub fn linear_fused(
     residual: Option<&Tensor>,
     act: Act,
 ) -> Result<Tensor> {
-    if fast_kernels()
-        && let WeightRepr::Packed(p) = &*w.0
-    {
-        let all_f32 = [Some(x), b, residual]
-            .into_iter()
-            .flatten()
-            .all(|t| t.dtype() == DType::F32 && t.device().is_cpu());
-        if all_f32 {
-            return kernels::linear_packed(x, p, b, residual, act);
+    let k = &w.kernels;
+    let all_f32 = [Some(x), b, residual]
+        .into_iter()
+        .flatten()
+        .all(|t| t.dtype() == DType::F32 && t.device().is_cpu());
+    match &*w.repr {
+        WeightRepr::Packed(p) if all_f32 => {
+            return kernels::linear_packed(k.isa(), x, p, b, residual, act);
         }
+        WeightRepr::Bf16(p) if all_f32 => {
+            return kernels::linear_bf16(k.matmul(), k.isa(), x, p, b, residual, act);
+        }
+        _ => {}
     }
     let wt = w.to_tensor()?;
-    if fast_kernels() {
+    if k.fast() {
+        let isa = k.isa();
         return match (residual, act) {
             (Some(r), Act::None) => kernels::linear_residual(x, &wt, b, r),
             (Some(r), Act::Relu) => kernels::linear_residual(x, &wt, b, r)?.relu(),
-            (Some(r), Act::Gelu) => kernels::gelu_erf(&kernels::linear_residual(x, &wt, b, r)?),
-            (None, Act::None) => kernels::linear(x, &wt, b, false),
-            (None, Act::Relu) => kernels::linear(x, &wt, b, true),
-            (None, Act::Gelu) => kernels::linear_gelu(x, &wt, b),
+            (Some(r), Act::Gelu) => {
+                kernels::gelu_erf(isa, &kernels::linear_residual(x, &wt, b, r)?)
+            }
+            (None, Act::None) => kernels::linear(isa, x, &wt, b, false),
+            (None, Act::Relu) => kernels::linear(isa, x, &wt, b, true),
+            (None, Act::Gelu) => kernels::linear_gelu(isa, x, &wt, b),
         };
     }
     let y = candle_linear(x, &wt, b)?;
@@ -190,27 +218,33 @@ pub fn linear_relu(x: &Tensor, w: &LinearWeight, b: Option<&Tensor>) -> Result<T
 }
 
 /// LayerNorm over the last dimension (biased variance, like `torch.nn.LayerNorm`).
-pub fn layer_norm(x: &Tensor, weight: &Tensor, bias: &Tensor, eps: f64) -> Result<Tensor> {
-    if fast_kernels() {
-        kernels::layer_norm(x, weight, bias, eps as f32)
+pub fn layer_norm(
+    k: &Kernels,
+    x: &Tensor,
+    weight: &Tensor,
+    bias: &Tensor,
+    eps: f64,
+) -> Result<Tensor> {
+    if k.fast() {
+        kernels::layer_norm(k.isa(), x, weight, bias, eps as f32)
     } else {
         candle_nn::ops::layer_norm(&x.contiguous()?, weight, bias, eps as f32)
     }
 }
 
 /// Exact GELU: `0.5 x (1 + erf(x / √2))` (`torch.nn.GELU()` default).
-pub fn gelu_erf(x: &Tensor) -> Result<Tensor> {
-    if fast_kernels() {
-        kernels::gelu_erf(x)
+pub fn gelu_erf(k: &Kernels, x: &Tensor) -> Result<Tensor> {
+    if k.fast() {
+        kernels::gelu_erf(k.isa(), x)
     } else {
         x.gelu_erf()
     }
 }
 
 /// Softmax over the last dimension.
-pub fn softmax_last_dim(x: &Tensor) -> Result<Tensor> {
-    if fast_kernels() {
-        kernels::softmax_last_dim(x)
+pub fn softmax_last_dim(k: &Kernels, x: &Tensor) -> Result<Tensor> {
+    if k.fast() {
+        kernels::softmax_last_dim(k.isa(), x)
     } else {
         candle_nn::ops::softmax_last_dim(&x.contiguous()?)
     }
@@ -218,9 +252,9 @@ pub fn softmax_last_dim(x: &Tensor) -> Result<Tensor> {
 
 /// Multi-head self-attention core from the fused qkv projection `[B, L, 3D]` (rows q, k, v,
 /// heads contiguous): `softmax(q kᵀ/√(D/H)) v`, heads concatenated, `[B, L, D]`.
-pub fn attention(qkv: &Tensor, num_heads: usize) -> Result<Tensor> {
-    if fast_kernels() {
-        return kernels::attention(qkv, num_heads);
+pub fn attention(k: &Kernels, qkv: &Tensor, num_heads: usize) -> Result<Tensor> {
+    if k.fast() {
+        return kernels::attention(k.isa(), qkv, num_heads);
     }
     let (b, n, c3) = qkv.dims3()?;
     let c = c3 / 3;
@@ -229,9 +263,9 @@ pub fn attention(qkv: &Tensor, num_heads: usize) -> Result<Tensor> {
     let qkv = qkv.reshape((b, n, 3, h, hd))?.permute((2, 0, 3, 1, 4))?;
     let scale = 1.0 / (hd as f64).sqrt();
     let q = (qkv.get(0)?.contiguous()? * scale)?;
-    let k = qkv.get(1)?.contiguous()?;
+    let kt = qkv.get(1)?.contiguous()?;
     let v = qkv.get(2)?.contiguous()?;
-    let attn = softmax_last_dim(&q.matmul(&k.t()?)?)?;
+    let attn = candle_nn::ops::softmax_last_dim(&q.matmul(&kt.t()?)?)?;
     attn.matmul(&v)?.transpose(1, 2)?.reshape((b, n, c))
 }
 
@@ -242,8 +276,8 @@ pub fn relu(x: &Tensor) -> Result<Tensor> {
 
 /// 2-D convolution, stride 1, the given zero padding, plus bias: `x` `[B, Cin, H, W]`, `w`
 /// `[Cout, Cin, kh, kw]`, `b` `[Cout]`.
-pub fn conv2d(x: &Tensor, w: &Tensor, b: &Tensor, padding: usize) -> Result<Tensor> {
-    if fast_kernels() {
+pub fn conv2d(k: &Kernels, x: &Tensor, w: &Tensor, b: &Tensor, padding: usize) -> Result<Tensor> {
+    if k.fast() {
         return kernels::conv2d(x, w, Some(b), padding);
     }
     let y = x.conv2d(w, padding, 1, 1, 1)?;

@@ -11,7 +11,7 @@ use candle_core::{Module, Result, Tensor};
 use candle_nn::VarBuilder;
 
 use super::config::PointNetConfig;
-use super::ops;
+use super::ops::{self, Kernels};
 use super::reslayer::{Lin, ResLayer, forward_chain, res_chain};
 
 /// Neighbourhood rows per chunk of the per-radius chain (see [`PointNet::forward_stages`]).
@@ -90,7 +90,7 @@ pub struct PointNet {
 
 impl PointNet {
     /// Weights under `vb` = `pointnet`; `d` = the common embedding width.
-    pub fn new(vb: VarBuilder, cfg: &PointNetConfig, d: usize) -> Result<Self> {
+    pub fn new(vb: VarBuilder, cfg: &PointNetConfig, d: usize, k: &Kernels) -> Result<Self> {
         if cfg.radii.len() != cfg.neighbours.len() {
             candle_core::bail!(
                 "pointnet config: {} radii but {} neighbour counts",
@@ -99,10 +99,10 @@ impl PointNet {
             );
         }
         let radii = (0..cfg.radii.len())
-            .map(|k| res_chain(vb.pp("radii").pp(k), 3, &cfg.radius_dims))
+            .map(|i| res_chain(vb.pp("radii").pp(i), 3, &cfg.radius_dims, k))
             .collect::<Result<Vec<_>>>()?;
         let rd = cfg.radius_dims.last().copied().unwrap_or(3);
-        let fuse = res_chain(vb.pp("fuse"), rd * cfg.radii.len(), &cfg.fuse_dims)?;
+        let fuse = res_chain(vb.pp("fuse"), rd * cfg.radii.len(), &cfg.fuse_dims, k)?;
         let fd = cfg
             .fuse_dims
             .last()
@@ -111,7 +111,7 @@ impl PointNet {
         Ok(PointNet {
             radii,
             fuse,
-            proj: Lin::new(vb.pp("proj"), fd, d)?,
+            proj: Lin::new(vb.pp("proj"), fd, d, k)?,
             cfg: cfg.clone(),
         })
     }

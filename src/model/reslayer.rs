@@ -4,7 +4,7 @@
 use candle_core::{Module, Result, Tensor};
 use candle_nn::VarBuilder;
 
-use super::ops::{self, LinearWeight};
+use super::ops::{self, Kernels, LinearWeight};
 
 /// A linear layer in PyTorch layout (`weight` `[out, in]`, `bias` `[out]`), applied with
 /// [`ops::linear`]. The weight is held once, packed for the Linear kernel ([`LinearWeight`]).
@@ -16,8 +16,8 @@ pub struct Lin {
 
 impl Lin {
     /// Loads `weight` `[d_out, d_in]` and `bias` `[d_out]` under `vb`.
-    pub fn new(vb: VarBuilder, d_in: usize, d_out: usize) -> Result<Self> {
-        Self::new_scaled(vb, d_in, d_out, None)
+    pub fn new(vb: VarBuilder, d_in: usize, d_out: usize, k: &Kernels) -> Result<Self> {
+        Self::new_scaled(vb, d_in, d_out, None, k)
     }
 
     /// As [`Lin::new`], with the output rows (and bias) multiplied by `gamma` `[d_out]` before
@@ -27,6 +27,7 @@ impl Lin {
         d_in: usize,
         d_out: usize,
         gamma: Option<&Tensor>,
+        k: &Kernels,
     ) -> Result<Self> {
         let mut weight = vb.get((d_out, d_in), "weight")?;
         let mut bias = vb.get(d_out, "bias")?;
@@ -35,7 +36,7 @@ impl Lin {
             bias = (&bias * g)?;
         }
         Ok(Lin {
-            weight: LinearWeight::new(weight)?,
+            weight: LinearWeight::new(weight, k)?,
             bias,
         })
     }
@@ -63,16 +64,16 @@ pub struct ResLayer {
 
 impl ResLayer {
     /// Loads `fc1`, `fc2` and (only when `d_in ≠ d_out`) `fc0` under `vb`.
-    pub fn new(vb: VarBuilder, d_in: usize, d_out: usize) -> Result<Self> {
+    pub fn new(vb: VarBuilder, d_in: usize, d_out: usize, k: &Kernels) -> Result<Self> {
         let fc0 = if d_in != d_out {
-            Some(Lin::new(vb.pp("fc0"), d_in, d_out)?)
+            Some(Lin::new(vb.pp("fc0"), d_in, d_out, k)?)
         } else {
             None
         };
         Ok(ResLayer {
             fc0,
-            fc1: Lin::new(vb.pp("fc1"), d_in, d_out)?,
-            fc2: Lin::new(vb.pp("fc2"), d_out, d_out)?,
+            fc1: Lin::new(vb.pp("fc1"), d_in, d_out, k)?,
+            fc2: Lin::new(vb.pp("fc2"), d_out, d_out, k)?,
             d_in,
             d_out,
         })
@@ -101,11 +102,16 @@ impl Module for ResLayer {
 }
 
 /// A chain of ResLayers `dims[0] → dims[1] → …` at `vb.pp(0)`, `vb.pp(1)`, ….
-pub fn res_chain(vb: VarBuilder, d_in: usize, dims: &[usize]) -> Result<Vec<ResLayer>> {
+pub fn res_chain(
+    vb: VarBuilder,
+    d_in: usize,
+    dims: &[usize],
+    k: &Kernels,
+) -> Result<Vec<ResLayer>> {
     let mut layers = Vec::with_capacity(dims.len());
     let mut a = d_in;
     for (i, &b) in dims.iter().enumerate() {
-        layers.push(ResLayer::new(vb.pp(i), a, b)?);
+        layers.push(ResLayer::new(vb.pp(i), a, b, k)?);
         a = b;
     }
     Ok(layers)
@@ -141,7 +147,7 @@ mod tests {
         m.insert("fc0.weight".to_string(), t(&[0.5, 0.25], &[1, 2]));
         m.insert("fc0.bias".to_string(), t(&[1.0], &[1]));
         let vb = VarBuilder::from_tensors(m, DType::F32, &Device::Cpu);
-        let l = ResLayer::new(vb, 2, 1).unwrap();
+        let l = ResLayer::new(vb, 2, 1, &Kernels::default()).unwrap();
         let x = t(&[3.0, 1.0, 0.0, 4.0], &[2, 2]);
         let y: Vec<f32> = l
             .forward(&x)
@@ -163,7 +169,7 @@ mod tests {
         m.insert("fc2.weight".to_string(), t(&[-1.0], &[1, 1]));
         m.insert("fc2.bias".to_string(), t(&[0.0], &[1]));
         let vb = VarBuilder::from_tensors(m, DType::F32, &Device::Cpu);
-        let l = ResLayer::new(vb, 1, 1).unwrap();
+        let l = ResLayer::new(vb, 1, 1, &Kernels::default()).unwrap();
         assert!(l.fc0.is_none());
         let y: Vec<f32> = l
             .forward(&t(&[2.0, -3.0], &[2, 1]))

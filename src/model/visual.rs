@@ -13,7 +13,7 @@ use candle_nn::VarBuilder;
 use super::config::ModelConfig;
 use super::dinov2::DinoVisionTransformer;
 use super::interpolate::bilinear_sample_hwc;
-use super::ops;
+use super::ops::{self, Kernels};
 use super::reslayer::Lin;
 
 /// Where the ROI crop sits in the original image (SPEC §2): top-left `(x0, y0)`, `side_w × side_h`
@@ -72,18 +72,20 @@ pub struct RefineConv {
     /// `[D, D, 3, 3]`.
     pub weight: Tensor,
     pub bias: Tensor,
+    pub kernels: Kernels,
 }
 
 impl RefineConv {
-    pub fn new(vb: VarBuilder, d: usize) -> Result<Self> {
+    pub fn new(vb: VarBuilder, d: usize, k: &Kernels) -> Result<Self> {
         Ok(RefineConv {
             weight: vb.get((d, d, 3, 3), "weight")?,
             bias: vb.get(d, "bias")?,
+            kernels: *k,
         })
     }
     /// `[1, D, gh, gw]` → `[1, D, gh, gw]`.
     pub fn forward(&self, x: &Tensor) -> Result<Tensor> {
-        ops::conv2d(x, &self.weight, &self.bias, 1)
+        ops::conv2d(&self.kernels, x, &self.weight, &self.bias, 1)
     }
 }
 
@@ -97,12 +99,12 @@ pub struct VisualBranch {
 
 impl VisualBranch {
     /// Weights under `vb` = `visual`.
-    pub fn new(vb: VarBuilder, cfg: &ModelConfig) -> Result<Self> {
+    pub fn new(vb: VarBuilder, cfg: &ModelConfig, k: &Kernels) -> Result<Self> {
         let d = cfg.vit.embed_dim;
         Ok(VisualBranch {
-            backbone: DinoVisionTransformer::new(vb.pp("backbone"), &cfg.vit)?,
-            refine_conv: RefineConv::new(vb.pp("refine_conv"), d)?,
-            proj: Lin::new(vb.pp("proj"), d, cfg.embed_dim)?,
+            backbone: DinoVisionTransformer::new(vb.pp("backbone"), &cfg.vit, k)?,
+            refine_conv: RefineConv::new(vb.pp("refine_conv"), d, k)?,
+            proj: Lin::new(vb.pp("proj"), d, cfg.embed_dim, k)?,
         })
     }
 

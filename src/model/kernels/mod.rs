@@ -22,8 +22,10 @@
 //!   ([`packed::PackedMatrix`]) with our own microkernels; each output is one FMA chain from zero,
 //!   then `residual + (Σ + bias)` and the activation, bitwise the same on every instruction set.
 
+pub mod bf16;
 pub mod packed;
 mod rows;
+pub mod select;
 pub mod simd;
 
 use candle_core::{CpuStorage, DType, Device, Storage, Tensor};
@@ -122,7 +124,13 @@ unsafe fn sgemm(
 /// LayerNorm over the last dimension with weight and bias (`torch.nn.functional.layer_norm`):
 /// `y = (x − mean)/√(var + eps)·weight + bias`, `var` biased. `weight`, `bias`: `[D]`, `D` the
 /// last dimension of `x`. Statistics are two-pass, accumulated in f64.
-pub fn layer_norm(x: &Tensor, weight: &Tensor, bias: &Tensor, eps: f32) -> CResult<Tensor> {
+pub fn layer_norm(
+    isa: Isa,
+    x: &Tensor,
+    weight: &Tensor,
+    bias: &Tensor,
+    eps: f32,
+) -> CResult<Tensor> {
     let d = x.dim(candle_core::D::Minus1)?;
     if weight.dims1()? != d || bias.dims1()? != d {
         candle_core::bail!(
@@ -139,7 +147,7 @@ pub fn layer_norm(x: &Tensor, weight: &Tensor, bias: &Tensor, eps: f32) -> CResu
     let (weight, bias) = (weight.contiguous()?, bias.contiguous()?);
     let mut out = vec![0f32; x.elem_count()];
     if let Some(rows_per_task) = rows::ELEMS_PER_TASK.checked_div(d) {
-        let (isa, rows_per_task) = (best_isa(), rows_per_task.max(1));
+        let rows_per_task = rows_per_task.max(1);
         with_slice(&x, |xs| {
             with_slice(&weight, |w| {
                 with_slice(&bias, |b| {
@@ -156,13 +164,12 @@ pub fn layer_norm(x: &Tensor, weight: &Tensor, bias: &Tensor, eps: f32) -> CResu
 // ------------------------------------------------------------------------------ GELU
 
 /// Exact GELU `0.5·x·(1 + erf(x/√2))` elementwise (torch's `gelu(approximate='none')`).
-pub fn gelu_erf(x: &Tensor) -> CResult<Tensor> {
+pub fn gelu_erf(isa: Isa, x: &Tensor) -> CResult<Tensor> {
     if !fast(x) {
         return x.gelu_erf();
     }
     let x = x.contiguous()?;
     let mut out = vec![0f32; x.elem_count()];
-    let isa = best_isa();
     with_slice(&x, |xs| {
         xs.par_chunks(rows::ELEMS_PER_TASK)
             .zip(out.par_chunks_mut(rows::ELEMS_PER_TASK))
@@ -179,7 +186,7 @@ pub fn gelu_erf_inplace(xs: &mut [f32]) {
 // ------------------------------------------------------------------------------ softmax
 
 /// Softmax over the last dimension (numerically stable: the row maximum is subtracted first).
-pub fn softmax_last_dim(x: &Tensor) -> CResult<Tensor> {
+pub fn softmax_last_dim(isa: Isa, x: &Tensor) -> CResult<Tensor> {
     if !fast(x) {
         return candle_nn::ops::softmax_last_dim(&x.contiguous()?);
     }
@@ -187,7 +194,7 @@ pub fn softmax_last_dim(x: &Tensor) -> CResult<Tensor> {
     let x = x.contiguous()?;
     let mut out = with_slice(&x, |xs| xs.to_vec())?;
     if let Some(rows_per_task) = rows::ELEMS_PER_TASK.checked_div(d) {
-        let (isa, rows_per_task) = (best_isa(), rows_per_task.max(1));
+        let rows_per_task = rows_per_task.max(1);
         out.par_chunks_mut(rows_per_task * d)
             .for_each(|c| rows::softmax_rows(isa, c, d));
     }
@@ -210,7 +217,7 @@ pub fn softmax_rows_inplace(xs: &mut [f32], d: usize) {
 ///
 /// The products read q, k, v in place through strides (no permute copies); rayon runs one
 /// (batch, head) per task.
-pub fn attention(qkv: &Tensor, num_heads: usize) -> CResult<Tensor> {
+pub fn attention(isa: Isa, qkv: &Tensor, num_heads: usize) -> CResult<Tensor> {
     let (b, l, d3) = qkv.dims3()?;
     if num_heads == 0 || d3 % (3 * num_heads) != 0 {
         candle_core::bail!("attention: qkv width {d3} is not 3 × heads ({num_heads}) × head dim")
@@ -224,7 +231,6 @@ pub fn attention(qkv: &Tensor, num_heads: usize) -> CResult<Tensor> {
     let qkv = qkv.contiguous()?;
     let mut out = vec![0f32; b * l * d];
     if l > 0 && dh > 0 {
-        let isa = best_isa();
         let out_ptr = SendPtr(out.as_mut_ptr());
         with_slice(&qkv, |src| {
             (0..b * num_heads).into_par_iter().for_each(|task| {
@@ -401,15 +407,26 @@ fn im2col_row(
 
 /// Fused Linear: `y = x · weightᵀ + bias`, then ReLU if `relu` (torch's `F.linear` [+ `relu`]).
 /// `x`: `[…, K]`, `weight`: `[N, K]` (torch layout), `bias`: `[N]`; returns `[…, N]`.
-pub fn linear(x: &Tensor, weight: &Tensor, bias: Option<&Tensor>, relu: bool) -> CResult<Tensor> {
+pub fn linear(
+    isa: Isa,
+    x: &Tensor,
+    weight: &Tensor,
+    bias: Option<&Tensor>,
+    relu: bool,
+) -> CResult<Tensor> {
     let act = if relu { Act::Relu } else { Act::None };
-    linear_impl(x, weight, bias, None, act)
+    linear_impl(isa, x, weight, bias, None, act)
 }
 
 /// Fused Linear + exact GELU: `gelu_erf(x · weightᵀ + bias)` (the ViT MLP's first layer), in
 /// place on the product's buffer (no second tensor).
-pub fn linear_gelu(x: &Tensor, weight: &Tensor, bias: Option<&Tensor>) -> CResult<Tensor> {
-    linear_impl(x, weight, bias, None, Act::Gelu)
+pub fn linear_gelu(
+    isa: Isa,
+    x: &Tensor,
+    weight: &Tensor,
+    bias: Option<&Tensor>,
+) -> CResult<Tensor> {
+    linear_impl(isa, x, weight, bias, None, Act::Gelu)
 }
 
 /// The activation applied after a fused Linear.
@@ -432,10 +449,11 @@ pub fn linear_residual(
     bias: Option<&Tensor>,
     residual: &Tensor,
 ) -> CResult<Tensor> {
-    linear_impl(x, weight, bias, Some(residual), Act::None)
+    linear_impl(Isa::Scalar, x, weight, bias, Some(residual), Act::None)
 }
 
 fn linear_impl(
+    isa: Isa,
     x: &Tensor,
     weight: &Tensor,
     bias: Option<&Tensor>,
@@ -487,7 +505,7 @@ fn linear_impl(
             })
         })??;
     }
-    activate(&mut out, act);
+    activate(isa, &mut out, act);
     Tensor::from_vec(out, out_dims, &Device::Cpu)
 }
 
@@ -548,8 +566,7 @@ fn initial_output(
 }
 
 /// Applies a fused Linear's activation in place (parallel over chunks).
-fn activate(out: &mut [f32], act: Act) {
-    let isa = best_isa();
+fn activate(isa: Isa, out: &mut [f32], act: Act) {
     match act {
         Act::None => {}
         Act::Relu => out
@@ -561,20 +578,53 @@ fn activate(out: &mut [f32], act: Act) {
     }
 }
 
-/// Linear with a packed weight ([`packed::PackedMatrix`], `[N, K]`):
+/// Linear with a packed f32 weight ([`packed::PackedMatrix`], `[N, K]`):
 /// `act(residual + x · Wᵀ + bias)` with `act` none / ReLU / GELU as in [`linear`],
 /// [`linear_gelu`] and [`linear_residual`]. `x`: `[…, K]` f32 on the CPU.
 pub fn linear_packed(
+    isa: Isa,
     x: &Tensor,
     weight: &packed::PackedMatrix,
     bias: Option<&Tensor>,
     residual: Option<&Tensor>,
     act: Act,
 ) -> CResult<Tensor> {
-    let (n, kw) = (weight.n(), weight.k());
+    let dims = (weight.n(), weight.k());
+    fused_linear(x, dims, bias, residual, act, |xs, m, out, ep| {
+        packed::matmul_fused(isa, xs, m, weight, out, ep)
+    })
+}
+
+/// [`linear_packed`] with a bf16 weight ([`bf16::PackedBf16`]) on the bf16 `path`: `x` rounded
+/// to bf16, sums in f32, then the same f32 epilogue.
+pub fn linear_bf16(
+    path: select::MatmulPath,
+    isa: Isa,
+    x: &Tensor,
+    weight: &bf16::PackedBf16,
+    bias: Option<&Tensor>,
+    residual: Option<&Tensor>,
+    act: Act,
+) -> CResult<Tensor> {
+    let dims = (weight.n(), weight.k());
+    fused_linear(x, dims, bias, residual, act, |xs, m, out, ep| {
+        bf16::matmul_bf16(path, isa, xs, m, weight, out, ep)
+    })
+}
+
+/// The tensor side of a fused Linear on a packed weight `(N, K)`: shape checks, contiguous f32
+/// slices, then `product(x, m, out, epilogue)`.
+fn fused_linear(
+    x: &Tensor,
+    (n, kw): (usize, usize),
+    bias: Option<&Tensor>,
+    residual: Option<&Tensor>,
+    act: Act,
+    product: impl Fn(&[f32], usize, &mut [f32], &packed::Epilogue),
+) -> CResult<Tensor> {
     let (k, out_dims) = linear_shapes(x, (n, kw), bias, residual)?;
     if !(fast(x) && bias.is_none_or(fast) && residual.is_none_or(fast)) {
-        candle_core::bail!("linear_packed: needs f32 CPU tensors")
+        candle_core::bail!("packed linear: needs f32 CPU tensors")
     }
     let m = x.elem_count() / k.max(1);
     let x = x.contiguous()?;
@@ -589,7 +639,7 @@ pub fn linear_packed(
             residual: r,
             act,
         };
-        packed::matmul_fused(best_isa(), xs, m, weight, out, &ep)
+        product(xs, m, out, &ep)
     };
     with_slice(&x, |xs| match (&bias, &residual) {
         (Some(b), Some(r)) => with_slice(b, |bv| {

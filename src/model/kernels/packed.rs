@@ -37,7 +37,7 @@ const MR256: usize = 6;
 /// Rows per L2 block of `x` (a multiple of every microkernel's rows).
 const MC: usize = 192;
 /// Below this many multiply-adds a product runs on the calling thread.
-const PAR_MIN_FLOPS: usize = 1 << 18;
+pub(super) const PAR_MIN_FLOPS: usize = 1 << 18;
 
 /// A weight matrix `W` `[n, k]` (PyTorch's Linear layout) stored as 64-byte aligned panels of
 /// [`NR`] columns.
@@ -243,7 +243,7 @@ pub fn matmul_fused(
 
 /// The (panel groups, row groups) grid for `threads` tasks: panels when they divide well,
 /// otherwise rows, otherwise whatever is larger.
-fn split(threads: usize, panels: usize, row_blocks: usize) -> (usize, usize) {
+pub(super) fn split(threads: usize, panels: usize, row_blocks: usize) -> (usize, usize) {
     if panels >= threads && (panels.is_multiple_of(threads) || panels >= 4 * threads) {
         (threads, 1)
     } else if row_blocks >= threads {
@@ -282,7 +282,6 @@ unsafe fn task(
     let data = w.data();
     let mrows = mr(isa);
     let (col0, col1) = (p0 * NR, (p1 * NR).min(n));
-    let has_init = ep.bias.is_some() || ep.residual.is_some();
     // SAFETY (every `row` below): row r, columns col0..col1 belong to this task (see the caller).
     let row =
         |r: usize| unsafe { std::slice::from_raw_parts_mut(out.0.add(r * n + col0), col1 - col0) };
@@ -322,40 +321,62 @@ unsafe fn task(
                 }
             }
         }
-        // The product was summed from zero (one FMA chain per element); the bias and residual
-        // are added once at the end, in torch's order `residual + (Σ + bias)`: accumulating
-        // onto a large residual would round every term at the residual's magnitude.
-        if has_init {
-            for r in c0..c1 {
-                let o = row(r);
-                let span = r * n + col0..r * n + col1;
-                match (ep.residual, ep.bias) {
-                    (Some(res), Some(b)) => {
-                        for ((o, x), y) in o.iter_mut().zip(&res[span]).zip(&b[col0..col1]) {
-                            *o = x + (*o + y);
-                        }
+        // SAFETY: rows c0..c1, columns col0..col1 are this task's (see the caller).
+        unsafe { finish_rows(isa, out, n, (c0, c1), (col0, col1), ep) };
+    }
+}
+
+/// A block's epilogue, after its product is complete in `out`: `residual + (Σ + bias)` then the
+/// activation, on rows `c0..c1`, columns `col0..col1` (shared by the f32 and bf16 kernels).
+///
+/// The product was summed from zero (one chain per element); the bias and residual are added
+/// once at the end, in torch's order `residual + (Σ + bias)`: accumulating onto a large residual
+/// would round every term at the residual's magnitude.
+///
+/// # Safety
+/// `out` addresses an `[m, n]` row-major buffer with `m ≥ c1`, and no other thread touches
+/// this region meanwhile.
+pub(super) unsafe fn finish_rows(
+    isa: Isa,
+    out: SendPtr,
+    n: usize,
+    (c0, c1): (usize, usize),
+    (col0, col1): (usize, usize),
+    ep: &Epilogue,
+) {
+    // SAFETY (every `row` below): row r, columns col0..col1 belong to the caller.
+    let row =
+        |r: usize| unsafe { std::slice::from_raw_parts_mut(out.0.add(r * n + col0), col1 - col0) };
+    if ep.bias.is_some() || ep.residual.is_some() {
+        for r in c0..c1 {
+            let o = row(r);
+            let span = r * n + col0..r * n + col1;
+            match (ep.residual, ep.bias) {
+                (Some(res), Some(b)) => {
+                    for ((o, x), y) in o.iter_mut().zip(&res[span]).zip(&b[col0..col1]) {
+                        *o = x + (*o + y);
                     }
-                    (Some(res), None) => {
-                        for (o, x) in o.iter_mut().zip(&res[span]) {
-                            *o += x;
-                        }
-                    }
-                    (None, Some(b)) => {
-                        for (o, y) in o.iter_mut().zip(&b[col0..col1]) {
-                            *o += y;
-                        }
-                    }
-                    (None, None) => {}
                 }
+                (Some(res), None) => {
+                    for (o, x) in o.iter_mut().zip(&res[span]) {
+                        *o += x;
+                    }
+                }
+                (None, Some(b)) => {
+                    for (o, y) in o.iter_mut().zip(&b[col0..col1]) {
+                        *o += y;
+                    }
+                }
+                (None, None) => {}
             }
         }
-        if ep.act != Act::None {
-            for r in c0..c1 {
-                match ep.act {
-                    Act::Relu => super::rows::relu_inplace(isa, row(r)),
-                    Act::Gelu => super::rows::gelu_inplace(isa, row(r)),
-                    Act::None => {}
-                }
+    }
+    if ep.act != Act::None {
+        for r in c0..c1 {
+            match ep.act {
+                Act::Relu => super::rows::relu_inplace(isa, row(r)),
+                Act::Gelu => super::rows::gelu_inplace(isa, row(r)),
+                Act::None => {}
             }
         }
     }

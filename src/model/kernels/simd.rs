@@ -7,8 +7,8 @@
 //! run the same IEEE operations (`mul_add` is a fused multiply-add in each), so they return
 //! bitwise-identical results; tests check that.
 //!
-//! The environment variable `UNIPOSE9D_KERNELS_ISA` (`scalar`, `avx2`, `avx512`) caps the
-//! instruction set the kernels use (it never enables one the CPU lacks).
+//! Which variant runs is the network's choice ([`super::select::Kernels`], capped by the
+//! configuration's `kernels.isa`); [`best_isa`] is the best this CPU runs.
 
 use std::sync::OnceLock;
 
@@ -52,18 +52,13 @@ impl Isa {
     }
 }
 
-/// The variant the kernels use: the best the CPU supports, capped by `UNIPOSE9D_KERNELS_ISA`.
+/// The best variant this CPU supports (what `isa: auto` resolves to, see [`super::select`]).
 pub fn best_isa() -> Isa {
     static BEST: OnceLock<Isa> = OnceLock::new();
     *BEST.get_or_init(|| {
-        let cap = match std::env::var("UNIPOSE9D_KERNELS_ISA").ok().as_deref() {
-            Some("scalar") => Isa::Scalar,
-            Some("avx2") => Isa::Avx2,
-            _ => Isa::Avx512,
-        };
         [Isa::Avx512, Isa::Avx2, Isa::Scalar]
             .into_iter()
-            .find(|isa| *isa <= cap && isa.supported())
+            .find(|isa| isa.supported())
             .unwrap_or(Isa::Scalar) // ok: Scalar is always supported, so find never fails
     })
 }

@@ -178,7 +178,7 @@ fn layer_norm_matches_f64_and_candle() {
         let x = (rng.tensor(&dims, -3.0, 3.0) + offset as f64).unwrap();
         let w = rng.tensor(&[d], -2.0, 2.0);
         let b = rng.tensor(&[d], -1.0, 1.0);
-        let got = flat(&layer_norm(&x, &w, &b, 1e-6).unwrap());
+        let got = flat(&layer_norm(best_isa(), &x, &w, &b, 1e-6).unwrap());
         let want = layer_norm_f64(&flat(&x), &flat(&w), &flat(&b), 1e-6);
         let scale = want.iter().fold(0f64, |m, v| m.max(v.abs())).max(1e-30);
         let err = got
@@ -204,7 +204,7 @@ fn layer_norm_non_contiguous_nan_and_fallback() {
     assert!(!xt.is_contiguous());
     let w = rng.tensor(&[40], 0.5, 1.5);
     let b = rng.tensor(&[40], -0.5, 0.5);
-    let got = flat(&layer_norm(&xt, &w, &b, 1e-5).unwrap());
+    let got = flat(&layer_norm(best_isa(), &xt, &w, &b, 1e-5).unwrap());
     let want = flat(&candle_nn::ops::layer_norm(&xt.contiguous().unwrap(), &w, &b, 1e-5).unwrap());
     assert!(max_rel(&got, &want) < 1e-5);
     // f64 tensors take candle's path and agree.
@@ -213,18 +213,18 @@ fn layer_norm_non_contiguous_nan_and_fallback() {
         w.to_dtype(DType::F64).unwrap(),
         b.to_dtype(DType::F64).unwrap(),
     );
-    let y64 = layer_norm(&x64, &w64, &b64, 1e-5).unwrap();
+    let y64 = layer_norm(best_isa(), &x64, &w64, &b64, 1e-5).unwrap();
     assert_eq!(y64.dtype(), DType::F64);
     assert!(max_rel(&flat(&y64.to_dtype(DType::F32).unwrap()), &got) < 1e-5);
     // A NaN poisons its own row only.
     let mut v = rng.vec(3 * 40, -1.0, 1.0);
     v[45] = f32::NAN;
     let x = Tensor::from_vec(v, (3, 40), &Device::Cpu).unwrap();
-    let y = flat(&layer_norm(&x, &w, &b, 1e-5).unwrap());
+    let y = flat(&layer_norm(best_isa(), &x, &w, &b, 1e-5).unwrap());
     assert!(y[40..80].iter().all(|v| v.is_nan()));
     assert!(y[..40].iter().chain(&y[80..]).all(|v| v.is_finite()));
     // Bad shapes are errors, not panics.
-    assert!(layer_norm(&x, &b.i(..39).unwrap(), &b, 1e-5).is_err());
+    assert!(layer_norm(best_isa(), &x, &b.i(..39).unwrap(), &b, 1e-5).is_err());
 }
 
 // ------------------------------------------------------------------------------ GELU
@@ -233,11 +233,11 @@ fn layer_norm_non_contiguous_nan_and_fallback() {
 fn gelu_tensor_matches_candle_and_handles_strides() {
     let mut rng = Rng(3);
     let x = rng.tensor(&[257, 1536], -6.0, 6.0);
-    let got = flat(&gelu_erf(&x).unwrap());
+    let got = flat(&gelu_erf(best_isa(), &x).unwrap());
     let cand = flat(&x.gelu_erf().unwrap());
     assert!(max_rel(&got, &cand) < 1e-6);
     let xt = rng.tensor(&[17, 33], -4.0, 4.0).t().unwrap();
-    let got = flat(&gelu_erf(&xt).unwrap());
+    let got = flat(&gelu_erf(best_isa(), &xt).unwrap());
     let want: Vec<f32> = flat(&xt).iter().map(|v| gelu_erf_f32(*v)).collect();
     assert_eq!(got, want);
     let mut s = vec![-1.0f32, 0.0, 1.0, f32::NAN];
@@ -259,7 +259,7 @@ fn softmax_matches_f64_and_candle() {
         vec![2, 3, 1000],
     ] {
         let x = rng.tensor(&dims, -20.0, 20.0);
-        let got = flat(&softmax_last_dim(&x).unwrap());
+        let got = flat(&softmax_last_dim(best_isa(), &x).unwrap());
         let d = *dims.last().unwrap();
         let xv = flat(&x);
         for (row, grow) in xv.chunks(d).zip(got.chunks(d)) {
@@ -286,7 +286,7 @@ fn softmax_special_values() {
         &Device::Cpu,
     )
     .unwrap();
-    let y = flat(&softmax_last_dim(&x).unwrap());
+    let y = flat(&softmax_last_dim(best_isa(), &x).unwrap());
     let e = (1.0f64 / (1.0 + 1f64.exp())) as f32;
     assert!((y[0] - e).abs() < 1e-7 && y[1] == 0.0 && (y[2] - (1.0 - e)).abs() < 1e-7);
     assert!(y[3..6].iter().all(|v| v.is_nan()), "NaN poisons the row");
@@ -294,7 +294,7 @@ fn softmax_special_values() {
     // Non-contiguous input.
     let mut rng = Rng(5);
     let xt = rng.tensor(&[21, 13], -3.0, 3.0).t().unwrap();
-    let got = flat(&softmax_last_dim(&xt).unwrap());
+    let got = flat(&softmax_last_dim(best_isa(), &xt).unwrap());
     let want = flat(&candle_nn::ops::softmax_last_dim(&xt.contiguous().unwrap()).unwrap());
     assert!(max_rel(&got, &want) < 1e-6);
     let mut rows = vec![0.0f32, 0.0, 0.0, 0.0];
@@ -313,7 +313,7 @@ fn attention_matches_candle_ops() {
         (1, 1, 6, 3),
     ] {
         let qkv = rng.tensor(&[b, l, 3 * d], -2.0, 2.0);
-        let got = attention(&qkv, h).unwrap();
+        let got = attention(best_isa(), &qkv, h).unwrap();
         assert_eq!(got.dims(), &[b, l, d]);
         let want = attention_reference(&qkv, h).unwrap();
         let rel = max_rel(&flat(&got), &flat(&want));
@@ -323,10 +323,10 @@ fn attention_matches_candle_ops() {
     let wide = rng.tensor(&[2, 23, 3 * 40 + 5], -1.0, 1.0);
     let qkv = wide.narrow(D::Minus1, 2, 120).unwrap();
     assert!(!qkv.is_contiguous());
-    let got = flat(&attention(&qkv, 5).unwrap());
+    let got = flat(&attention(best_isa(), &qkv, 5).unwrap());
     let want = flat(&attention_reference(&qkv.contiguous().unwrap(), 5).unwrap());
     assert!(max_rel(&got, &want) < 1e-5);
-    assert!(attention(&qkv, 7).is_err());
+    assert!(attention(best_isa(), &qkv, 7).is_err());
 }
 
 // ------------------------------------------------------------------------------ conv
@@ -382,7 +382,7 @@ fn linear_matches_candle() {
         let x = rng.tensor(&dims, -1.0, 1.0);
         let wt = rng.tensor(&[n, k], -0.1, 0.1);
         let bias = rng.tensor(&[n], -0.5, 0.5);
-        let got = linear(&x, &wt, with_bias.then_some(&bias), relu).unwrap();
+        let got = linear(best_isa(), &x, &wt, with_bias.then_some(&bias), relu).unwrap();
         let m = x.elem_count() / k;
         let mut want = x.reshape((m, k)).unwrap().matmul(&wt.t().unwrap()).unwrap();
         if with_bias {
@@ -400,16 +400,16 @@ fn linear_matches_candle() {
     // NaN passes through ReLU.
     let x = Tensor::from_vec(vec![f32::NAN, -1.0, 2.0], (3, 1), &Device::Cpu).unwrap();
     let one = Tensor::from_vec(vec![1.0f32], (1, 1), &Device::Cpu).unwrap();
-    let y = flat(&linear(&x, &one, None, true).unwrap());
+    let y = flat(&linear(best_isa(), &x, &one, None, true).unwrap());
     assert!(y[0].is_nan());
     assert_eq!(&y[1..], &[0.0, 2.0]);
     // Strided input.
     let xs = rng.tensor(&[6, 4], -1.0, 1.0).t().unwrap();
     let wt = rng.tensor(&[5, 6], -1.0, 1.0);
-    let got = flat(&linear(&xs, &wt, None, false).unwrap());
+    let got = flat(&linear(best_isa(), &xs, &wt, None, false).unwrap());
     let want = flat(&xs.matmul(&wt.t().unwrap()).unwrap());
     assert!(max_rel(&got, &want) < 1e-6);
-    assert!(linear(&x, &rng.tensor(&[2, 3], 0.0, 1.0), None, false).is_err());
+    assert!(linear(best_isa(), &x, &rng.tensor(&[2, 3], 0.0, 1.0), None, false).is_err());
 }
 
 // ------------------------------------------------------------------------------ AVX2-only CPUs
@@ -420,15 +420,20 @@ fn small_shapes_all_kernels() {
     let x = rng.tensor(&[5, 37], -3.0, 3.0);
     let w = rng.tensor(&[37], -1.0, 1.0);
     let b = rng.tensor(&[37], -1.0, 1.0);
-    let got = flat(&layer_norm(&x, &w, &b, 1e-6).unwrap());
+    let got = flat(&layer_norm(best_isa(), &x, &w, &b, 1e-6).unwrap());
     let want = flat(&candle_nn::ops::layer_norm(&x, &w, &b, 1e-6).unwrap());
     assert!(max_rel(&got, &want) < 1e-5);
-    assert!(max_rel(&flat(&gelu_erf(&x).unwrap()), &flat(&x.gelu_erf().unwrap())) < 1e-6);
-    let got = flat(&softmax_last_dim(&x).unwrap());
+    assert!(
+        max_rel(
+            &flat(&gelu_erf(best_isa(), &x).unwrap()),
+            &flat(&x.gelu_erf().unwrap())
+        ) < 1e-6
+    );
+    let got = flat(&softmax_last_dim(best_isa(), &x).unwrap());
     let want = flat(&candle_nn::ops::softmax_last_dim(&x).unwrap());
     assert!(max_rel(&got, &want) < 1e-6);
     let qkv = rng.tensor(&[2, 9, 72], -2.0, 2.0);
-    let got = flat(&attention(&qkv, 3).unwrap());
+    let got = flat(&attention(best_isa(), &qkv, 3).unwrap());
     let want = flat(&attention_reference(&qkv, 3).unwrap());
     assert!(max_rel(&got, &want) < 1e-5);
     let img = rng.tensor(&[1, 5, 7, 7], -1.0, 1.0);
@@ -445,7 +450,7 @@ fn small_shapes_all_kernels() {
     let lx = rng.tensor(&[19, 37], -1.0, 1.0);
     let lw = rng.tensor(&[21, 37], -0.3, 0.3);
     let lb = rng.tensor(&[21], -0.3, 0.3);
-    let got = flat(&linear(&lx, &lw, Some(&lb), true).unwrap());
+    let got = flat(&linear(best_isa(), &lx, &lw, Some(&lb), true).unwrap());
     let want = lx.matmul(&lw.t().unwrap()).unwrap();
     let want = flat(&want.broadcast_add(&lb).unwrap().relu().unwrap());
     assert!(max_rel(&got, &want) < 1e-5);

@@ -1,0 +1,737 @@
+//! The bf16 Linear kernel of the bf16 precision tier: `y = act(residual + (x · Wᵀ + bias))` with
+//! `x` and `W` rounded to bf16 and every sum accumulated in f32 (`docs/ARCHITECTURE.md`,
+//! "Precision tiers").
+//!
+//! [`PackedBf16`] holds `W` `[n, k]` once, converted at load (round to nearest even) into panels
+//! of [`PANEL`] = 16 output columns, an even number of panels, `k` zero-padded to a multiple of
+//! 32. Inside a panel the layout is the "VNNI" pair layout both instruction sets read:
+//! `panel[q][j][e] = W[16p + j, 2q + e]` (pair `q` of the input, column `j`), so 16 pairs of one
+//! panel are exactly one AMX B tile (16 rows × 64 bytes) and one pair of a panel is one `zmm` for
+//! `vdpbf16ps`.
+//!
+//! At each call the activations `x` are converted to bf16 once (rows padded to a multiple of 32,
+//! columns to the padded `k`, zeros), then:
+//! - **AMX** ([`MatmulPath::Amx`]): 32 × 32 output blocks in four `tmm` accumulators
+//!   (`tdpbf16ps`, 16 × 16 × 32 each), A tiles from the converted rows, B tiles from the panels;
+//! - **AVX512-BF16** ([`MatmulPath::Avx512Bf16`]): 12 rows × 32 columns in 24 `zmm`
+//!   accumulators, one `vdpbf16ps` per pair of inputs;
+//! - anything else: a portable reference loop (bf16 products, f32 sums; tests and CPUs without
+//!   either instruction set never reach it through [`super::select::Kernels`], which keeps such
+//!   layers f32).
+//!
+//! The hardware sums pairs of products inside one instruction, so the paths agree to f32 rounding
+//! of the sums (about `k · 2⁻²⁴ · Σ|x·w|`), not bitwise. Bias, residual and activation are the f32
+//! epilogue of the f32 kernel ([`super::packed::Epilogue`]). Work is split as in the f32 kernel:
+//! at most one task per thread, column blocks first, and the result does not depend on the thread
+//! count (each output is summed by one task in a fixed order).
+
+use rayon::prelude::*;
+
+use super::SendPtr;
+use super::packed::{Epilogue, PAR_MIN_FLOPS, finish_rows, split};
+use super::select::MatmulPath;
+use super::simd::{Isa, multiversion};
+
+/// Output columns per packed panel.
+pub const PANEL: usize = 16;
+/// Input depth of one AMX step (and the padding of `k`).
+const KB: usize = 32;
+/// Rows per AMX block (two A tiles) and the row granularity of the task split.
+const RB: usize = 32;
+/// Columns per block (two panels).
+const CB: usize = 2 * PANEL;
+/// Rows per AVX512-BF16 microkernel call.
+const MR: usize = 12;
+/// Rows per L2 block of a task (a multiple of [`RB`]).
+const MC: usize = 192;
+
+/// `x` rounded to bf16, round to nearest even (NaN stays a quiet NaN; ±∞ stays ±∞; values past
+/// the largest bf16 round to ±∞ as in IEEE). Branch-free (vectorizes).
+#[inline(always)]
+pub fn f32_to_bf16(x: f32) -> u16 {
+    let b = x.to_bits();
+    let rounded = (b.wrapping_add(0x7fff + ((b >> 16) & 1)) >> 16) as u16;
+    let nan = (b & 0x7fff_ffff) > 0x7f80_0000;
+    if nan {
+        ((b >> 16) | 0x40) as u16
+    } else {
+        rounded
+    }
+}
+
+/// The f32 value of a bf16.
+#[inline(always)]
+pub fn bf16_to_f32(h: u16) -> f32 {
+    f32::from_bits((h as u32) << 16)
+}
+
+/// A 64-byte aligned `u16` buffer.
+struct Aligned {
+    buf: Vec<u16>,
+    offset: usize,
+    len: usize,
+}
+
+impl Aligned {
+    fn zeros(len: usize) -> Self {
+        let buf = vec![0u16; len + 32];
+        let offset = buf.as_ptr().align_offset(64).min(32);
+        Aligned { buf, offset, len }
+    }
+    fn as_slice(&self) -> &[u16] {
+        &self.buf[self.offset..self.offset + self.len]
+    }
+    fn as_mut_slice(&mut self) -> &mut [u16] {
+        &mut self.buf[self.offset..self.offset + self.len]
+    }
+}
+
+/// A weight matrix `W` `[n, k]` in bf16, packed for [`matmul_bf16`] (module docs).
+pub struct PackedBf16 {
+    n: usize,
+    k: usize,
+    /// `k` padded to a multiple of 32.
+    kp: usize,
+    /// Panels of 16 columns (even).
+    panels: usize,
+    data: Aligned,
+}
+
+impl std::fmt::Debug for PackedBf16 {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "PackedBf16[{}×{}]", self.n, self.k)
+    }
+}
+
+impl PackedBf16 {
+    /// Packs `w` (row-major f32 `[n, k]`), rounding each value to bf16.
+    ///
+    /// # Panics
+    /// If `w.len() != n·k` (a programming error: the loader checks shapes first).
+    pub fn from_rows(w: &[f32], n: usize, k: usize) -> Self {
+        assert_eq!(
+            w.len(),
+            n * k,
+            "PackedBf16::from_rows: {} ≠ {n}·{k}",
+            w.len()
+        );
+        let kp = k.div_ceil(KB) * KB;
+        let panels = n.div_ceil(CB) * 2;
+        let mut data = Aligned::zeros(panels * kp * PANEL);
+        let d = data.as_mut_slice();
+        for i in 0..n {
+            let (p, j) = (i / PANEL, i % PANEL);
+            for (kk, v) in w[i * k..(i + 1) * k].iter().enumerate() {
+                d[p * kp * PANEL + (kk / 2) * 2 * PANEL + j * 2 + kk % 2] = f32_to_bf16(*v);
+            }
+        }
+        PackedBf16 {
+            n,
+            k,
+            kp,
+            panels,
+            data,
+        }
+    }
+
+    /// Output width `n`.
+    pub fn n(&self) -> usize {
+        self.n
+    }
+
+    /// Input width `k`.
+    pub fn k(&self) -> usize {
+        self.k
+    }
+
+    /// The (bf16-rounded) matrix back in row-major f32 `[n, k]`.
+    pub fn to_rows(&self) -> Vec<f32> {
+        self.columns_to_rows(0, self.k)
+    }
+
+    /// Columns `[start, start + len)` of the (bf16-rounded) `W` as row-major f32 `[n, len]`.
+    ///
+    /// # Panics
+    /// If the range is past `k`.
+    pub fn columns_to_rows(&self, start: usize, len: usize) -> Vec<f32> {
+        assert!(
+            start + len <= self.k,
+            "columns {start}+{len} past k = {}",
+            self.k
+        );
+        let d = self.data.as_slice();
+        let mut out = vec![0f32; self.n * len];
+        for i in 0..self.n {
+            let (p, j) = (i / PANEL, i % PANEL);
+            for c in 0..len {
+                let kk = start + c;
+                let h = d[p * self.kp * PANEL + (kk / 2) * 2 * PANEL + j * 2 + kk % 2];
+                out[i * len + c] = bf16_to_f32(h);
+            }
+        }
+        out
+    }
+
+    /// Panel `p` (`kp/2` pairs × 16 columns × 2).
+    fn panel(&self, p: usize) -> &[u16] {
+        &self.data.as_slice()[p * self.kp * PANEL..(p + 1) * self.kp * PANEL]
+    }
+}
+
+#[inline(always)]
+fn convert_body(src: &[f32], dst: &mut [u16]) {
+    for (d, s) in dst.iter_mut().zip(src) {
+        *d = f32_to_bf16(*s);
+    }
+}
+
+multiversion!(fn convert_slice(src: &[f32], dst: &mut [u16]) => convert_body);
+
+/// `x` `[m, k]` → bf16 `[mp, kp]` (rows padded to a multiple of [`RB`], zeros past `k` and `m`).
+fn convert_rows(isa: Isa, x: &[f32], m: usize, k: usize, kp: usize) -> Aligned {
+    let mp = m.div_ceil(RB) * RB;
+    let mut xb = Aligned::zeros(mp * kp);
+    let rows_per_task = (super::rows::ELEMS_PER_TASK / kp.max(1)).max(1);
+    xb.as_mut_slice()[..m * kp]
+        .par_chunks_mut(rows_per_task * kp)
+        .zip(x.par_chunks(rows_per_task * k.max(1)))
+        .for_each(|(dst, src)| {
+            for (d, s) in dst.chunks_exact_mut(kp).zip(src.chunks(k.max(1))) {
+                convert_slice(isa, &s[..k], &mut d[..k]);
+            }
+        });
+    xb
+}
+
+/// `out = act(residual + (bf16(x) · bf16(W)ᵀ + bias))` as the [`Epilogue`] says (sums in f32),
+/// on `path`. `x` row-major `[m, k]`, `out` `[m, n]`, fully overwritten. `isa` runs the epilogue
+/// and the conversion. A `path` this CPU cannot run (or [`MatmulPath::F32`]) runs the portable
+/// reference loop.
+///
+/// # Panics
+/// On mismatched lengths or `ep.accumulate` (programming errors; callers check shapes).
+pub fn matmul_bf16(
+    path: MatmulPath,
+    isa: Isa,
+    x: &[f32],
+    m: usize,
+    w: &PackedBf16,
+    out: &mut [f32],
+    ep: &Epilogue,
+) {
+    let (n, k) = (w.n, w.k);
+    assert_eq!(x.len(), m * k, "bf16 matmul: x has {} ≠ {m}·{k}", x.len());
+    assert_eq!(
+        out.len(),
+        m * n,
+        "bf16 matmul: out has {} ≠ {m}·{n}",
+        out.len()
+    );
+    assert!(!ep.accumulate, "bf16 matmul: accumulate is not supported");
+    if let Some(b) = ep.bias {
+        assert_eq!(b.len(), n, "bf16 matmul: bias has {} ≠ {n}", b.len());
+    }
+    if let Some(r) = ep.residual {
+        assert_eq!(
+            r.len(),
+            m * n,
+            "bf16 matmul: residual has {} ≠ {m}·{n}",
+            r.len()
+        );
+    }
+    if m == 0 || n == 0 {
+        return;
+    }
+    let isa = if isa.supported() { isa } else { Isa::Scalar };
+    let path = if path.supported() {
+        path
+    } else {
+        MatmulPath::F32
+    };
+    let xb = convert_rows(isa, x, m, k, w.kp);
+    let blocks = w.panels / 2;
+    let threads = rayon::current_num_threads().max(1);
+    let (pt, rt) = if m * n * k.max(1) < PAR_MIN_FLOPS || threads == 1 {
+        (1, 1)
+    } else {
+        split(threads, blocks, m.div_ceil(RB))
+    };
+    let out_ptr = SendPtr(out.as_mut_ptr());
+    let xs = xb.as_slice();
+    let run = |t: usize| {
+        let (bi, ri) = (t % pt, t / pt);
+        let (b0, b1) = (blocks * bi / pt, blocks * (bi + 1) / pt);
+        let rblocks = m.div_ceil(RB);
+        let r0 = (rblocks * ri / rt) * RB;
+        let r1 = ((rblocks * (ri + 1) / rt) * RB).min(m);
+        // SAFETY: task t writes only rows r0..r1 × columns of blocks b0..b1 of `out`, disjoint
+        // from every other task's region, and `out` outlives the parallel loop.
+        unsafe { task(path, isa, xs, w, out_ptr, (r0, r1), (b0, b1), ep) }
+    };
+    if pt * rt == 1 {
+        run(0);
+    } else {
+        (0..pt * rt).into_par_iter().for_each(run);
+    }
+}
+
+/// One task: rows `r0..r1` (`r0` a multiple of [`RB`]), column blocks `b0..b1`.
+///
+/// # Safety
+/// As [`super::packed`]'s task: the region is this task's alone; `xb` is `[mp, kp]`.
+#[allow(clippy::too_many_arguments)]
+unsafe fn task(
+    path: MatmulPath,
+    isa: Isa,
+    xb: &[u16],
+    w: &PackedBf16,
+    out: SendPtr,
+    (r0, r1): (usize, usize),
+    (b0, b1): (usize, usize),
+    ep: &Epilogue,
+) {
+    let (n, kp) = (w.n, w.kp);
+    let (col0, col1) = ((b0 * CB).min(n), (b1 * CB).min(n));
+    for c0 in (r0..r1).step_by(MC) {
+        let c1 = (c0 + MC).min(r1);
+        for b in b0..b1 {
+            let cols = CB.min(n.saturating_sub(b * CB));
+            if cols == 0 {
+                continue;
+            }
+            let (p0, p1) = (w.panel(2 * b), w.panel(2 * b + 1));
+            match path {
+                #[cfg(target_arch = "x86_64")]
+                MatmulPath::Amx => {
+                    let mut tile = [0f32; RB * CB];
+                    for r in (c0..c1).step_by(RB) {
+                        // SAFETY: AMX is supported (checked by the caller); rows r..r+32 of
+                        // `xb` exist (padded to a multiple of 32), both panels hold kp/2 pairs,
+                        // `tile` is 32 × 32.
+                        unsafe {
+                            x86::amx_block(
+                                xb[r * kp..].as_ptr(),
+                                kp,
+                                p0.as_ptr(),
+                                p1.as_ptr(),
+                                tile.as_mut_ptr(),
+                            )
+                        };
+                        for rr in r..(r + RB).min(c1) {
+                            let src = &tile[(rr - r) * CB..(rr - r) * CB + cols];
+                            // SAFETY: row rr < m, columns b·32..b·32+cols are this task's.
+                            unsafe {
+                                std::ptr::copy_nonoverlapping(
+                                    src.as_ptr(),
+                                    out.0.add(rr * n + b * CB),
+                                    cols,
+                                )
+                            };
+                        }
+                    }
+                }
+                #[cfg(target_arch = "x86_64")]
+                MatmulPath::Avx512Bf16 => {
+                    let mut r = c0;
+                    while r < c1 {
+                        let rows = MR.min(c1 - r);
+                        // SAFETY: AVX512-BF16 is supported (checked by the caller); rows
+                        // r..r+rows of `xb` and `out` exist, columns b·32..b·32+cols are this
+                        // task's, each panel holds kp/2 pairs.
+                        unsafe {
+                            x86::dp_tile(
+                                rows,
+                                kp / 2,
+                                xb[r * kp..].as_ptr(),
+                                kp,
+                                p0.as_ptr(),
+                                p1.as_ptr(),
+                                out.0.add(r * n + b * CB),
+                                n,
+                                cols,
+                            )
+                        };
+                        r += rows;
+                    }
+                }
+                _ => {
+                    for r in c0..c1 {
+                        let a = &xb[r * kp..(r + 1) * kp];
+                        for j in 0..cols {
+                            let panel = if j < PANEL { p0 } else { p1 };
+                            let jj = j % PANEL;
+                            let mut acc = 0f32;
+                            for q in 0..kp / 2 {
+                                for e in 0..2 {
+                                    let av = bf16_to_f32(a[2 * q + e]);
+                                    let wv = bf16_to_f32(panel[q * 2 * PANEL + jj * 2 + e]);
+                                    acc = av.mul_add(wv, acc);
+                                }
+                            }
+                            // SAFETY: row r < m, column b·32 + j < n are this task's.
+                            unsafe { *out.0.add(r * n + b * CB + j) = acc };
+                        }
+                    }
+                }
+            }
+        }
+        // SAFETY: rows c0..c1, columns col0..col1 are this task's.
+        unsafe { finish_rows(isa, out, n, (c0, c1), (col0, col1), ep) };
+    }
+}
+
+#[cfg(target_arch = "x86_64")]
+mod x86 {
+    use std::arch::asm;
+    use std::arch::x86_64::*;
+
+    use super::PANEL;
+
+    /// The AMX tile configuration: palette 1, all eight tiles 16 rows × 64 bytes.
+    #[repr(C, align(64))]
+    struct TileConfig {
+        palette: u8,
+        start_row: u8,
+        reserved: [u8; 14],
+        colsb: [u16; 16],
+        rows: [u8; 16],
+    }
+
+    const CONFIG: TileConfig = TileConfig {
+        palette: 1,
+        start_row: 0,
+        reserved: [0; 14],
+        colsb: [64, 64, 64, 64, 64, 64, 64, 64, 0, 0, 0, 0, 0, 0, 0, 0],
+        rows: [16, 16, 16, 16, 16, 16, 16, 16, 0, 0, 0, 0, 0, 0, 0, 0],
+    };
+
+    /// A 32 × 32 f32 block `c` (row stride 32) = rows `a[0..32]` (bf16, row stride `kp`) times
+    /// panels `b0`, `b1` (`kp/2` pairs × 16 columns × 2 each): tmm0..3 accumulate the four
+    /// 16 × 16 quarters, tmm4/5 hold the two A tiles, tmm6/7 the two B tiles of each 32-deep step.
+    /// The tile state is configured on entry and released on exit.
+    ///
+    /// # Safety
+    /// AMX-TILE and AMX-BF16 are usable (CPU and OS permission); `a` addresses 32 rows of `kp`
+    /// values (`kp` a positive multiple of 32), `b0`/`b1` `kp·16` values each, `c` 32 × 32.
+    pub(super) unsafe fn amx_block(
+        a: *const u16,
+        kp: usize,
+        b0: *const u16,
+        b1: *const u16,
+        c: *mut f32,
+    ) {
+        let cfg = &CONFIG;
+        let lda = kp * 2;
+        // SAFETY: the caller's contract; every load stays within the rows and panels above and
+        // the stores write exactly the 32 × 32 block.
+        unsafe {
+            asm!(
+                "ldtilecfg [{cfg}]",
+                "tilezero tmm0",
+                "tilezero tmm1",
+                "tilezero tmm2",
+                "tilezero tmm3",
+                "2:",
+                "tileloadd tmm4, [{a0} + {lda}*1]",
+                "tileloadd tmm5, [{a1} + {lda}*1]",
+                "tileloadd tmm6, [{b0} + {s}*1]",
+                "tileloadd tmm7, [{b1} + {s}*1]",
+                "tdpbf16ps tmm0, tmm4, tmm6",
+                "tdpbf16ps tmm1, tmm4, tmm7",
+                "tdpbf16ps tmm2, tmm5, tmm6",
+                "tdpbf16ps tmm3, tmm5, tmm7",
+                "add {a0}, 64",
+                "add {a1}, 64",
+                "add {b0}, 1024",
+                "add {b1}, 1024",
+                "dec {steps}",
+                "jnz 2b",
+                "mov {s}, 128",
+                "tilestored [{c} + {s}*1], tmm0",
+                "add {c}, 64",
+                "tilestored [{c} + {s}*1], tmm1",
+                "add {c}, 1984",
+                "tilestored [{c} + {s}*1], tmm2",
+                "add {c}, 64",
+                "tilestored [{c} + {s}*1], tmm3",
+                "tilerelease",
+                cfg = in(reg) cfg,
+                a0 = inout(reg) a => _,
+                a1 = inout(reg) a.add(16 * kp) => _,
+                b0 = inout(reg) b0 => _,
+                b1 = inout(reg) b1 => _,
+                lda = in(reg) lda,
+                s = inout(reg) 64usize => _,
+                steps = inout(reg) kp / 32 => _,
+                c = inout(reg) c => _,
+                options(nostack),
+            );
+        }
+    }
+
+    /// AVX512-BF16 tile of up to 12 rows × 32 columns, written to `c` (row stride `ldc`, `cols`
+    /// valid columns).
+    ///
+    /// # Safety
+    /// The CPU supports AVX512-BF16 and AVX-512F/BW/VL; `a` holds `rows` rows of `2·kq` values
+    /// (stride `lda`), `b0`/`b1` `kq` pairs × 16 columns each, `c` `rows` rows of `cols`.
+    #[allow(clippy::too_many_arguments)]
+    pub(super) unsafe fn dp_tile(
+        rows: usize,
+        kq: usize,
+        a: *const u16,
+        lda: usize,
+        b0: *const u16,
+        b1: *const u16,
+        c: *mut f32,
+        ldc: usize,
+        cols: usize,
+    ) {
+        // SAFETY: forwarded; each instantiation reads `rows` rows of `a` and writes `rows` rows.
+        unsafe {
+            macro_rules! go {
+                ($($r:literal),*) => {
+                    match rows {
+                        $($r => dp_kernel::<$r>(kq, a, lda, b0, b1, c, ldc, cols),)*
+                        _ => unreachable!("tile rows {rows}"),
+                    }
+                };
+            }
+            go!(1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12)
+        }
+    }
+
+    #[target_feature(enable = "avx512f,avx512bw,avx512vl,avx512bf16")]
+    #[allow(clippy::too_many_arguments)]
+    unsafe fn dp_kernel<const R: usize>(
+        kq: usize,
+        a: *const u16,
+        lda: usize,
+        b0: *const u16,
+        b1: *const u16,
+        c: *mut f32,
+        ldc: usize,
+        cols: usize,
+    ) {
+        let m0: __mmask16 = if cols >= 16 {
+            0xffff
+        } else {
+            (1u16 << cols) - 1
+        };
+        let m1: __mmask16 = if cols >= 32 {
+            0xffff
+        } else if cols > 16 {
+            (1u16 << (cols - 16)) - 1
+        } else {
+            0
+        };
+        let mut acc0 = [_mm512_setzero_ps(); 12];
+        let mut acc1 = [_mm512_setzero_ps(); 12];
+        // SAFETY: the caller guarantees the rows, pairs and columns read and written.
+        unsafe {
+            // Rows 0, 3, 6, 9 as base pointers (u32 = one pair), the others one or two strides
+            // past one of them.
+            let s = lda / 2;
+            let mut p0 = a as *const i32;
+            let mut p3 = if R > 3 { p0.add(3 * s) } else { p0 };
+            let mut p6 = if R > 6 { p0.add(6 * s) } else { p0 };
+            let mut p9 = if R > 9 { p0.add(9 * s) } else { p0 };
+            let (mut w0, mut w1) = (b0, b1);
+            for _ in 0..kq {
+                let v0: __m512bh = std::mem::transmute(_mm512_loadu_si512(w0 as *const _));
+                let v1: __m512bh = std::mem::transmute(_mm512_loadu_si512(w1 as *const _));
+                macro_rules! row {
+                    ($r:literal, $p:ident, $o:literal) => {
+                        if $r < R {
+                            let av: __m512bh = std::mem::transmute(_mm512_set1_epi32(
+                                $p.add($o * s).read_unaligned(),
+                            ));
+                            acc0[$r] = _mm512_dpbf16_ps(acc0[$r], av, v0);
+                            acc1[$r] = _mm512_dpbf16_ps(acc1[$r], av, v1);
+                        }
+                    };
+                }
+                row!(0, p0, 0);
+                row!(1, p0, 1);
+                row!(2, p0, 2);
+                row!(3, p3, 0);
+                row!(4, p3, 1);
+                row!(5, p3, 2);
+                row!(6, p6, 0);
+                row!(7, p6, 1);
+                row!(8, p6, 2);
+                row!(9, p9, 0);
+                row!(10, p9, 1);
+                row!(11, p9, 2);
+                p0 = p0.add(1);
+                p3 = p3.add(1);
+                p6 = p6.add(1);
+                p9 = p9.add(1);
+                w0 = w0.add(2 * PANEL);
+                w1 = w1.add(2 * PANEL);
+            }
+            for r in 0..R {
+                _mm512_mask_storeu_ps(c.add(r * ldc), m0, acc0[r]);
+                _mm512_mask_storeu_ps(c.add(r * ldc + 16), m1, acc1[r]);
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::super::Act;
+    use super::*;
+
+    fn data(len: usize, seed: u64) -> Vec<f32> {
+        let mut s = seed;
+        (0..len)
+            .map(|_| {
+                s = s
+                    .wrapping_mul(6364136223846793005)
+                    .wrapping_add(1442695040888963407);
+                ((s >> 40) as f32 / (1u64 << 24) as f32) * 2.0 - 1.0
+            })
+            .collect()
+    }
+
+    /// bf16-rounded inputs, products and sums in f64: what every path approximates, with the
+    /// bound `Σ|x·w|` of each output for the tolerance.
+    fn reference(x: &[f32], m: usize, w: &[f32], n: usize, k: usize) -> (Vec<f64>, Vec<f64>) {
+        let r = |v: f32| bf16_to_f32(f32_to_bf16(v)) as f64;
+        let mut out = vec![0f64; m * n];
+        let mut mag = vec![0f64; m * n];
+        for i in 0..m {
+            for j in 0..n {
+                for kk in 0..k {
+                    let p = r(x[i * k + kk]) * r(w[j * k + kk]);
+                    out[i * n + j] += p;
+                    mag[i * n + j] += p.abs();
+                }
+            }
+        }
+        (out, mag)
+    }
+
+    fn paths() -> Vec<MatmulPath> {
+        [MatmulPath::F32, MatmulPath::Avx512Bf16, MatmulPath::Amx]
+            .into_iter()
+            .filter(|p| p.supported())
+            .collect()
+    }
+
+    #[test]
+    fn bf16_rounding_is_nearest_even_and_keeps_specials() {
+        assert_eq!(f32_to_bf16(1.0), 0x3f80);
+        // 1 + 2^-8 is exactly halfway between 1 and 1 + 2^-7: ties to even (1.0).
+        assert_eq!(f32_to_bf16(1.0 + 1.0 / 256.0), 0x3f80);
+        assert_eq!(f32_to_bf16(1.0 + 3.0 / 256.0), 0x3f82);
+        assert_eq!(f32_to_bf16(-2.5), 0xc020);
+        assert_eq!(f32_to_bf16(f32::INFINITY), 0x7f80);
+        assert_eq!(f32_to_bf16(f32::NEG_INFINITY), 0xff80);
+        assert!(bf16_to_f32(f32_to_bf16(f32::NAN)).is_nan());
+        assert_eq!(f32_to_bf16(f32::MAX), 0x7f80);
+        assert_eq!(bf16_to_f32(f32_to_bf16(0.1)), 0.100_097_656);
+    }
+
+    #[test]
+    fn pack_roundtrip_gives_the_rounded_matrix() {
+        let (n, k) = (37, 45);
+        let w = data(n * k, 1);
+        let p = PackedBf16::from_rows(&w, n, k);
+        let want: Vec<f32> = w.iter().map(|v| bf16_to_f32(f32_to_bf16(*v))).collect();
+        assert_eq!(p.to_rows(), want);
+        let cols = p.columns_to_rows(3, 7);
+        for i in 0..n {
+            assert_eq!(&cols[i * 7..i * 7 + 7], &want[i * k + 3..i * k + 10]);
+        }
+        assert_eq!(p.data.as_slice().as_ptr().align_offset(64), 0);
+        assert_eq!((p.kp, p.panels), (64, 4));
+    }
+
+    /// Every path on this CPU (AMX, AVX512-BF16 and the portable loop, where present) against
+    /// the f64 sum of the bf16-rounded products, within f32 summation rounding, on shapes with
+    /// row, column and depth tails; and the paths against each other.
+    #[test]
+    fn every_bf16_path_matches_the_rounded_product() {
+        for &(m, n, k) in &[
+            (1, 16, 32),
+            (13, 33, 7),
+            (45, 70, 300),
+            (257, 64, 384),
+            (33, 100, 65),
+            (0, 8, 8),
+        ] {
+            let x = data(m * k, 2);
+            let w = data(n * k, 3);
+            let p = PackedBf16::from_rows(&w, n, k);
+            let (want, mag) = reference(&x, m, &w, n, k);
+            for path in paths() {
+                let mut out = vec![f32::NAN; m * n];
+                matmul_bf16(path, Isa::Scalar, &x, m, &p, &mut out, &Epilogue::default());
+                for i in 0..m * n {
+                    let tol = 2.0 * (k as f64 + 2.0) * f32::EPSILON as f64 * mag[i] + 1e-30;
+                    let err = (out[i] as f64 - want[i]).abs();
+                    assert!(
+                        err <= tol,
+                        "{path:?} m={m} n={n} k={k} at {i}: {} vs {} (tol {tol:e})",
+                        out[i],
+                        want[i]
+                    );
+                }
+            }
+        }
+    }
+
+    /// The epilogue is the f32 kernel's: bias, residual, activation after the sum, every path,
+    /// any thread count (bitwise the same result with 1 and 3 threads).
+    #[test]
+    fn epilogue_and_thread_count_independence() {
+        let (m, n, k) = (70, 96, 128);
+        let x = data(m * k, 5);
+        let w = data(n * k, 6);
+        let bias = data(n, 7);
+        let res = data(m * n, 8);
+        let p = PackedBf16::from_rows(&w, n, k);
+        for path in paths() {
+            let mut plain = vec![0f32; m * n];
+            matmul_bf16(
+                path,
+                Isa::Scalar,
+                &x,
+                m,
+                &p,
+                &mut plain,
+                &Epilogue::default(),
+            );
+            for act in [Act::None, Act::Relu, Act::Gelu] {
+                let ep = Epilogue {
+                    accumulate: false,
+                    bias: Some(&bias),
+                    residual: Some(&res),
+                    act,
+                };
+                let mut want: Vec<f32> = (0..m * n)
+                    .map(|i| res[i] + (plain[i] + bias[i % n]))
+                    .collect();
+                match act {
+                    Act::None => {}
+                    Act::Relu => super::super::rows::relu_inplace(Isa::Scalar, &mut want),
+                    Act::Gelu => super::super::rows::gelu_inplace(Isa::Scalar, &mut want),
+                }
+                let mut outs = Vec::new();
+                for threads in [1, 3] {
+                    let pool = rayon::ThreadPoolBuilder::new()
+                        .num_threads(threads)
+                        .build()
+                        .unwrap();
+                    let mut out = vec![f32::NAN; m * n];
+                    pool.install(|| matmul_bf16(path, Isa::Scalar, &x, m, &p, &mut out, &ep));
+                    outs.push(out);
+                }
+                assert_eq!(outs[0], want, "{path:?} {act:?}");
+                assert_eq!(outs[1], want, "{path:?} {act:?} 3 threads");
+            }
+        }
+    }
+}
