@@ -6,7 +6,9 @@ use std::path::PathBuf;
 
 use anyhow::{Context, bail};
 use clap::Args;
-use unipose9d::conformance::{case_dirs, run_case_with_weights};
+use unipose9d::conformance::{case_dirs, run_case_with};
+
+use super::kernels::KernelArgs;
 
 #[derive(Args)]
 pub struct GoldenArgs {
@@ -18,6 +20,9 @@ pub struct GoldenArgs {
     /// Use this safetensors weights file instead of each case's own weights.
     #[arg(long)]
     pub weights: Option<PathBuf>,
+    /// `--precision bf16` compares every stage under the case's bf16 tolerances.
+    #[command(flatten)]
+    pub kernels: KernelArgs,
 }
 
 /// Peak resident set size of this process (Linux `VmHWM`), in bytes.
@@ -37,10 +42,18 @@ pub fn run(args: GoldenArgs) -> anyhow::Result<()> {
         );
     }
     let (mut failed, mut skipped, mut passed) = (Vec::new(), Vec::new(), 0usize);
+    let kernels = args.kernels.kernels();
     for dir in &dirs {
-        let rep = run_case_with_weights(dir, args.weights.as_deref())
+        let rep = run_case_with(dir, args.weights.as_deref(), &kernels)
             .with_context(|| format!("case {}", dir.display()))?;
-        println!("case {} ({}) — {}", rep.name, rep.kind, dir.display());
+        println!(
+            "case {} ({}, {:?} on {}) — {}",
+            rep.name,
+            rep.kind,
+            rep.precision,
+            rep.path.name(),
+            dir.display()
+        );
         if let Some(why) = &rep.skipped {
             println!("  SKIPPED: {why}");
             skipped.push(rep.name.clone());

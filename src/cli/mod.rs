@@ -6,5 +6,6 @@ pub mod estimate;
 pub mod eval;
 pub mod golden;
 pub mod info;
+pub mod kernels;
 pub mod solve;
 pub mod synth;
