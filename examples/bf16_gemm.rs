@@ -9,9 +9,9 @@
 use std::time::Instant;
 
 use unipose9d::model::MatmulPath;
+use unipose9d::model::kernels::best_isa;
 use unipose9d::model::kernels::bf16::{PackedBf16, matmul_bf16};
 use unipose9d::model::kernels::packed::{self, Epilogue};
-use unipose9d::model::kernels::best_isa;
 
 /// `(name, m, n, k)`: the paper config's Linear layers (ViT-S/14 at 224 px, N = 1024, T = 2048).
 pub const SHAPES: &[(&str, usize, usize, usize)] = &[
@@ -49,8 +49,12 @@ fn main() {
         "shape", "m", "n", "k", "f32 ms", "bf16 ms", "path"
     );
     for &(name, m, n, k) in SHAPES {
-        let x: Vec<f32> = (0..m * k).map(|i| ((i * 7919) % 1000) as f32 * 2e-3 - 1.0).collect();
-        let w: Vec<f32> = (0..n * k).map(|i| ((i * 104729) % 1000) as f32 * 2e-3 - 1.0).collect();
+        let x: Vec<f32> = (0..m * k)
+            .map(|i| ((i * 7919) % 1000) as f32 * 2e-3 - 1.0)
+            .collect();
+        let w: Vec<f32> = (0..n * k)
+            .map(|i| ((i * 104729) % 1000) as f32 * 2e-3 - 1.0)
+            .collect();
         let p32 = packed::PackedMatrix::from_rows(&w, n, k);
         let p16 = PackedBf16::from_rows(&w, n, k);
         let mut y = vec![0f32; m * n];

@@ -6,9 +6,9 @@ use std::time::Duration;
 
 use anyhow::{Context, bail};
 use indicatif::{ProgressBar, ProgressStyle};
-use unipose9d::batch::{self, BatchOptions, ResultsFile, Shard};
-use unipose9d::dataset::{Dataset, DatasetOptions, Format};
 use unipose9d::estimator::{Estimator, EstimatorConfig};
+use unipose9d::tools::batch::{self, BatchOptions, ResultsFile, Shard};
+use unipose9d::tools::dataset::{Dataset, DatasetOptions, Format};
 
 #[derive(clap::Args, Debug)]
 pub struct BatchArgs {
@@ -52,6 +52,8 @@ pub struct BatchArgs {
     /// No progress bar.
     #[arg(long)]
     pub quiet: bool,
+    #[command(flatten)]
+    pub kernels: super::kernels::KernelArgs,
 }
 
 #[derive(clap::Args, Debug)]
@@ -83,6 +85,7 @@ pub fn run(args: BatchArgs) -> anyhow::Result<()> {
         cfg.num_pairs = p;
     }
     cfg.seed = args.seed;
+    args.kernels.apply(&mut cfg.precision, &mut cfg.kernels);
     let ds = Dataset::open(&args.dataset, format, &DatasetOptions::default())?;
     let name = args.name.clone().unwrap_or_else(|| {
         args.dataset
@@ -103,6 +106,13 @@ pub fn run(args: BatchArgs) -> anyhow::Result<()> {
     }
     let est = Estimator::load(&args.weights, cfg)
         .with_context(|| format!("loading weights {}", args.weights.display()))?;
+    let k = est.kernels().report();
+    eprintln!(
+        "precision {}: large matrix products on {}, f32 kernels on {}",
+        k.precision,
+        k.matmul.name(),
+        k.isa
+    );
     let out = ResultsFile::open(&args.out)?;
     let pending = plan.num_pending(&out.done());
     eprintln!(

@@ -1,4 +1,7 @@
-//! `unipose9d info`: version and the CPU features the numeric kernels can use.
+//! `unipose9d info`: version, the CPU features the numeric kernels can use, and what each
+//! precision runs on here (`docs/CLI.md`).
+
+use unipose9d::model::{KernelConfig, Kernels, Precision};
 
 pub fn run() -> anyhow::Result<()> {
     println!("unipose9d {}", env!("CARGO_PKG_VERSION"));
@@ -9,6 +12,22 @@ pub fn run() -> anyhow::Result<()> {
         println!(
             "avx512f: {}",
             std::arch::is_x86_feature_detected!("avx512f")
+        );
+        println!(
+            "avx512-bf16: {}",
+            unipose9d::model::kernels::select::avx512_bf16_supported()
+        );
+        println!(
+            "amx-bf16 (usable): {}",
+            unipose9d::model::kernels::select::amx_supported()
+        );
+    }
+    for p in [Precision::F32, Precision::Bf16] {
+        let k = Kernels::new(&KernelConfig::default(), p).report();
+        println!(
+            "precision {p}: matrix products on {}, f32 kernels on {}",
+            k.matmul.name(),
+            k.isa
         );
     }
     Ok(())

@@ -29,9 +29,8 @@ pub fn parse_precision(s: &str) -> Result<Precision, String> {
 }
 
 fn parse_isa(s: &str) -> Result<IsaCap, String> {
-    IsaCap::parse(s).ok_or_else(|| {
-        format!("unknown isa {s:?} (auto, scalar, avx2, avx512, avx512-bf16, amx)")
-    })
+    IsaCap::parse(s)
+        .ok_or_else(|| format!("unknown isa {s:?} (auto, scalar, avx2, avx512, avx512-bf16, amx)"))
 }
 
 impl KernelArgs {

@@ -11,18 +11,11 @@ pub mod loader;
 pub mod network;
 pub mod ops;
 pub mod pointnet;
+pub mod precision;
 pub mod reslayer;
 pub mod visual;
 
 pub use config::{ModelConfig, PointNetConfig, VitConfig};
 pub use kernels::select::{KernelConfig, Kernels, MatmulPath};
-
-/// TEMPORARY until main's `layout:` commit brings it.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
-#[serde(rename_all = "lowercase")]
-pub enum Precision {
-    #[default]
-    F32,
-    Bf16,
-}
 pub use network::{NetworkInputs, NetworkStages, UniPose9DNet};
+pub use precision::Precision;

@@ -217,6 +217,36 @@ impl Kernels {
     }
 }
 
+/// What a network runs on, as written in output JSON and printed by `unipose9d info`.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
+pub struct KernelReport {
+    /// The precision asked for.
+    pub precision: Precision,
+    /// What the large Linear layers ran on: `amx`, `avx512-bf16` or `f32` (the f32 kernels, or
+    /// the bf16 tier's fallback on a CPU without bf16 instructions).
+    pub matmul: MatmulPath,
+    /// The f32 kernels' instruction set (`scalar`, `avx2`, `avx512`).
+    pub isa: &'static str,
+    /// `fast` or `candle` ops.
+    pub ops: &'static str,
+}
+
+impl Kernels {
+    /// The summary for output files.
+    pub fn report(&self) -> KernelReport {
+        KernelReport {
+            precision: self.precision,
+            matmul: self.matmul,
+            isa: match self.isa {
+                Isa::Scalar => "scalar",
+                Isa::Avx2 => "avx2",
+                Isa::Avx512 => "avx512",
+            },
+            ops: if self.fast { "fast" } else { "candle" },
+        }
+    }
+}
+
 /// Whether the CPU has AVX512-BF16 (with the AVX-512 the kernel also uses).
 pub fn avx512_bf16_supported() -> bool {
     #[cfg(target_arch = "x86_64")]
