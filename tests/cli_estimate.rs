@@ -209,3 +209,57 @@ fn estimate_frame_of_a_bop_scene_compares_with_ground_truth() {
         "{err}"
     );
 }
+
+/// `--precision bf16` runs the bf16 tier and the JSON says what ran; an unknown precision is
+/// refused before anything is written.
+#[test]
+fn estimate_precision_bf16_reports_its_path() {
+    let dir = tempfile::tempdir().unwrap();
+    let w = weights(dir.path());
+    let s = |p: &Path| p.to_str().unwrap().to_string();
+    let run = |precision: &str, out: &Path| {
+        estimate(&[
+            "--rgb",
+            &s(&sample("rgb.png")),
+            "--depth",
+            &s(&sample("depth.png")),
+            "--mask",
+            &s(&sample("mask_0.png")),
+            "--intrinsics",
+            &s(&sample("scene_camera.json")),
+            "--image-id",
+            "0",
+            "--weights",
+            &s(&w),
+            "--preset",
+            "fast",
+            "--precision",
+            precision,
+            "--out",
+            &s(out),
+        ])
+    };
+    let out = dir.path().join("bf16.json");
+    let o = run("bf16", &out);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let v: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&out).unwrap()).unwrap();
+    assert_eq!(v["config"]["precision"], "bf16");
+    assert_eq!(v["kernels"]["precision"], "bf16");
+    let path = v["kernels"]["matmul"].as_str().unwrap();
+    assert!(["amx", "avx512-bf16", "f32"].contains(&path), "{path}");
+    if unipose9d::model::MatmulPath::Amx.supported() {
+        assert_eq!(path, "amx");
+    }
+    assert_eq!(v["objects"][0]["ok"], true);
+    let bad = dir.path().join("bad.json");
+    let o = run("fp8", &bad);
+    assert_eq!(
+        o.status.code(),
+        Some(2),
+        "{}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+    assert!(String::from_utf8_lossy(&o.stderr).contains("unknown precision"));
+    assert!(!bad.exists());
+}

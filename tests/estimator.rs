@@ -187,3 +187,92 @@ fn per_object_seeds_batch_like_single_calls() {
         Err(Error::ShapeMismatch { .. })
     ));
 }
+
+/// The bf16 tier on every path this CPU has (AMX, AVX512-BF16, and the f32 fallback forced by an
+/// `avx512` cap), each as its own estimator in one process: each reports its path, is
+/// deterministic across thread counts, and its NOCS stays close to the f32 estimator's on the
+/// same draws (golden random weights: the poses themselves are meaningless, the numbers are not).
+#[test]
+fn bf16_paths_selectable_from_config_side_by_side() {
+    use unipose9d::model::MatmulPath;
+    use unipose9d::model::golden_init::golden_network_with;
+    use unipose9d::model::kernels::select::IsaCap;
+    use unipose9d::model::{KernelConfig, Precision};
+    let f = frame();
+    let m = masks();
+    let f32_est = estimator();
+    let traced = f32_est.estimate_traced(&f, &m[..1]);
+    let (_, tr32) = traced[0].as_ref().unwrap();
+    let mut seen = Vec::new();
+    for (isa, want) in [
+        (IsaCap::Auto, None),
+        (IsaCap::Avx512Bf16, Some(MatmulPath::Avx512Bf16)),
+        (IsaCap::Avx512, Some(MatmulPath::F32)),
+    ] {
+        let cfg = EstimatorConfig {
+            num_pairs: 256,
+            precision: Precision::Bf16,
+            kernels: KernelConfig {
+                isa,
+                ..KernelConfig::default()
+            },
+            ..EstimatorConfig::fast()
+        };
+        let k = cfg.resolved_kernels();
+        let net = golden_network_with(&ModelConfig::small(), 11, &k).unwrap();
+        let est = Estimator::from_network(net, cfg).unwrap();
+        let path = est.kernels().matmul();
+        if let Some(w) = want
+            && w.supported()
+        {
+            assert_eq!(path, w, "cap {isa:?}");
+        }
+        assert_eq!(est.kernels().report().precision, Precision::Bf16);
+        seen.push(path);
+        let replay = est
+            .estimate_replay(&f, &m[..1], std::slice::from_ref(&tr32.draws))
+            .unwrap();
+        let (e, tr) = replay[0].as_ref().unwrap();
+        check_pose(&e.camera_from_object);
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(1)
+            .build()
+            .unwrap();
+        let again =
+            pool.install(|| est.estimate_replay(&f, &m[..1], std::slice::from_ref(&tr.draws)));
+        assert_eq!(again.unwrap()[0].as_ref().unwrap().1.nocs, tr.nocs);
+        // NOCS lie in [-0.5, 0.5]-ish; bf16 operands move them by a few 1e-3.
+        let worst = tr
+            .nocs
+            .iter()
+            .flatten()
+            .zip(tr32.nocs.iter().flatten())
+            .fold(0f32, |w, (a, b)| w.max((a - b).abs()));
+        if path == MatmulPath::F32 {
+            assert_eq!(tr.nocs, tr32.nocs, "f32 fallback must be the f32 network");
+        } else {
+            assert!(
+                worst > 0.0 && worst < 0.05,
+                "{path:?}: max NOCS diff {worst}"
+            );
+        }
+    }
+    if MatmulPath::Amx.supported() {
+        assert_eq!(seen[0], MatmulPath::Amx);
+    }
+}
+
+#[test]
+fn from_network_refuses_a_network_built_for_other_kernels() {
+    use unipose9d::model::Precision;
+    let net = golden_network(&ModelConfig::small(), 11).unwrap();
+    let cfg = EstimatorConfig {
+        precision: Precision::Bf16,
+        ..EstimatorConfig::fast()
+    };
+    if cfg.resolved_kernels() == *net.kernels() {
+        return; // no bf16 path on this CPU: the bf16 tier is the f32 network
+    }
+    let err = Estimator::from_network(net, cfg).unwrap_err();
+    assert!(matches!(err, Error::Config { .. }), "{err}");
+}

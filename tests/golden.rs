@@ -1,10 +1,13 @@
 //! Runs every committed golden case (`conformance/cases/`) through the same code path as
-//! `unipose9d golden`: each stage must be within its tolerance (issue 3: ≤ 1e-4 · max |ref|).
+//! `unipose9d golden`: each stage must be within its tolerance (issue 3: ≤ 1e-4 · max |ref|), and
+//! again in the bf16 tier within the case's `tolerances_bf16`.
 #![cfg(feature = "tools")]
 
 use std::path::Path;
 
-use unipose9d::tools::conformance::{case_dirs, run_case};
+use unipose9d::model::MatmulPath;
+use unipose9d::model::kernels::select::IsaCap;
+use unipose9d::tools::conformance::{bf16_kernels, case_dirs, run_case, run_case_with};
 
 fn cases_root() -> &'static Path {
     Path::new(concat!(env!("CARGO_MANIFEST_DIR"), "/conformance/cases"))
@@ -20,6 +23,27 @@ fn check(name: &str) {
     println!("{name}:\n{text}");
     assert!(rep.skipped.is_none(), "{name} skipped: {:?}", rep.skipped);
     assert!(rep.passed(), "case {name} failed:\n{text}");
+    check_bf16(name);
+}
+
+/// The same case in the bf16 tier on every bf16 path this CPU has (AMX, then AVX512-BF16 alone),
+/// each stage under the case's declared bf16 tolerance.
+fn check_bf16(name: &str) {
+    let dir = cases_root().join(name);
+    for cap in [IsaCap::Auto, IsaCap::Avx512Bf16] {
+        let k = bf16_kernels(cap);
+        let rep = run_case_with(&dir, None, &k).unwrap_or_else(|e| panic!("case {name}: {e}"));
+        let text: String = rep.stages.iter().map(|s| format!("{s}\n")).collect();
+        println!("{name} bf16 on {}:\n{text}", rep.path.name());
+        assert!(
+            rep.passed(),
+            "case {name} failed in bf16 on {}:\n{text}",
+            rep.path.name()
+        );
+        if cap == IsaCap::Auto && MatmulPath::Amx.supported() {
+            assert_eq!(rep.path, MatmulPath::Amx);
+        }
+    }
 }
 
 #[test]
