@@ -404,17 +404,15 @@ fn run_network(case: &Case) -> Result<Vec<StageReport>> {
         };
         match declared {
             Some(tol) => reports.push(compare(&name, &got, expected, &tol)?),
-            None => reports.push(StageReport {
-                stage: name.clone(),
-                max_abs: 0.0,
-                max_ref: 0.0,
-                max_rel: 0.0,
-                limit: 0.0,
-                failures: 0,
-                tolerance: Tolerance::default(),
-                first_bad: None,
-                error: Some("no bf16 tolerance declared (case.json tolerances_bf16)".into()),
-            }),
+            None => {
+                // Measured against the f32 bound, and failed: the case must declare one.
+                let mut rep = compare(&name, &got, expected, &Tolerance::default())?;
+                rep.error = Some(format!(
+                    "no bf16 tolerance declared (case.json tolerances_bf16); max_rel {:.3e}",
+                    rep.max_rel
+                ));
+                reports.push(rep);
+            }
         }
     }
     if reports.is_empty() {
