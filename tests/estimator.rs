@@ -241,7 +241,8 @@ fn bf16_paths_selectable_from_config_side_by_side() {
         let again =
             pool.install(|| est.estimate_replay(&f, &m[..1], std::slice::from_ref(&tr.draws)));
         assert_eq!(again.unwrap()[0].as_ref().unwrap().1.nocs, tr.nocs);
-        // NOCS lie in [-0.5, 0.5]-ish; bf16 operands move them by a few 1e-3.
+        // bf16 operands move the NOCS by far less than their range.
+        let range = tr32.nocs.iter().flatten().fold(0f32, |m, v| m.max(v.abs()));
         let worst = tr
             .nocs
             .iter()
@@ -252,8 +253,8 @@ fn bf16_paths_selectable_from_config_side_by_side() {
             assert_eq!(tr.nocs, tr32.nocs, "f32 fallback must be the f32 network");
         } else {
             assert!(
-                worst > 0.0 && worst < 0.05,
-                "{path:?}: max NOCS diff {worst}"
+                worst > 0.0 && worst < 0.05 * range,
+                "{path:?}: max NOCS diff {worst} of {range}"
             );
         }
     }
