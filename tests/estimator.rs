@@ -100,13 +100,31 @@ fn same_seed_same_result_on_any_thread_count_and_replay() {
     let m = masks();
     let est = estimator();
     let a = est.estimate(&f, &m[..1]);
+    // A shared one-thread pool, and an estimator's own three-thread pool (config.threads).
     let pool = rayon::ThreadPoolBuilder::new()
         .num_threads(1)
         .build()
         .unwrap();
-    let b = pool.install(|| est.estimate(&f, &m[..1]));
-    let (a, b) = (a[0].as_ref().unwrap(), b[0].as_ref().unwrap());
+    let one = est.clone().with_thread_pool(std::sync::Arc::new(pool));
+    assert_eq!(one.threads(), 1);
+    let b = one.estimate(&f, &m[..1]);
+    let three = Estimator::from_network(
+        golden_network(&ModelConfig::small(), 11).unwrap(),
+        EstimatorConfig {
+            threads: Some(3),
+            ..est.config().clone()
+        },
+    )
+    .unwrap();
+    assert_eq!(three.threads(), 3);
+    let c = three.estimate(&f, &m[..1]);
+    let (a, b, c) = (
+        a[0].as_ref().unwrap(),
+        b[0].as_ref().unwrap(),
+        c[0].as_ref().unwrap(),
+    );
     assert_eq!(a.camera_from_object, b.camera_from_object);
+    assert_eq!(a.camera_from_object, c.camera_from_object);
     assert_eq!(a.hops, b.hops);
     let other = est.estimate_with_seed(&f, &m[..1], 99);
     assert_ne!(
@@ -238,8 +256,10 @@ fn bf16_paths_selectable_from_config_side_by_side() {
             .num_threads(1)
             .build()
             .unwrap();
-        let again =
-            pool.install(|| est.estimate_replay(&f, &m[..1], std::slice::from_ref(&tr.draws)));
+        let again = est
+            .clone()
+            .with_thread_pool(std::sync::Arc::new(pool))
+            .estimate_replay(&f, &m[..1], std::slice::from_ref(&tr.draws));
         assert_eq!(again.unwrap()[0].as_ref().unwrap().1.nocs, tr.nocs);
         // bf16 operands move the NOCS by far less than their range.
         let range = tr32.nocs.iter().flatten().fold(0f32, |m, v| m.max(v.abs()));
@@ -276,4 +296,113 @@ fn from_network_refuses_a_network_built_for_other_kernels() {
     }
     let err = Estimator::from_network(net, cfg).unwrap_err();
     assert!(matches!(err, Error::Config { .. }), "{err}");
+}
+
+#[test]
+fn poses_are_bitwise_the_same_on_1_2_and_3_threads() {
+    // Several objects per call (objects run in parallel, each network product splits over the
+    // pool): every pose, NOCS and sampler state must not depend on the thread count.
+    let f = frame();
+    let m = masks();
+    let est = estimator();
+    let run = |threads: usize| {
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(threads)
+            .build()
+            .unwrap();
+        est.clone()
+            .with_thread_pool(std::sync::Arc::new(pool))
+            .estimate_traced(&f, &m)
+    };
+    let one = run(1);
+    for threads in [2, 3] {
+        let other = run(threads);
+        assert_eq!(one.len(), other.len());
+        for (k, (a, b)) in one.iter().zip(&other).enumerate() {
+            match (a, b) {
+                (Ok((ea, ta)), Ok((eb, tb))) => {
+                    assert_eq!(
+                        ea.camera_from_object, eb.camera_from_object,
+                        "object {k}, {threads} threads"
+                    );
+                    assert_eq!(ea.hops, eb.hops, "object {k}, {threads} threads");
+                    assert_eq!(ta.nocs, tb.nocs, "object {k}, {threads} threads");
+                    assert_eq!(ta.sampler_steps, tb.sampler_steps);
+                    assert_eq!(ta.box_size, tb.box_size);
+                }
+                (Err(a), Err(b)) => assert_eq!(a.to_string(), b.to_string()),
+                _ => panic!("object {k}: 1 thread {a:?}, {threads} threads {b:?}"),
+            }
+        }
+    }
+}
+
+#[test]
+fn inconsistent_inputs_are_typed_errors_not_panics() {
+    let est = estimator();
+    let m = masks();
+    // Public fields set by hand: a short RGB buffer, non-finite intrinsics, a wrong-size mask.
+    let mut short = frame();
+    short.rgb.data.truncate(10);
+    for r in est.estimate(&short, &m[..2]) {
+        assert!(matches!(r, Err(Error::ShapeMismatch { .. })), "{r:?}");
+    }
+    let mut nan = frame();
+    nan.intrinsics.fx = f64::NAN;
+    let r = est.estimate(&nan, &m[..1]);
+    let e = r[0].as_ref().unwrap_err();
+    assert!(
+        matches!(e, Error::InvalidInput { .. }) && e.to_string().contains("fx"),
+        "{e}"
+    );
+    let mut small = Mask::from_bbox(W, H, 10, 20, 30, 40);
+    small.data.pop();
+    let r = est.estimate(&frame(), &[small, m[0].clone()]);
+    assert!(
+        matches!(r[0], Err(Error::ShapeMismatch { .. })),
+        "{:?}",
+        r[0]
+    );
+    assert!(r[1].is_ok(), "the other object still comes out: {:?}", r[1]);
+    let bad = Estimator::from_network(
+        golden_network(&ModelConfig::small(), 11).unwrap(),
+        EstimatorConfig {
+            threads: Some(0),
+            ..EstimatorConfig::default()
+        },
+    );
+    assert!(matches!(bad, Err(Error::Config { .. })));
+}
+
+#[test]
+fn borrowed_views_give_the_owned_frames_poses() {
+    use unipose9d::{DepthView, FrameView, MaskView, RgbView};
+    let f = frame();
+    let m = masks();
+    let est = estimator();
+    let want = est.estimate(&f, &m[..1]);
+    // RGB rows padded to 3W + 5 bytes, depth as u16 tenths of a millimetre in rows of W + 2,
+    // the mask as 0/255 bytes: read in place.
+    let stride = 3 * W + 5;
+    let mut rgb = vec![0u8; stride * H];
+    for v in 0..H {
+        rgb[v * stride..v * stride + 3 * W]
+            .copy_from_slice(&f.rgb.data[v * 3 * W..(v + 1) * 3 * W]);
+    }
+    let mut metres = vec![-1.0f32; (W + 2) * H];
+    for v in 0..H {
+        metres[v * (W + 2)..v * (W + 2) + W].copy_from_slice(&f.depth.data[v * W..(v + 1) * W]);
+    }
+    let bytes: Vec<u8> = m[0].data.iter().map(|&b| if b { 255 } else { 0 }).collect();
+    let frame = FrameView::new(
+        RgbView::new(&rgb, W, H, stride).unwrap(),
+        DepthView::metres(&metres, W, H, W + 2).unwrap(),
+        f.intrinsics,
+    )
+    .unwrap();
+    let got = est.estimate_view(&frame, &[MaskView::from_bytes(&bytes, W, H, W).unwrap()]);
+    assert_eq!(
+        got[0].as_ref().unwrap().camera_from_object,
+        want[0].as_ref().unwrap().camera_from_object
+    );
 }

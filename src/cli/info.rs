@@ -1,10 +1,19 @@
-//! `unipose9d info`: version, the CPU features the numeric kernels can use, and what each
-//! precision runs on here (`docs/CLI.md`).
+//! `unipose9d info`: version, build features (embedded weights, viz), the CPU features the
+//! numeric kernels can use, and what each precision runs on here (`docs/CLI.md`).
 
 use unipose9d::model::{KernelConfig, Kernels, Precision};
 
 pub fn run() -> anyhow::Result<()> {
     println!("unipose9d {}", env!("CARGO_PKG_VERSION"));
+    println!(
+        "embedded weights: {}",
+        if cfg!(feature = "embedded-weights") {
+            "yes (weights/unipose9d.safetensors; --weights or UNIPOSE9D_WEIGHTS override)"
+        } else {
+            "no (give --weights or UNIPOSE9D_WEIGHTS)"
+        }
+    );
+    println!("viz: {}", cfg!(feature = "viz"));
     #[cfg(target_arch = "x86_64")]
     {
         println!("avx2: {}", std::arch::is_x86_feature_detected!("avx2"));

@@ -4,7 +4,7 @@
 
 use clap::Args;
 use unipose9d::model::kernels::select::IsaCap;
-use unipose9d::model::{KernelConfig, Kernels, Precision};
+use unipose9d::model::{KernelConfig, Precision};
 
 /// `--precision` and `--isa`.
 #[derive(Args, Clone, Debug, Default)]
@@ -42,12 +42,5 @@ impl KernelArgs {
         if let Some(isa) = self.isa {
             kernels.isa = isa;
         }
-    }
-
-    /// The resolved kernels of the flags alone (defaults elsewhere).
-    pub fn kernels(&self) -> Kernels {
-        let (mut p, mut k) = (Precision::F32, KernelConfig::default());
-        self.apply(&mut p, &mut k);
-        Kernels::new(&k, p)
     }
 }

@@ -30,6 +30,10 @@ pub struct EstimatorConfig {
     pub precision: Precision,
     /// Which kernels and instruction sets run (fast/candle ops, packed/gemm Linear, ISA cap).
     pub kernels: KernelConfig,
+    /// Worker threads of the estimator's own thread pool; `None` = one per core (rayon's
+    /// default, `RAYON_NUM_THREADS` if set). The estimator never runs on rayon's global pool.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub threads: Option<usize>,
 }
 
 impl Default for EstimatorConfig {
@@ -42,6 +46,7 @@ impl Default for EstimatorConfig {
             seed: 0,
             precision: Precision::F32,
             kernels: KernelConfig::default(),
+            threads: None,
         }
     }
 }
@@ -83,8 +88,21 @@ impl EstimatorConfig {
     pub fn resolved_kernels(&self) -> Kernels {
         Kernels::new(&self.kernels, self.precision)
     }
+    /// Parses a JSON config (fields left out take the defaults) and validates it.
+    pub fn from_json_str(text: &str) -> Result<Self> {
+        let cfg: Self = serde_json::from_str(text).map_err(|e| Error::Config {
+            message: format!("not a valid estimator config: {e}"),
+        })?;
+        cfg.validate()?;
+        Ok(cfg)
+    }
     /// Checks every part.
     pub fn validate(&self) -> Result<()> {
+        if self.threads == Some(0) {
+            return Err(Error::Config {
+                message: "threads must be at least 1 (leave it out for one per core)".into(),
+            });
+        }
         self.preprocess.validate()?;
         self.sampler.validate()?;
         self.ransac.validate()?;

@@ -144,6 +144,17 @@ impl LinearWeight {
     }
 }
 
+/// The packed `f32` form of a weight, for callers that run the packed kernel on their own
+/// slices (the PointNet's fused neighbourhood chain) on the ISA of [`LinearWeight::kernels`]:
+/// `Some` only when the weight's kernels held it packed in `f32` (not for candle ops or a
+/// bf16-held weight, which those callers leave to [`linear_fused`]).
+pub fn packed_f32(w: &LinearWeight) -> Option<&PackedMatrix> {
+    match &*w.repr {
+        WeightRepr::Packed(p) => Some(p),
+        _ => None,
+    }
+}
+
 /// `act(residual + (x · wᵀ + b))`, each part optional (one fused pass in the fast path).
 pub fn linear_fused(
     x: &Tensor,
