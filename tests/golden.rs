@@ -42,6 +42,7 @@ fn every_network_case_in_bf16() {
         "reg_small",
         "nonsquare_small",
         "vits14_224",
+        "pace_network",
     ] {
         check_bf16(name);
     }

@@ -340,26 +340,7 @@ impl PointNet {
                 radius.push(Tensor::from_vec(feat, (n, c), points.device())?);
                 continue;
             }
-            let local = grouped_local(&pts, idx, k, r);
-            // The N·K neighbourhood rows go through the chain in chunks of whole points, so the
-            // intermediate activations (rows × 128) stay in cache instead of streaming N·K × 128
-            // floats through memory per layer; rows are independent, so this is the same function.
-            let per_chunk = (CHUNK_ROWS / k.max(1)).max(1);
-            let mut parts = Vec::with_capacity(n.div_ceil(per_chunk));
-            for c0 in (0..n).step_by(per_chunk) {
-                let c1 = (c0 + per_chunk).min(n);
-                let rows = (c1 - c0) * k;
-                let chunk =
-                    Tensor::from_slice(&local[c0 * k * 3..c1 * k * 3], (rows, 3), points.device())?;
-                let h = forward_chain(layers, &chunk)?;
-                let c = h.dim(1)?;
-                parts.push(ops::max_over(&h.reshape((c1 - c0, k, c))?, 1)?);
-            }
-            radius.push(if parts.len() == 1 {
-                parts.remove(0)
-            } else {
-                Tensor::cat(&parts, 0)?
-            });
+            radius.push(radius_chain_tensor(layers, &pts, idx, k, r, points.device())?);
         }
         let cat = Tensor::cat(&radius, 1)?;
         let fuse = forward_chain(&self.fuse, &cat)?;
@@ -371,6 +352,39 @@ impl PointNet {
             proj,
         })
     }
+}
+
+/// One radius's chain on tensors (the path when [`FusedChain`] does not apply: candle ops, or a
+/// bf16-held weight): `[N, C]`, the max over each point's `k` neighbours.
+fn radius_chain_tensor(
+    layers: &[ResLayer],
+    pts: &[[f32; 3]],
+    idx: &[usize],
+    k: usize,
+    r: f32,
+    dev: &candle_core::Device,
+) -> Result<Tensor> {
+    let n = pts.len();
+        let local = grouped_local(pts, idx, k, r);
+        // The N·K neighbourhood rows go through the chain in chunks of whole points, so the
+        // intermediate activations (rows × 128) stay in cache instead of streaming N·K × 128
+        // floats through memory per layer; rows are independent, so this is the same function.
+        let per_chunk = (CHUNK_ROWS / k.max(1)).max(1);
+        let mut parts = Vec::with_capacity(n.div_ceil(per_chunk));
+        for c0 in (0..n).step_by(per_chunk) {
+            let c1 = (c0 + per_chunk).min(n);
+            let rows = (c1 - c0) * k;
+            let chunk =
+                Tensor::from_slice(&local[c0 * k * 3..c1 * k * 3], (rows, 3), dev)?;
+            let h = forward_chain(layers, &chunk)?;
+            let c = h.dim(1)?;
+            parts.push(ops::max_over(&h.reshape((c1 - c0, k, c))?, 1)?);
+        }
+        if parts.len() == 1 {
+            Ok(parts.remove(0))
+        } else {
+            Tensor::cat(&parts, 0)
+        }
 }
 
 impl Module for PointNet {
@@ -407,5 +421,68 @@ mod tests {
         assert_eq!(idx, vec![0, 0, 1, 1]);
         let local = grouped_local(&pts, &ball_query(&pts, 0.1, 2), 2, 0.1);
         assert_eq!(&local[0..6], &[0.0, 0.0, 0.0, 0.5, 0.0, 0.0]);
+    }
+
+    /// The fused per-radius chain gives the tensor path's numbers bitwise (f32, on the best ISA
+    /// and on scalar code), and a chain with a bf16-held weight leaves it for the tensor path.
+    #[test]
+    fn fused_chain_is_the_tensor_path_bitwise_and_bf16_layers_leave_it() {
+        use crate::model::golden_init::golden_network_with;
+        use crate::model::{IsaCap, KernelConfig, MatmulPath, ModelConfig, Precision};
+        let cfg = ModelConfig::small();
+        let pts: Vec<[f32; 3]> = (0..200)
+            .map(|i| {
+                let t = i as f32 * 0.37;
+                [
+                    0.05 * t.sin(),
+                    0.04 * (1.3 * t).cos(),
+                    0.6 + 0.03 * (0.7 * t).sin(),
+                ]
+            })
+            .collect();
+        let dev = candle_core::Device::Cpu;
+        for isa in [IsaCap::Auto, IsaCap::Scalar] {
+            let kc = KernelConfig {
+                isa,
+                ..KernelConfig::default()
+            };
+            let net = golden_network_with(&cfg, 11, &Kernels::new(&kc, Precision::F32)).unwrap();
+            let pn = &net.pointnet;
+            let balls: Vec<(f32, usize)> = pn
+                .cfg
+                .radii
+                .iter()
+                .zip(&pn.cfg.neighbours)
+                .map(|(&r, &k)| (r as f32, k))
+                .collect();
+            let all = ball_query_multi(&pts, &balls);
+            for (layers, (&(r, k), idx)) in pn.radii.iter().zip(balls.iter().zip(&all)) {
+                let chain = FusedChain::new(layers)
+                    .unwrap()
+                    .expect("f32 packed weights take the fused chain");
+                let fused = chain.forward_max(&pts, idx, k, r);
+                let tensor = radius_chain_tensor(layers, &pts, idx, k, r, &dev)
+                    .unwrap()
+                    .flatten_all()
+                    .unwrap()
+                    .to_vec1::<f32>()
+                    .unwrap();
+                assert_eq!(fused, tensor, "{isa:?}, radius {r}");
+            }
+        }
+        let k = Kernels::new(&KernelConfig::default(), Precision::Bf16);
+        let net = golden_network_with(&cfg, 11, &k).unwrap();
+        for layers in &net.pointnet.radii {
+            let bf16_held = layers.iter().any(|l| {
+                [Some(&l.fc1), Some(&l.fc2), l.fc0.as_ref()]
+                    .into_iter()
+                    .flatten()
+                    .any(|f| f.weight.path() != MatmulPath::F32)
+            });
+            assert_eq!(FusedChain::new(layers).unwrap().is_none(), bf16_held);
+            if k.matmul() == MatmulPath::F32 {
+                assert!(!bf16_held, "no bf16 path on this CPU: every weight f32");
+            }
+        }
     }
 }
