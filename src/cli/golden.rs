@@ -56,12 +56,12 @@ pub fn peak_rss_bytes() -> Option<u64> {
 
 fn print_case(rep: &CaseReport) {
     println!(
-        "case {} ({}, {:?} on {}) — {}",
+        "case {} ({}) — {} [precision {}, matrix products on {}]",
         rep.name,
         rep.kind,
+        rep.dir.display(),
         rep.precision,
-        rep.path.name(),
-        rep.dir.display()
+        rep.path.name()
     );
     if let Some(why) = &rep.skipped {
         println!("  NOT RUN: {why}");
