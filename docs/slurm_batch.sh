@@ -39,6 +39,7 @@ DATASET=${DATASET:-/data/real275/real_test}
 FORMAT=${FORMAT:-nocs}
 OUTDIR=${OUTDIR:-results/$(basename "$DATASET")}
 SEED=${SEED:-0}
+# BATCH_ARGS: further `unipose9d batch` options, e.g. "--preset fast --no-timings".
 WEIGHTS_ARGS=()
 if [ -n "${WEIGHTS:-}" ]; then
     WEIGHTS_ARGS=(--weights "$WEIGHTS")
@@ -46,7 +47,7 @@ fi
 mkdir -p "$OUTDIR" logs
 
 unipose9d batch --dataset "$DATASET" --format "$FORMAT" "${WEIGHTS_ARGS[@]}" \
-    --seed "$SEED" --threads "${SLURM_CPUS_PER_TASK:-8}" --quiet \
+    --seed "$SEED" --threads "${SLURM_CPUS_PER_TASK:-8}" --quiet ${BATCH_ARGS:-} \
     --out "$OUTDIR/shard_${SLURM_ARRAY_TASK_ID}.jsonl"
 
 # The last task to finish is not known in advance: the first task submits the merge job, which

@@ -39,9 +39,9 @@ enum Command {
     Bench(cli::bench::BenchArgs),
 }
 
-fn main() -> anyhow::Result<()> {
+fn main() -> std::process::ExitCode {
     let cli = Cli::parse();
-    match cli.command {
+    cli::stdout::finish(match cli.command {
         Command::Info => cli::info::run(),
         Command::Synth(args) => cli::synth::run(args),
         Command::Eval(args) => cli::eval::run(args),
@@ -52,5 +52,5 @@ fn main() -> anyhow::Result<()> {
         Command::Batch(args) => cli::batch::run(args),
         Command::Merge(args) => cli::batch::merge(args),
         Command::Bench(args) => cli::bench::run(args),
-    }
+    })
 }

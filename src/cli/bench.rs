@@ -114,9 +114,9 @@ pub fn run(args: BenchArgs) -> anyhow::Result<()> {
     );
     let report = pool.install(|| bench(&args, pool.clone()))?;
     if args.json {
-        println!("{}", serde_json::to_string_pretty(&report)?);
+        outln!("{}", serde_json::to_string_pretty(&report)?);
     } else {
-        print_table(&report);
+        print_table(&report)?;
     }
     Ok(())
 }
@@ -525,28 +525,46 @@ fn peak_rss_mb() -> Option<f64> {
     Some(kb * 1024.0 / 1e6)
 }
 
-fn print_table(r: &BenchReport) {
-    println!(
+fn print_table(r: &BenchReport) -> anyhow::Result<()> {
+    outln!(
         "{} · {} · {} threads · {} · peak {:.0} GFLOP/s",
-        r.engine, r.precision, r.threads, r.isa, r.peak_gflops
+        r.engine,
+        r.precision,
+        r.threads,
+        r.isa,
+        r.peak_gflops
     );
-    println!("{}; median of {} repeats", r.config, r.repeats);
-    println!(
+    outln!("{}; median of {} repeats", r.config, r.repeats);
+    outln!(
         "{:<42} {:>9} {:>9} {:>8} {:>9} {:>9}",
-        "stage (1 object)", "ms", "best ms", "GFLOP", "GFLOP/s", "floor ms"
+        "stage (1 object)",
+        "ms",
+        "best ms",
+        "GFLOP",
+        "GFLOP/s",
+        "floor ms"
     );
     for s in &r.stages {
-        println!(
+        outln!(
             "{:<42} {:>9.1} {:>9.1} {:>8.2} {:>9.1} {:>9.1}",
-            s.name, s.ms_median, s.ms_min, s.gflop, s.gflops, s.floor_ms
+            s.name,
+            s.ms_median,
+            s.ms_min,
+            s.gflop,
+            s.gflops,
+            s.floor_ms
         );
     }
-    println!(
+    outln!(
         "{:<10} {:>12} {:>12} {:>10} {:>12}",
-        "objects", "ms / frame", "ms / object", "GFLOP/s", "peak RSS MB"
+        "objects",
+        "ms / frame",
+        "ms / object",
+        "GFLOP/s",
+        "peak RSS MB"
     );
     for e in &r.end_to_end {
-        println!(
+        outln!(
             "{:<10} {:>12.1} {:>12.1} {:>10.1} {:>12}",
             e.objects,
             e.ms_per_frame_median,
@@ -555,4 +573,5 @@ fn print_table(r: &BenchReport) {
             e.peak_rss_mb.map_or("-".into(), |m| format!("{m:.0}"))
         );
     }
+    Ok(())
 }

@@ -1,6 +1,6 @@
 //! `unipose9d convert`: PyTorch checkpoints → one safetensors weights file, without Python
 //! (candle's pickle reader; layouts in `unipose9d::model::checkpoint`): the DINOv2 hub `.pth`, a
-//! 3DCorrEnhance `.ckpt` (LoRA merged, SPEC §3) and the reference model's `state_dict` (also
+//! 3DCorrEnhance `.ckpt` (LoRA merged, CONVENTIONS §3) and the reference model's `state_dict` (also
 //! inside a Lightning `.ckpt`). Several inputs combine in order (e.g. hub `.pth`, then the
 //! 3DCorrEnhance `.ckpt`, then the UniPose9D heads). The output's metadata carries the model
 //! config, the format version and the sources' names and sha256 (`docs/WEIGHTS.md` "Metadata").
@@ -62,6 +62,7 @@ pub fn resolve_config(spec: &str) -> anyhow::Result<ModelConfig> {
 pub fn run(args: ConvertArgs) -> anyhow::Result<()> {
     let cfg = resolve_config(&args.config)?;
     let paths: Vec<&Path> = args.inputs.iter().map(|p| p.as_path()).collect();
+    unipose9d::io::check_output_paths(&paths, &[("-o", args.output.as_path())])?;
     let conv = convert_checkpoints(&paths, cfg.vit.depth)?;
     let shapes: BTreeMap<String, Vec<usize>> = conv
         .tensors
@@ -119,7 +120,7 @@ pub fn run(args: ConvertArgs) -> anyhow::Result<()> {
             (META_SOURCE_SHA256, hashes.join(",")),
         ],
     )?;
-    println!(
+    outln!(
         "wrote {} tensors to {} ({} LoRA factors merged, {} source entries dropped)",
         conv.tensors.len(),
         args.output.display(),
@@ -127,7 +128,7 @@ pub fn run(args: ConvertArgs) -> anyhow::Result<()> {
         conv.dropped.len()
     );
     for d in conv.dropped.iter().take(20) {
-        println!("  dropped {d}");
+        outln!("  dropped {d}");
     }
     Ok(())
 }

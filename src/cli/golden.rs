@@ -54,8 +54,8 @@ pub fn peak_rss_bytes() -> Option<u64> {
     Some(kb * 1024)
 }
 
-fn print_case(rep: &CaseReport) {
-    println!(
+fn print_case(rep: &CaseReport) -> anyhow::Result<()> {
+    outln!(
         "case {} ({}) — {} [precision {}, matrix products on {}]",
         rep.name,
         rep.kind,
@@ -64,20 +64,21 @@ fn print_case(rep: &CaseReport) {
         rep.path.name()
     );
     if let Some(why) = &rep.skipped {
-        println!("  NOT RUN: {why}");
-        return;
+        outln!("  NOT RUN: {why}");
+        return Ok(());
     }
     if rep.stages.is_empty() {
-        println!("  (no selected stage)");
+        outln!("  (no selected stage)");
     }
     for s in &rep.stages {
         for line in s.to_string().lines() {
-            println!("  {line}");
+            outln!("  {line}");
         }
     }
     if let Some(bad) = rep.first_bad_stage() {
-        println!("  first bad stage: {}", bad.stage);
+        outln!("  first bad stage: {}", bad.stage);
     }
+    Ok(())
 }
 
 fn hostname() -> String {
@@ -114,7 +115,7 @@ pub fn run(args: GoldenArgs) -> anyhow::Result<bool> {
     for dir in &dirs {
         let rep = run_case_reported(dir, &opts);
         if !args.json {
-            print_case(&rep);
+            print_case(&rep)?;
         }
         reports.push(rep);
     }
@@ -137,9 +138,9 @@ pub fn run(args: GoldenArgs) -> anyhow::Result<bool> {
             .with_context(|| format!("cannot write --junit {}", path.display()))?;
     }
     if args.json {
-        println!("{}", serde_json::to_string_pretty(&to_json(&reports))?);
+        outln!("{}", serde_json::to_string_pretty(&to_json(&reports))?);
     } else {
-        println!(
+        outln!(
             "{} passed, {} failed, {} not run ({} of {} stages failed)",
             sum.cases_passed,
             sum.cases - sum.cases_passed - sum.cases_skipped,
@@ -148,7 +149,7 @@ pub fn run(args: GoldenArgs) -> anyhow::Result<bool> {
             sum.stages
         );
         if let Some(rss) = peak_rss_bytes() {
-            println!("peak RSS {:.1} MB", rss as f64 / 1e6);
+            outln!("peak RSS {:.1} MB", rss as f64 / 1e6);
         }
     }
     if !sum.passed() {

@@ -4,8 +4,8 @@
 use unipose9d::model::{KernelConfig, Kernels, Precision};
 
 pub fn run() -> anyhow::Result<()> {
-    println!("unipose9d {}", env!("CARGO_PKG_VERSION"));
-    println!(
+    outln!("unipose9d {}", env!("CARGO_PKG_VERSION"));
+    outln!(
         "embedded weights: {}",
         if cfg!(feature = "embedded-weights") {
             "yes (weights/unipose9d.safetensors; --weights or UNIPOSE9D_WEIGHTS override)"
@@ -13,12 +13,12 @@ pub fn run() -> anyhow::Result<()> {
             "no (give --weights or UNIPOSE9D_WEIGHTS)"
         }
     );
-    println!("viz: {}", cfg!(feature = "viz"));
+    outln!("viz: {}", cfg!(feature = "viz"));
     #[cfg(target_arch = "x86_64")]
     {
-        println!("avx2: {}", std::arch::is_x86_feature_detected!("avx2"));
-        println!("fma: {}", std::arch::is_x86_feature_detected!("fma"));
-        println!(
+        outln!("avx2: {}", std::arch::is_x86_feature_detected!("avx2"));
+        outln!("fma: {}", std::arch::is_x86_feature_detected!("fma"));
+        outln!(
             "avx512f: {}",
             std::arch::is_x86_feature_detected!("avx512f")
         );

@@ -5,23 +5,23 @@ use std::path::Path;
 
 use serde::{Deserialize, Serialize};
 
-use crate::geometry::RansacConfig;
+use crate::geometry::{HypothesisConfig, RansacConfig};
 use crate::model::{KernelConfig, Kernels, Precision};
 use crate::preprocess::PreprocessConfig;
 use crate::sampler::SamplerConfig;
 use crate::{Error, Result};
 
-/// Everything the estimator does besides the network weights. `Default` = the paper / SPEC.
+/// Everything the estimator does besides the network weights. `Default` = the paper / `docs/CONVENTIONS.md`.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct EstimatorConfig {
-    /// SPEC §2. `image_size` is replaced by the weights' model config at load time.
+    /// CONVENTIONS §2. `image_size` is replaced by the weights' model config at load time.
     pub preprocess: PreprocessConfig,
-    /// Pairs per object `T` (2048, SPEC §6).
+    /// Pairs per object `T` (2048, CONVENTIONS §6).
     pub num_pairs: usize,
-    /// SPEC §7.
+    /// CONVENTIONS §7.
     pub sampler: SamplerConfig,
-    /// SPEC §8.
+    /// CONVENTIONS §8.
     pub ransac: RansacConfig,
     /// Seed of the per-object generators ([`crate::estimator`] module docs).
     pub seed: u64,
@@ -34,6 +34,11 @@ pub struct EstimatorConfig {
     /// default, `RAYON_NUM_THREADS` if set). The estimator never runs on rayon's global pool.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub threads: Option<usize>,
+    /// Up to this many distinct ranked pose hypotheses per object (1; `Estimate::hypotheses`,
+    /// [`crate::geometry::hypotheses`]). 1 gives exactly the single-pose result.
+    pub hypotheses: usize,
+    /// How hypotheses are told apart (`docs/ARCHITECTURE.md`, "Pose hypotheses").
+    pub hypothesis: HypothesisConfig,
 }
 
 impl Default for EstimatorConfig {
@@ -44,12 +49,17 @@ impl Default for EstimatorConfig {
             sampler: SamplerConfig::default(),
             ransac: RansacConfig::default(),
             seed: 0,
+            hypotheses: 1,
+            hypothesis: HypothesisConfig::default(),
             precision: Precision::F32,
             kernels: KernelConfig::default(),
             threads: None,
         }
     }
 }
+
+/// Largest number of pairs per object (each pair goes through the pair encoder and the sampler).
+pub const MAX_PAIRS: usize = 1 << 16;
 
 impl EstimatorConfig {
     /// The paper's setting (same as `Default`).
@@ -81,7 +91,8 @@ impl EstimatorConfig {
         let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
         let cfg: Self = serde_json::from_str(&text)
             .map_err(|e| Error::bad_file(path, format!("not a valid estimator config: {e}")))?;
-        cfg.validate()?;
+        cfg.validate()
+            .map_err(|e| Error::bad_file(path, e.to_string()))?;
         Ok(cfg)
     }
     /// The kernels `precision` and `kernels` resolve to on this CPU.
@@ -106,9 +117,13 @@ impl EstimatorConfig {
         self.preprocess.validate()?;
         self.sampler.validate()?;
         self.ransac.validate()?;
-        if self.num_pairs < 2 {
+        self.hypothesis.validate(self.hypotheses)?;
+        if !(2..=MAX_PAIRS).contains(&self.num_pairs) {
             return Err(Error::Config {
-                message: format!("num_pairs must be ≥ 2, got {}", self.num_pairs),
+                message: format!(
+                    "num_pairs must be in 2..={MAX_PAIRS}, got {}",
+                    self.num_pairs
+                ),
             });
         }
         if self.preprocess.num_points < 2 {

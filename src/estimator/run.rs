@@ -201,7 +201,14 @@ impl Estimator {
             let kept = crate::geometry::calibrate_pairs(&input, ransac.min_nocs_distance)?.len();
             draws.hypotheses = crate::geometry::draw_hypotheses(&mut rng, kept, ransac);
         }
-        let solution = crate::geometry::solve_pairs_replay(&input, ransac, &draws.hypotheses)?;
+        let (solution, hypotheses) = crate::geometry::solve_pairs_replay_hypotheses(
+            &input,
+            ransac,
+            &draws.hypotheses,
+            &self.config.hypothesis,
+            self.config.hypotheses,
+            None,
+        )?;
         timings.sampler_s = sampler_s;
         timings.pose_s = t0.elapsed().as_secs_f64();
         let est = Estimate {
@@ -213,6 +220,7 @@ impl Estimator {
             kept_pairs: solution.kept_pairs,
             dropped_pairs: solution.dropped_pairs,
             valid_points: prep.num_valid,
+            hypotheses,
             timings,
         };
         let trace = record.then(|| Trace {

@@ -1,4 +1,4 @@
-//! One RANSAC-Umeyama hop over calibrated pairs (paper §3.4, Algorithm 1 line 4; SPEC §8, §9):
+//! One RANSAC-Umeyama hop over calibrated pairs (paper §3.4, Algorithm 1 line 4; CONVENTIONS §8, §9):
 //! `H` hypotheses, each a rigid Kabsch fit ([`kabsch_fast`]) to the 4 correspondences of 2
 //! distinct pairs; a pair is an inlier iff both residuals `‖R x^s + t − p‖` are under τ; score =
 //! inlier pairs; ties go to the lowest hypothesis index.
@@ -22,7 +22,7 @@ use super::kabsch::{Rigid, kabsch_fast};
 use crate::rng::Rng;
 use crate::{Error, Result};
 
-/// Configuration of the N-hop RANSAC-Kabsch solver. `Default` is the paper / SPEC §8 setting.
+/// Configuration of the N-hop RANSAC-Kabsch solver. `Default` is the paper / CONVENTIONS §8 setting.
 /// Missing JSON fields take their defaults.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
@@ -47,6 +47,11 @@ pub struct RansacConfig {
     pub min_nocs_distance: f64,
 }
 
+/// Largest number of RANSAC hypotheses over all hops (each is a Kabsch–Umeyama solve).
+pub const MAX_HYPOTHESES: usize = 1 << 16;
+/// Largest number of hops.
+pub const MAX_HOPS: usize = 16;
+
 impl Default for RansacConfig {
     fn default() -> Self {
         Self::paper()
@@ -54,7 +59,7 @@ impl Default for RansacConfig {
 }
 
 impl RansacConfig {
-    /// The paper / SPEC §8 setting: 512 hypotheses, 3 hops, τ0 = 0.1·median‖ŝ‖∞, tighten 0.05,
+    /// The paper / CONVENTIONS §8 setting: 512 hypotheses, 3 hops, τ0 = 0.1·median‖ŝ‖∞, tighten 0.05,
     /// relax 1.5, 10% support, 10% weak ratio, drop `‖Δx̂‖ < 1e-3`.
     pub fn paper() -> Self {
         Self {
@@ -84,14 +89,23 @@ impl RansacConfig {
     /// [`Error::Config`] naming the first bad field.
     pub fn validate(&self) -> Result<()> {
         let bad = |m: String| Err(Error::Config { message: m });
-        if self.hypotheses == 0 || self.hypotheses > 1 << 24 {
+        if self.hypotheses == 0 || self.hypotheses > MAX_HYPOTHESES {
             return bad(format!(
-                "ransac.hypotheses must be in 1..=16777216, got {}",
+                "ransac.hypotheses must be in 1..={MAX_HYPOTHESES}, got {}",
                 self.hypotheses
             ));
         }
-        if self.hops == 0 || self.hops > 64 {
-            return bad(format!("ransac.hops must be in 1..=64, got {}", self.hops));
+        if self.hops == 0 || self.hops > MAX_HOPS {
+            return bad(format!(
+                "ransac.hops must be in 1..={MAX_HOPS}, got {}",
+                self.hops
+            ));
+        }
+        if self.hypotheses * self.hops > MAX_HYPOTHESES {
+            return bad(format!(
+                "ransac.hypotheses × ransac.hops = {} × {} exceeds {MAX_HYPOTHESES}",
+                self.hypotheses, self.hops
+            ));
         }
         let positive = [
             ("tau0_factor", self.tau0_factor),
@@ -334,6 +348,17 @@ pub const BATCH: usize = 16;
 /// Runs one RANSAC hop with threshold `tau` over the given draws (kept-pair indices, each
 /// `< c.len()` and distinct — checked by the caller).
 pub fn run_hop(c: &CalibratedPairs, soa: &PairSoA, draws: &[[usize; 2]], tau: f64) -> HopOutcome {
+    run_hop_scored(c, soa, draws, tau).0
+}
+
+/// As [`run_hop`], also returning every hypothesis' `(inlier count, rigid)` in draw order (the
+/// candidates of [`super::hypotheses`]).
+pub fn run_hop_scored(
+    c: &CalibratedPairs,
+    soa: &PairSoA,
+    draws: &[[usize; 2]],
+    tau: f64,
+) -> (HopOutcome, Vec<(u32, Rigid)>) {
     let tau2 = tau_squared(tau);
     let scores: Vec<(u32, Rigid)> = draws
         .par_chunks(BATCH)
@@ -359,12 +384,13 @@ pub fn run_hop(c: &CalibratedPairs, soa: &PairSoA, draws: &[[usize; 2]], tau: f6
         },
     ));
     let mask = inlier_mask(soa, &ScoringTransform::new(&rigid, soa.origin), tau2);
-    HopOutcome {
+    let out = HopOutcome {
         best_hypothesis: best,
         inliers: count as usize,
         rigid,
         mask,
-    }
+    };
+    (out, scores)
 }
 
 #[cfg(test)]

@@ -7,7 +7,7 @@
 //! in f32 or, in the bf16 tier, bf16 on AMX / AVX512-BF16) or candle's own ops (same math, for
 //! side-by-side benchmarks and cross-checks). A Linear carries its choice in its
 //! [`LinearWeight`]; the other ops take it as their first argument.
-//! Semantics are fixed by SPEC §3: LayerNorm with the configured epsilon (1e-6), exact erf GELU,
+//! Semantics are fixed by CONVENTIONS §3: LayerNorm with the configured epsilon (1e-6), exact erf GELU,
 //! softmax over the last dim, and a 3×3 convolution with padding 1 and bias.
 
 use std::sync::Arc;
@@ -124,7 +124,7 @@ impl LinearWeight {
     }
 
     /// Input columns `[start, start + len)` (the part of the layer that sees one block of the
-    /// input, SPEC §6 split first layers), held as the kernels choose for that width (columns of
+    /// input, CONVENTIONS §6 split first layers), held as the kernels choose for that width (columns of
     /// a bf16 weight keep their bf16-rounded values).
     pub fn columns(&self, start: usize, len: usize) -> Result<Self> {
         let (n, k) = self.dims();

@@ -1,4 +1,4 @@
-//! Geometric branch: the multi-radius PointNet (paper §3.2, supplement "Geometric Branch"; SPEC §4).
+//! Geometric branch: the multi-radius PointNet (paper §3.2, supplement "Geometric Branch"; CONVENTIONS §4).
 //!
 //! For each of the N points and each radius `r_k` (0.02, 0.04, 0.08 m), a ball query among the same
 //! N points as PointNet++ does it: the first `K_k` (16, 32, 64) neighbours in index order with
@@ -20,7 +20,7 @@ use super::reslayer::{Lin, ResLayer, forward_chain, res_chain};
 const CHUNK_ROWS: usize = 4096;
 
 /// Indices `[N·K]` of the first `k` points within `radius` of each point, in index order, padded
-/// with the first one found (SPEC §4). The squared distance is compared with `radius²` in f32.
+/// with the first one found (CONVENTIONS §4). The squared distance is compared with `radius²` in f32.
 pub fn ball_query(points: &[[f32; 3]], radius: f32, k: usize) -> Vec<usize> {
     ball_query_multi(points, &[(radius, k)]).remove(0)
 }
@@ -287,6 +287,16 @@ pub struct PointNet {
 impl PointNet {
     /// Weights under `vb` = `pointnet`; `d` = the common embedding width.
     pub fn new(vb: VarBuilder, cfg: &PointNetConfig, d: usize, k: &Kernels) -> Result<Self> {
+        if let Some(bad) = cfg
+            .neighbours
+            .iter()
+            .find(|&&n| !(1..=super::config::MAX_NEIGHBOURS).contains(&n))
+        {
+            candle_core::bail!(
+                "pointnet config: neighbour count {bad} must be in 1..={}",
+                super::config::MAX_NEIGHBOURS
+            );
+        }
         if cfg.radii.len() != cfg.neighbours.len() {
             candle_core::bail!(
                 "pointnet config: {} radii but {} neighbour counts",

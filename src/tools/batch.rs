@@ -1,4 +1,4 @@
-//! Batch inference over a dataset (issue 6 "Build" items 1–2; `docs/BATCH.md`).
+//! Batch inference over a dataset (`docs/BATCH.md`).
 //!
 //! [`plan`] lists the frames and objects of one shard of a [`Dataset`] (masks from the dataset, or
 //! from a detections file); [`run`] estimates every object not yet in the results file and appends
@@ -14,7 +14,7 @@
 //! - **Sharding**: frame `(scene_id, im_id)` belongs to shard `shard_hash(scene_id, im_id) % N`
 //!   ([`Shard`]); the split depends on nothing else, so shards never overlap.
 //! - **Determinism**: object `(scene, im, inst)` draws from the seed [`object_seed`]`(seed, key)`
-//!   (SPEC §9: stream 0 of that seed), so its result does not depend on the order, the thread
+//!   (CONVENTIONS §9: stream 0 of that seed), so its result does not depend on the order, the thread
 //!   count, the shard or on what was already done. All objects of a frame go through the
 //!   estimator in one call ([`Estimator::estimate_with_seeds`]), so the sampler batches their
 //!   pairs; a resumed frame is estimated whole again and only its missing objects are written,
@@ -32,39 +32,26 @@ use std::time::Instant;
 use rayon::prelude::*;
 
 use crate::estimator::{Estimate, Estimator};
+use crate::geometry::hypotheses::merge_equivalent;
+use crate::geometry::{HypothesisConfig, ObjectSymmetry, PoseHypothesis};
 use crate::tools::dataset::detections::{self, Detection};
 use crate::tools::dataset::{Dataset, FrameRecord, MaskSource};
-use crate::tools::eval::record::{PredictionRecord, canonical_scene_id};
+use crate::tools::eval::record::{HypothesisRecord, PredictionRecord, canonical_scene_id};
 use crate::{Error, Result};
 
 /// Key of one object in a results file: (canonical scene id, image id, instance id).
 pub type RecordKey = (String, u64, Option<u64>);
 
-/// SplitMix64 finaliser (Vigna).
-fn mix(mut z: u64) -> u64 {
-    z = z.wrapping_add(0x9E37_79B9_7F4A_7C15);
-    z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-    z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-    z ^ (z >> 31)
-}
-
-/// FNV-1a 64 of a string.
-fn fnv1a(s: &str) -> u64 {
-    s.bytes().fold(0xCBF2_9CE4_8422_2325, |h, b| {
-        (h ^ u64::from(b)).wrapping_mul(0x0000_0100_0000_01B3)
-    })
-}
+use crate::rng::mix;
 
 /// The shard hash of a frame: `mix(mix(scene_id) ^ im_id)` with SplitMix64's finaliser `mix`.
 pub fn shard_hash(scene_id: u64, im_id: u64) -> u64 {
     mix(mix(scene_id) ^ im_id)
 }
 
-/// The seed of one object: `mix(seed ^ mix(fnv1a(scene) ^ mix(im_id ^ mix(inst))))`, with the
-/// canonical scene id and `inst = u64::MAX` when the record has no instance id.
+/// The seed of one object ([`crate::rng::object_seed`], the one seed rule) from its key.
 pub fn object_seed(seed: u64, key: &RecordKey) -> u64 {
-    let inst = key.2.unwrap_or(u64::MAX);
-    mix(seed ^ mix(fnv1a(&key.0) ^ mix(key.1 ^ mix(inst))))
+    crate::rng::object_seed(seed, &key.0, key.1, key.2)
 }
 
 /// Shard `index` of `count` (0-based).
@@ -177,6 +164,9 @@ pub struct ObjectJob {
     /// Detector score, if the mask comes from a detections file.
     pub det_score: Option<f64>,
     pub mask: MaskSource,
+    /// The object model's symmetry from the dataset's model info, when it has one: pose
+    /// hypotheses equivalent under it are merged ([`crate::geometry::hypotheses::merge_equivalent`]).
+    pub symmetry: Option<ObjectSymmetry>,
 }
 
 /// One frame to process.
@@ -210,6 +200,11 @@ pub struct BatchOptions {
     pub shard: Shard,
     /// Masks from this detections file instead of the dataset's ground truth.
     pub detections: Option<PathBuf>,
+    /// Accept implausible intrinsics and object depths ([`crate::io::Frame::check_plausible`],
+    /// [`crate::io::Frame::check_depth_plausible`]); without it such objects get error records.
+    pub force: bool,
+    /// Leave `timings_ms` out of the records, so that two runs write byte-identical lines.
+    pub no_timings: bool,
 }
 
 /// The frames and objects of one shard.
@@ -220,6 +215,8 @@ pub struct Plan {
     pub problems: Vec<String>,
     pub dataset_name: String,
     pub seed: u64,
+    pub force: bool,
+    pub no_timings: bool,
 }
 
 impl Plan {
@@ -248,6 +245,12 @@ fn pending<'a>(j: &'a FrameJob, done: &BTreeSet<RecordKey>) -> Vec<&'a ObjectJob
         .collect()
 }
 
+/// The symmetry of model `obj_id` in the dataset's model info, if it has any.
+fn model_symmetry(ds: &Dataset, obj_id: u64) -> Option<ObjectSymmetry> {
+    let sym = ds.models.get(&obj_id)?.symmetry();
+    (!sym.is_none()).then(|| sym.object_symmetry())
+}
+
 /// Lists the frames and objects of `opts.shard`. Frames without objects are dropped, except those
 /// with a metadata problem (they get a frame-level failed record).
 pub fn plan(ds: &Dataset, opts: &BatchOptions) -> Result<Plan> {
@@ -274,6 +277,7 @@ pub fn plan(ds: &Dataset, opts: &BatchOptions) -> Result<Plan> {
                     class_name: None,
                     det_score: det.score,
                     mask: det.mask.clone(),
+                    symmetry: det.obj_id.and_then(|id| model_symmetry(ds, id)),
                 })
                 .collect(),
             None => f
@@ -285,6 +289,7 @@ pub fn plan(ds: &Dataset, opts: &BatchOptions) -> Result<Plan> {
                     class_name: o.category.clone(),
                     det_score: None,
                     mask: o.mask.clone(),
+                    symmetry: model_symmetry(ds, o.obj_id),
                 })
                 .collect(),
         };
@@ -314,6 +319,8 @@ pub fn plan(ds: &Dataset, opts: &BatchOptions) -> Result<Plan> {
         problems,
         dataset_name: opts.dataset_name.clone(),
         seed: opts.seed,
+        force: opts.force,
+        no_timings: opts.no_timings,
     })
 }
 
@@ -434,13 +441,27 @@ fn base_record(
     r
 }
 
-/// The record of one estimated (or failed) object.
+/// A ranked hypothesis as a record entry.
+fn hypothesis_record(h: &PoseHypothesis) -> HypothesisRecord {
+    let p = &h.camera_from_object;
+    HypothesisRecord {
+        rotation: crate::tools::eval::rotation::mat3_to_rows(&p.rotation),
+        translation: p.translation.to_array(),
+        size: p.size.to_array(),
+        weight: h.weight,
+        inliers: h.inliers,
+    }
+}
+
+/// The record of one estimated (or failed) object; with `hypotheses` (the estimator was asked
+/// for more than one) it carries the ranked hypotheses, merged under the model's symmetry.
 fn result_record(
     plan: &Plan,
     job: &FrameJob,
     o: &ObjectJob,
     result: Result<Estimate>,
     total_ms: f64,
+    hypotheses: Option<&HypothesisConfig>,
 ) -> PredictionRecord {
     match result {
         Ok(e) => {
@@ -458,13 +479,22 @@ fn result_record(
             r.class_name.clone_from(&o.class_name);
             r.score = Some(o.det_score.unwrap_or(e.inlier_ratio));
             let t = &e.timings;
-            r.timings_ms = Some(BTreeMap::from([
-                ("preprocess".to_string(), t.preprocess_s * 1e3),
-                ("encode".to_string(), t.encode_s * 1e3),
-                ("sampler".to_string(), t.sampler_s * 1e3),
-                ("pose".to_string(), t.pose_s * 1e3),
-                ("total".to_string(), total_ms),
-            ]));
+            r.timings_ms = (!plan.no_timings).then(|| {
+                BTreeMap::from([
+                    ("preprocess".to_string(), t.preprocess_s * 1e3),
+                    ("encode".to_string(), t.encode_s * 1e3),
+                    ("sampler".to_string(), t.sampler_s * 1e3),
+                    ("pose".to_string(), t.pose_s * 1e3),
+                    ("total".to_string(), total_ms),
+                ])
+            });
+            if let Some(cfg) = hypotheses {
+                let list = match &o.symmetry {
+                    Some(sym) => merge_equivalent(&e.hypotheses, cfg, sym),
+                    None => e.hypotheses.clone(),
+                };
+                r.hypotheses = Some(list.iter().map(hypothesis_record).collect());
+            }
             r
         }
         Err(err) => base_record(plan, job, Some(o), Some(err.to_string())),
@@ -487,12 +517,33 @@ fn estimate_frame(
     let mut masks = Vec::with_capacity(todo.len());
     let mut seeds = Vec::with_capacity(todo.len());
     let mut slots: Vec<std::result::Result<usize, Error>> = Vec::with_capacity(todo.len());
+    let intrinsics = if plan.force {
+        Ok(())
+    } else {
+        frame.check_plausible()
+    };
     for o in todo {
-        match o
-            .mask
-            .load(frame.width(), frame.height())
+        match intrinsics
+            .as_ref()
+            .map_err(|e| Error::Implausible {
+                what: "frame".into(),
+                message: format!("{e} (batch --force accepts it)"),
+            })
+            .and_then(|_| o.mask.load(frame.width(), frame.height()))
             .and_then(|m| frame.check_mask(&m).map(|()| m))
-        {
+            .and_then(|m| {
+                if plan.force {
+                    Ok(m)
+                } else {
+                    frame
+                        .check_depth_plausible(&m)
+                        .map(|()| m)
+                        .map_err(|e| Error::Implausible {
+                            what: "object".into(),
+                            message: format!("{e} (batch --force accepts it)"),
+                        })
+                }
+            }) {
             Ok(m) => {
                 slots.push(Ok(masks.len()));
                 masks.push(m);
@@ -509,6 +560,8 @@ fn estimate_frame(
                 .collect(),
         };
     let per_object_ms = t0.elapsed().as_secs_f64() * 1e3 / todo.len().max(1) as f64;
+    let cfg = est.config();
+    let hypotheses = (cfg.hypotheses > 1).then_some(&cfg.hypothesis);
     todo.iter()
         .zip(slots)
         .map(|(o, slot)| {
@@ -518,7 +571,7 @@ fn estimate_frame(
                     .unwrap_or_else(|| Err(Error::invalid("estimate", "no result for the mask"))),
                 Err(e) => Err(e),
             };
-            result_record(plan, job, o, result, per_object_ms)
+            result_record(plan, job, o, result, per_object_ms, hypotheses)
         })
         .collect()
 }
@@ -586,25 +639,34 @@ pub fn run(
 
 /// Reads a results file for merging: complete lines only (an unterminated last line is ignored).
 pub fn read_results(path: &Path) -> Result<Vec<PredictionRecord>> {
-    let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
+    let bytes = crate::io::read_file(path)?;
     let (lines, _) = complete_lines(&bytes);
     parse_lines(path, &lines)
 }
 
 /// Joins results files into `out`, one record per key sorted by key; on duplicate keys the last
-/// record wins (later files, and later lines within a file). Returns the number of records.
+/// record wins (later files, and later lines within a file). Each line is copied byte for byte
+/// (parsed only for its key), so merging shards gives exactly the lines one unsharded run wrote.
+/// `out` is written atomically ([`crate::io::write_atomic`]): a failure leaves no partial or
+/// temporary file. Returns the number of records.
 pub fn merge(out: &Path, inputs: &[PathBuf]) -> Result<usize> {
-    let mut all: BTreeMap<RecordKey, PredictionRecord> = BTreeMap::new();
+    let mut all: BTreeMap<RecordKey, Vec<u8>> = BTreeMap::new();
     for p in inputs {
-        for r in read_results(p)? {
-            all.insert(r.key(), r);
+        let bytes = crate::io::read_file(p)?;
+        let (lines, _) = complete_lines(&bytes);
+        for (line, rec) in lines.iter().zip(parse_lines(p, &lines)?) {
+            all.insert(rec.key(), line.to_vec());
         }
     }
-    let recs: Vec<PredictionRecord> = all.into_values().collect();
-    let tmp = out.with_extension("jsonl.tmp");
-    crate::tools::eval::record::write_jsonl(&tmp, &recs)?;
-    std::fs::rename(&tmp, out).map_err(|e| Error::io(out, e))?;
-    Ok(recs.len())
+    let n = all.len();
+    crate::io::write_atomic_with(out, |w| {
+        for line in all.values() {
+            w.write_all(line)?;
+            w.write_all(b"\n")?;
+        }
+        Ok(())
+    })?;
+    Ok(n)
 }
 
 #[cfg(test)]
