@@ -43,7 +43,7 @@ fn estimate_writes_pose_json_and_overlay() {
     let v: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(&out).unwrap()).unwrap();
     assert_eq!(v["schema"], "unipose9d.estimate");
-    assert_eq!(v["schema_version"], 1);
+    assert_eq!(v["schema_version"], 2);
     assert_eq!(v["inputs"]["depth_predicted"], true);
     assert_eq!(v["config"]["seed"], 3);
     let objs = v["objects"].as_array().unwrap();
