@@ -7,11 +7,11 @@ use std::process::Command;
 
 use glam::{DMat3, DVec3};
 use serde_json::{Value, json};
+use unipose9d::geometry::{mat3_from_rows, mat3_rows};
 use unipose9d::tools::dataset::{Dataset, DatasetOptions, Format};
 use unipose9d::tools::eval::dataset_gt::gt_records;
 use unipose9d::tools::eval::protocols::{EvalConfig, Protocol, Report, evaluate};
 use unipose9d::tools::eval::record::{GtRecord, PredictionRecord, write_jsonl};
-use unipose9d::tools::eval::rotation::{mat3_from_rows, mat3_to_rows};
 
 const SIZES: [[f64; 3]; 3] = [[0.06, 0.20, 0.06], [0.12, 0.10, 0.09], [0.16, 0.08, 0.05]];
 const CLASSES: [&str; 3] = ["bottle", "mug", "box"];
@@ -57,7 +57,7 @@ fn write_dataset(dir: &Path) {
                         -0.2 * f64::from(im + 1),
                         0.5 * f64::from(k),
                     );
-                    let rows = mat3_to_rows(&r);
+                    let rows = mat3_rows(r);
                     let flat: Vec<f64> = rows.iter().flatten().copied().collect();
                     let t = [
                         -150.0 + 150.0 * f64::from(k),
@@ -105,7 +105,7 @@ fn predictions(
 
 fn exact(g: &GtRecord) -> (DMat3, DVec3, DVec3) {
     (
-        mat3_from_rows(&g.rotation),
+        mat3_from_rows(g.rotation),
         DVec3::from_array(g.translation),
         DVec3::from_array(g.size),
     )
@@ -253,7 +253,12 @@ fn cli_writes_reports_and_plots_for_every_protocol() {
         assert!(pngs.len() >= 2, "{proto}: {} plots", pngs.len());
         for p in pngs {
             let img = image::open(p.path()).unwrap();
-            assert_eq!((img.width(), img.height()), (640, 440));
+            assert_eq!((img.width(), img.height()), (800, 560));
+            let svg = std::fs::read_to_string(p.path().with_extension("svg")).unwrap();
+            assert!(
+                svg.starts_with("<svg") && svg.contains("<text"),
+                "{proto}: svg"
+            );
         }
         if proto == "xdomain" {
             assert_eq!(report["all"]["n_missing"], 1);

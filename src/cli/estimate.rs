@@ -290,8 +290,7 @@ fn truth_out(g: &GtRecord, est: Option<&Pose9D>) -> TruthOut {
     use unipose9d::tools::eval::protocols::EvalConfig;
     use unipose9d::tools::eval::protocols::omni6d::score_object;
     let score = est.map(|p| {
-        let pb = unipose9d::tools::eval::OrientedBox::new(p.rotation, p.translation, p.size);
-        let sc = score_object(&EvalConfig::default(), g, &pb, true);
+        let sc = score_object(&EvalConfig::default(), g, p, true);
         let ds = (p.size - glam::DVec3::from_array(g.size))
             .abs()
             .max_element();
@@ -480,8 +479,34 @@ pub fn png_bytes(img: &unipose9d::io::RgbImage) -> anyhow::Result<Vec<u8>> {
     Ok(out.into_inner())
 }
 
-fn write_overlay(path: &Path, frame: &Frame, poses: &[Vec<Pose9D>]) -> anyhow::Result<()> {
-    let img = unipose9d::tools::overlay::draw_hypotheses(&frame.rgb, &frame.intrinsics, poses);
+fn write_overlay(path: &Path, frame: &Frame, objects: &[ObjectOut]) -> anyhow::Result<()> {
+    use unipose9d::tools::overlay::{OverlayObject, draw_overlay, label};
+    let items: Vec<OverlayObject> = objects
+        .iter()
+        .map(|o| OverlayObject {
+            pose: o.record.camera_from_object,
+            truth: o.truth.as_ref().map(|t| {
+                Pose9D::new(
+                    unipose9d::geometry::mat3_from_rows(t.rotation),
+                    glam::DVec3::from_array(t.translation),
+                    glam::DVec3::from_array(t.size),
+                )
+            }),
+            label: label(
+                o.record.index,
+                o.truth.as_ref().map(|t| t.class_name.as_str()),
+                o.record.estimate.as_ref().map(|e| e.inlier_ratio),
+            ),
+            alternatives: o.record.estimate.as_ref().map_or_else(Vec::new, |e| {
+                e.hypotheses
+                    .iter()
+                    .skip(1)
+                    .map(|h| h.camera_from_object)
+                    .collect()
+            }),
+        })
+        .collect();
+    let img = draw_overlay(&frame.rgb, &frame.intrinsics, &items);
     io::write_atomic(path, &png_bytes(&img)?)
         .with_context(|| format!("cannot write overlay {}", path.display()))
 }
@@ -783,7 +808,7 @@ pub fn run(args: EstimateArgs) -> anyhow::Result<()> {
     io::write_atomic(&args.out, json.as_bytes())
         .with_context(|| format!("cannot write {}", args.out.display()))?;
     if let Some(p) = &args.overlay {
-        write_overlay(p, &frame, &poses)?;
+        write_overlay(p, &frame, &out.objects)?;
     }
     #[cfg(feature = "viz")]
     if let Some(p) = &args.rrd {

@@ -203,6 +203,9 @@ pub fn run(args: EvalArgs) -> anyhow::Result<()> {
             let path = args.out.join(&p.file);
             plot::write_png(&p, &path)?;
             written.push(path.display().to_string());
+            let svg = path.with_extension("svg");
+            plot::write_svg(&p, &svg)?;
+            written.push(svg.display().to_string());
         }
     }
     // The headline table (up to the per-class section) on stdout.

@@ -24,7 +24,7 @@
 //! `seed_from_u64(seed)` with `set_stream(k)`. From that generator, in this order:
 //! 1. point indices ([`crate::preprocess::sample_indices`]);
 //! 2. `T` pairs: for each pair `i1 = below(N)`, `j = below(N − 1)`, `i2 = j + (j ≥ i1)`
-//!    (uniform over ordered pairs with `i1 ≠ i2`; `below` = [`crate::preprocess::below`]);
+//!    (uniform over ordered pairs with `i1 ≠ i2`; [`crate::rng::ordered_pairs`], 64-bit words);
 //! 3. the initial noise, `T × 6` standard normals ([`crate::sampler::standard_normals`], row-major);
 //! 4. after the sampler, the RANSAC hypotheses ([`crate::geometry::draw_hypotheses`] over the kept
 //!    pairs).

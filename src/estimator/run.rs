@@ -196,13 +196,15 @@ impl Estimator {
             sizes: &box_size,
         };
         let ransac = &self.config.ransac;
+        // Calibrated once: the kept-pair count sizes the hypothesis draws, then the same pairs
+        // are solved.
+        let calibrated = crate::geometry::calibrate_pairs(&input, ransac.min_nocs_distance)?;
         if !replay_hypotheses {
             // Exactly the draws `solve_pairs` would make, kept for the trace.
-            let kept = crate::geometry::calibrate_pairs(&input, ransac.min_nocs_distance)?.len();
-            draws.hypotheses = crate::geometry::draw_hypotheses(&mut rng, kept, ransac);
+            draws.hypotheses = crate::geometry::draw_hypotheses(&mut rng, calibrated.len(), ransac);
         }
-        let (solution, hypotheses) = crate::geometry::solve_pairs_replay_hypotheses(
-            &input,
+        let (solution, hypotheses) = crate::geometry::solve_calibrated_replay_hypotheses(
+            &calibrated,
             ransac,
             &draws.hypotheses,
             &self.config.hypothesis,
@@ -237,15 +239,10 @@ impl Estimator {
     }
 }
 
-/// `count` ordered pairs of distinct indices in `0..n` (module docs). `n ≥ 2`.
+/// `count` ordered pairs of distinct indices in `0..n` (module docs; [`crate::rng::ordered_pairs`]
+/// on 64-bit words). `n ≥ 2`.
 pub fn draw_pairs(rng: &mut ChaCha8Rng, n: usize, count: usize) -> Vec<[usize; 2]> {
-    (0..count)
-        .map(|_| {
-            let i1 = preprocess::below(rng, n);
-            let j = preprocess::below(rng, n - 1);
-            [i1, j + usize::from(j >= i1)]
-        })
-        .collect()
+    crate::rng::ordered_pairs(rng, n, count, crate::rng::Word::U64)
 }
 
 #[cfg(test)]

@@ -11,7 +11,7 @@
 //! Module map: [`pose`] (the 9D pose and its conversions), [`kabsch`] (faer reference and Horn
 //! fast path), [`calibration`] (CONVENTIONS §8 per-pair γ), [`ransac`] (one hop: batched SoA scoring),
 //! [`nhop`] (Algorithm 1), [`hypotheses`] (ranked distinct poses from the scored hops,
-//! [`solve_pairs_hypotheses`]).
+//! [`solve_pairs_hypotheses`]), [`symmetry`] (object symmetries and symmetry-aware rotation errors).
 
 pub mod calibration;
 pub mod hypotheses;
@@ -19,17 +19,20 @@ pub mod kabsch;
 pub mod nhop;
 pub mod pose;
 pub mod ransac;
+pub mod symmetry;
 pub mod synthetic;
 
 pub use calibration::{CalibratedPairs, PairInput, calibrate_pairs};
 pub use hypotheses::{HypothesisConfig, ObjectSymmetry, PoseHypothesis};
 pub use kabsch::{Rigid, Similarity, horn_rotation, kabsch, kabsch_fast, umeyama};
 pub use nhop::{
-    HopReport, PoseSolution, draw_hypotheses, solve_pairs, solve_pairs_hypotheses,
-    solve_pairs_replay, solve_pairs_replay_hypotheses,
+    HopReport, PoseSolution, draw_hypotheses, solve_calibrated_replay,
+    solve_calibrated_replay_hypotheses, solve_pairs, solve_pairs_hypotheses, solve_pairs_replay,
+    solve_pairs_replay_hypotheses,
 };
-pub use pose::{NocsNormalization, NocsRt, Pose9D};
+pub use pose::{NocsNormalization, NocsRt, Pose9D, mat3_from_rows, mat3_rows, rotation_angle};
 pub use ransac::RansacConfig;
+pub use symmetry::Symmetry;
 
 use glam::{DVec3, Vec3};
 

@@ -141,9 +141,37 @@ pub fn solve_pairs_replay_hypotheses<P: Point3>(
 ) -> Result<(PoseSolution, Vec<PoseHypothesis>)> {
     config.validate()?;
     let c = calibrate_pairs(input, config.min_nocs_distance)?;
-    check_usable(&c)?;
-    check_draws(&c, config, draws)?;
-    hypotheses_of(&c, config, draws, hyp, count, sym)
+    solve_calibrated_replay_hypotheses(&c, config, draws, hyp, count, sym)
+}
+
+/// As [`solve_pairs_replay`] on pairs already calibrated with `config.min_nocs_distance`
+/// ([`calibrate_pairs`]), so a caller that needs the kept-pair count to draw the hypotheses
+/// calibrates once.
+pub fn solve_calibrated_replay(
+    c: &CalibratedPairs,
+    config: &RansacConfig,
+    draws: &[Vec<[usize; 2]>],
+) -> Result<PoseSolution> {
+    config.validate()?;
+    check_usable(c)?;
+    check_draws(c, config, draws)?;
+    run(c, config, draws, false).map(|r| r.0)
+}
+
+/// As [`solve_pairs_replay_hypotheses`] on pairs already calibrated (see
+/// [`solve_calibrated_replay`]).
+pub fn solve_calibrated_replay_hypotheses(
+    c: &CalibratedPairs,
+    config: &RansacConfig,
+    draws: &[Vec<[usize; 2]>],
+    hyp: &HypothesisConfig,
+    count: usize,
+    sym: Option<&ObjectSymmetry>,
+) -> Result<(PoseSolution, Vec<PoseHypothesis>)> {
+    config.validate()?;
+    check_usable(c)?;
+    check_draws(c, config, draws)?;
+    hypotheses_of(c, config, draws, hyp, count, sym)
 }
 
 fn hypotheses_of(

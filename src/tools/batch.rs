@@ -247,7 +247,7 @@ fn pending<'a>(j: &'a FrameJob, done: &BTreeSet<RecordKey>) -> Vec<&'a ObjectJob
 
 /// The symmetry of model `obj_id` in the dataset's model info, if it has any.
 fn model_symmetry(ds: &Dataset, obj_id: u64) -> Option<ObjectSymmetry> {
-    let sym = ds.models.get(&obj_id)?.symmetry();
+    let sym = &ds.models.get(&obj_id)?.symmetry;
     (!sym.is_none()).then(|| sym.object_symmetry())
 }
 
@@ -445,7 +445,7 @@ fn base_record(
 fn hypothesis_record(h: &PoseHypothesis) -> HypothesisRecord {
     let p = &h.camera_from_object;
     HypothesisRecord {
-        rotation: crate::tools::eval::rotation::mat3_to_rows(&p.rotation),
+        rotation: crate::geometry::mat3_rows(p.rotation),
         translation: p.translation.to_array(),
         size: p.size.to_array(),
         weight: h.weight,

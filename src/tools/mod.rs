@@ -7,7 +7,8 @@
 //! - [`eval`] — benchmark scoring (NOCS, PACE, Omni6D, cross-domain, accuracy);
 //! - [`synth`] — synthetic RGB-D scenes with exact 9D ground truth;
 //! - [`conformance`] — golden cases recorded from the PyTorch reference;
-//! - [`overlay`] — box overlays drawn onto the RGB image;
+//! - [`overlay`] — labelled, anti-aliased box overlays drawn onto the RGB image;
+//! - [`font`] — the embedded font of the plots and overlays;
 //! - `viz` — rerun recordings (the `viz` feature).
 //!
 //! The core never imports this module; tooling imports the core.
@@ -16,6 +17,7 @@ pub mod batch;
 pub mod conformance;
 pub mod dataset;
 pub mod eval;
+pub mod font;
 pub mod overlay;
 pub mod synth;
 #[cfg(feature = "viz")]

@@ -12,8 +12,8 @@ pub mod ap;
 pub mod iou;
 pub mod rotation;
 
-pub use iou::{IouMode, OrientedBox};
-pub use rotation::Symmetry;
+pub use crate::geometry::Symmetry;
+pub use iou::IouMode;
 pub mod dataset_gt;
 pub mod record;
 

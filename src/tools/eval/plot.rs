@@ -1,11 +1,15 @@
-//! PNG line plots of AP (or accuracy) against a threshold, drawn directly with the `image` crate:
-//! white canvas, axes, a light grid with numeric tick labels (a built-in 3×5 digit font), and one
-//! polyline per series in a fixed palette. Series names and colours are listed in `report.md`
-//! (the canvas carries no text beyond the tick numbers).
+//! Line plots of AP (or accuracy) against a threshold, drawn with `plotters` as PNG and SVG: a
+//! title naming the protocol, the dataset and the metric, labelled axes with a grid and tick
+//! values, one line per class in a fixed palette (the mean in black, thicker) and a legend naming
+//! every line — a plot reads without the report. Text uses the embedded font
+//! ([`crate::tools::font`]), so no system font is needed.
 
 use std::path::Path;
+use std::sync::OnceLock;
 
-use image::{Rgb, RgbImage};
+use image::RgbImage;
+use plotters::prelude::*;
+use plotters::style::FontStyle;
 use serde::{Deserialize, Serialize};
 
 use crate::{Error, Result};
@@ -52,161 +56,146 @@ pub fn colour_name(i: usize) -> &'static str {
     NAMES[i % NAMES.len()]
 }
 
-const W: u32 = 640;
-const H: u32 = 440;
-const LEFT: i64 = 56;
-const RIGHT: i64 = 16;
-const TOP: i64 = 16;
-const BOTTOM: i64 = 40;
+const W: u32 = 800;
+const H: u32 = 560;
 
-// 3×5 glyphs for "0123456789.-", one row per u8 (low 3 bits, MSB left).
-const GLYPHS: [[u8; 5]; 12] = [
-    [7, 5, 5, 5, 7],
-    [2, 6, 2, 2, 7],
-    [7, 1, 7, 4, 7],
-    [7, 1, 7, 1, 7],
-    [5, 5, 7, 1, 1],
-    [7, 4, 7, 1, 7],
-    [7, 4, 7, 5, 7],
-    [7, 1, 1, 1, 1],
-    [7, 5, 7, 5, 7],
-    [7, 5, 7, 1, 7],
-    [0, 0, 0, 0, 2],
-    [0, 0, 7, 0, 0],
-];
-
-fn put(img: &mut RgbImage, x: i64, y: i64, c: [u8; 3]) {
-    if x >= 0 && y >= 0 && (x as u32) < img.width() && (y as u32) < img.height() {
-        img.put_pixel(x as u32, y as u32, Rgb(c));
-    }
-}
-
-fn line(img: &mut RgbImage, (x0, y0): (f64, f64), (x1, y1): (f64, f64), c: [u8; 3], width: i64) {
-    let steps = ((x1 - x0).abs().max((y1 - y0).abs()).ceil() as i64).max(1);
-    for k in 0..=steps {
-        let t = k as f64 / steps as f64;
-        let x = (x0 + (x1 - x0) * t).round() as i64;
-        let y = (y0 + (y1 - y0) * t).round() as i64;
-        for dx in 0..width {
-            for dy in 0..width {
-                put(img, x + dx - width / 2, y + dy - width / 2, c);
-            }
-        }
-    }
-}
-
-fn text(img: &mut RgbImage, s: &str, x: i64, y: i64, scale: i64, c: [u8; 3]) {
-    let mut cx = x;
-    for ch in s.chars() {
-        let g = match ch {
-            '0'..='9' => Some(ch as usize - '0' as usize),
-            '.' => Some(10),
-            '-' => Some(11),
-            _ => None,
-        };
-        if let Some(g) = g {
-            for (row, bits) in GLYPHS[g].iter().enumerate() {
-                for col in 0..3 {
-                    if bits & (4 >> col) != 0 {
-                        for dx in 0..scale {
-                            for dy in 0..scale {
-                                put(img, cx + col * scale + dx, y + row as i64 * scale + dy, c);
-                            }
-                        }
-                    }
-                }
-            }
-        }
-        cx += 4 * scale;
-    }
-}
-
-fn tick_label(v: f64) -> String {
-    if (v - v.round()).abs() < 1e-9 {
-        format!("{}", v.round() as i64)
+/// Registers the embedded font with plotters under the family name `sans-serif` (once).
+fn register_font() -> Result<()> {
+    static DONE: OnceLock<bool> = OnceLock::new();
+    let ok = *DONE.get_or_init(|| {
+        plotters::style::register_font(
+            "sans-serif",
+            FontStyle::Normal,
+            crate::tools::font::DEJAVU_SANS,
+        )
+        .is_ok()
+    });
+    if ok {
+        Ok(())
     } else {
-        let s = format!("{v:.2}");
-        s.trim_end_matches('0').to_string()
+        Err(Error::invalid(
+            "plot font",
+            "the embedded font does not parse",
+        ))
     }
 }
 
-/// Renders the plot to an RGB image.
-pub fn render(spec: &PlotSpec) -> RgbImage {
-    let mut img = RgbImage::from_pixel(W, H, Rgb([255, 255, 255]));
+/// Where the legend goes: the upper corner the curves leave free, judged by the mean (or first)
+/// curve — upper left when it rises (AP against a growing tolerance), else upper right.
+fn legend_position(spec: &PlotSpec) -> SeriesLabelPosition {
+    let s = spec
+        .series
+        .iter()
+        .find(|s| s.name == "mean")
+        .or(spec.series.first());
+    let rising = s.is_some_and(|s| {
+        let ys: Vec<f64> = s.ys.iter().copied().filter(|y| y.is_finite()).collect();
+        ys.last().zip(ys.first()).is_some_and(|(l, f)| l >= f)
+    });
+    if rising {
+        SeriesLabelPosition::UpperLeft
+    } else {
+        SeriesLabelPosition::UpperRight
+    }
+}
+
+/// Draws the plot on any plotters backend: title, axis labels, grid with tick labels, one line
+/// per series (the `mean` series black and thicker) and a legend naming every series.
+fn draw<DB: DrawingBackend>(
+    root: DrawingArea<DB, plotters::coord::Shift>,
+    spec: &PlotSpec,
+) -> std::result::Result<(), DrawingAreaErrorKind<DB::ErrorType>> {
+    root.fill(&WHITE)?;
     let (x0, x1) = spec.x_range;
     let (y0, y1) = spec.y_range;
-    let pw = (W as i64 - LEFT - RIGHT) as f64;
-    let ph = (H as i64 - TOP - BOTTOM) as f64;
-    let sx = |x: f64| LEFT as f64 + (x - x0) / (x1 - x0).max(1e-12) * pw;
-    let sy = |y: f64| TOP as f64 + (1.0 - (y - y0) / (y1 - y0).max(1e-12)) * ph;
-    // Grid and ticks: 5 intervals on each axis.
-    for k in 0..=5 {
-        let fx = x0 + (x1 - x0) * k as f64 / 5.0;
-        let fy = y0 + (y1 - y0) * k as f64 / 5.0;
-        line(
-            &mut img,
-            (sx(fx), sy(y0)),
-            (sx(fx), sy(y1)),
-            [225, 225, 225],
-            1,
-        );
-        line(
-            &mut img,
-            (sx(x0), sy(fy)),
-            (sx(x1), sy(fy)),
-            [225, 225, 225],
-            1,
-        );
-        let lx = tick_label(fx);
-        text(
-            &mut img,
-            &lx,
-            sx(fx) as i64 - (lx.len() as i64 * 8) / 2,
-            sy(y0) as i64 + 8,
-            2,
-            [0, 0, 0],
-        );
-        let ly = tick_label(fy);
-        text(
-            &mut img,
-            &ly,
-            LEFT - 8 - ly.len() as i64 * 8,
-            sy(fy) as i64 - 5,
-            2,
-            [0, 0, 0],
-        );
-    }
-    line(&mut img, (sx(x0), sy(y0)), (sx(x1), sy(y0)), [0, 0, 0], 2);
-    line(&mut img, (sx(x0), sy(y0)), (sx(x0), sy(y1)), [0, 0, 0], 2);
+    let x1 = if x1 > x0 { x1 } else { x0 + 1.0 };
+    let y1 = if y1 > y0 { y1 } else { y0 + 1.0 };
+    let mut chart = ChartBuilder::on(&root)
+        .caption(&spec.title, ("sans-serif", 22))
+        .margin(14)
+        .x_label_area_size(48)
+        .y_label_area_size(60)
+        .build_cartesian_2d(x0..x1, y0..y1)?;
+    chart
+        .configure_mesh()
+        .x_desc(&spec.x_label)
+        .y_desc(&spec.y_label)
+        .axis_desc_style(("sans-serif", 17))
+        .label_style(("sans-serif", 14))
+        .max_light_lines(1)
+        .light_line_style(RGBColor(238, 238, 238))
+        .bold_line_style(RGBColor(205, 205, 205))
+        .draw()?;
     let mut colour = 0usize;
     for s in &spec.series {
-        let (c, w) = if s.name == "mean" {
-            ([0, 0, 0], 3)
+        let style = if s.name == "mean" {
+            BLACK.stroke_width(3)
         } else {
-            let c = PALETTE[colour % PALETTE.len()];
+            let [r, g, b] = PALETTE[colour % PALETTE.len()];
             colour += 1;
-            (c, 2)
+            RGBColor(r, g, b).stroke_width(2)
         };
         let pts: Vec<(f64, f64)> =
             s.xs.iter()
                 .zip(&s.ys)
                 .filter(|(x, y)| x.is_finite() && y.is_finite())
-                .map(|(&x, &y)| (sx(x.clamp(x0, x1)), sy(y.clamp(y0, y1))))
+                .map(|(&x, &y)| (x.clamp(x0, x1), y.clamp(y0, y1)))
                 .collect();
-        for p in pts.windows(2) {
-            line(&mut img, p[0], p[1], c, w);
-        }
+        chart
+            .draw_series(LineSeries::new(pts, style))?
+            .label(s.name.as_str())
+            .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 24, y)], style));
     }
-    img
+    if !spec.series.is_empty() {
+        chart
+            .configure_series_labels()
+            .position(legend_position(spec))
+            .label_font(("sans-serif", 15))
+            .background_style(WHITE.mix(0.85))
+            .border_style(RGBColor(160, 160, 160))
+            .draw()?;
+    }
+    root.present()?;
+    Ok(())
+}
+
+/// Renders the plot to an RGB image.
+pub fn render(spec: &PlotSpec) -> Result<RgbImage> {
+    register_font()?;
+    let mut buf = vec![255u8; (W * H * 3) as usize];
+    {
+        let root = BitMapBackend::with_buffer(&mut buf, (W, H)).into_drawing_area();
+        draw(root, spec)
+            .map_err(|e| Error::invalid(format!("plot {}", spec.file), e.to_string()))?;
+    }
+    RgbImage::from_raw(W, H, buf)
+        .ok_or_else(|| Error::invalid(format!("plot {}", spec.file), "image buffer size"))
+}
+
+/// The plot as an SVG document.
+pub fn render_svg(spec: &PlotSpec) -> Result<String> {
+    register_font()?;
+    let mut svg = String::new();
+    {
+        let root = SVGBackend::with_string(&mut svg, (W, H)).into_drawing_area();
+        draw(root, spec)
+            .map_err(|e| Error::invalid(format!("plot {}", spec.file), e.to_string()))?;
+    }
+    Ok(svg)
 }
 
 /// Renders and writes the plot as PNG.
 pub fn write_png(spec: &PlotSpec, path: &Path) -> Result<()> {
     let mut bytes = std::io::Cursor::new(Vec::new());
-    render(spec)
+    render(spec)?
         .write_to(&mut bytes, image::ImageFormat::Png)
         .map_err(|e| Error::bad_file(path, format!("cannot encode PNG: {e}")))?;
     crate::io::write_atomic(path, bytes.get_ref())
+}
+
+/// Renders and writes the plot as SVG.
+pub fn write_svg(spec: &PlotSpec, path: &Path) -> Result<()> {
+    std::fs::write(path, render_svg(spec)?).map_err(|e| Error::io(path, e))
 }
 
 /// Legend lines (`name: colour`) matching [`render`]'s colour assignment.

@@ -16,8 +16,8 @@ use std::path::Path;
 use glam::{DMat3, DVec3};
 use serde::{Deserialize, Deserializer, Serialize};
 
-use super::iou::OrientedBox;
-use super::rotation::{Symmetry, mat3_from_rows};
+use crate::geometry::Symmetry;
+use crate::geometry::{Pose9D, mat3_from_rows, mat3_rows};
 use crate::{Error, Result};
 
 /// Current `schema_version` of [`PredictionRecord`] and [`GtRecord`]. Version 2 added the
@@ -119,7 +119,7 @@ pub struct HypothesisRecord {
 
 impl HypothesisRecord {
     /// The hypothesis' box, or `None` when a value is not finite.
-    pub fn oriented_box(&self) -> Option<OrientedBox> {
+    pub fn oriented_box(&self) -> Option<Pose9D> {
         let all = self.rotation.iter().flatten();
         if all
             .chain(self.translation.iter())
@@ -128,8 +128,8 @@ impl HypothesisRecord {
         {
             return None;
         }
-        Some(OrientedBox::new(
-            mat3_from_rows(&self.rotation),
+        Some(Pose9D::new(
+            mat3_from_rows(self.rotation),
             DVec3::from_array(self.translation),
             DVec3::from_array(self.size),
         ))
@@ -154,7 +154,7 @@ impl PredictionRecord {
             obj_id: None,
             inst_id: None,
             class_name: None,
-            rotation: Some(super::rotation::mat3_to_rows(rotation)),
+            rotation: Some(mat3_rows(*rotation)),
             translation: Some(translation.to_array()),
             size: Some(size.to_array()),
             score: None,
@@ -191,7 +191,7 @@ impl PredictionRecord {
     }
 
     /// The predicted box, or `None` for an error record or a record without a full pose.
-    pub fn oriented_box(&self) -> Option<OrientedBox> {
+    pub fn oriented_box(&self) -> Option<Pose9D> {
         if self.error.is_some() {
             return None;
         }
@@ -200,8 +200,8 @@ impl PredictionRecord {
         if all.into_iter().any(|x| !x.is_finite()) {
             return None;
         }
-        Some(OrientedBox::new(
-            mat3_from_rows(&r),
+        Some(Pose9D::new(
+            mat3_from_rows(r),
             DVec3::from_array(t),
             DVec3::from_array(s),
         ))
@@ -209,7 +209,7 @@ impl PredictionRecord {
 
     /// The ranked boxes to score best-of-k on: the record's hypotheses in order, or its one box
     /// when it has none (empty for an error record).
-    pub fn hypothesis_boxes(&self) -> Vec<(OrientedBox, f64)> {
+    pub fn hypothesis_boxes(&self) -> Vec<(Pose9D, f64)> {
         let Some(top) = self.oriented_box() else {
             return Vec::new();
         };
@@ -264,9 +264,9 @@ pub struct GtRecord {
 
 impl GtRecord {
     /// The ground-truth box.
-    pub fn oriented_box(&self) -> OrientedBox {
-        OrientedBox::new(
-            mat3_from_rows(&self.rotation),
+    pub fn oriented_box(&self) -> Pose9D {
+        Pose9D::new(
+            mat3_from_rows(self.rotation),
             DVec3::from_array(self.translation),
             DVec3::from_array(self.size),
         )

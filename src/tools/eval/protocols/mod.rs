@@ -299,15 +299,19 @@ impl Report {
         s
     }
 
-    /// The plots of this report.
+    /// The plots of this report, their titles naming the protocol and the dataset.
     pub fn plots(&self) -> Vec<PlotSpec> {
-        match self {
-            Report::Nocs(r) => r.plots(),
-            Report::Pace(r) => r.plots(),
-            Report::Omni6d(r) => r.plots(),
-            Report::Xdomain(r) => r.plots(),
-            Report::Accuracy(_) => Vec::new(),
+        let (mut plots, protocol, dataset) = match self {
+            Report::Nocs(r) => (r.plots(), "NOCS", &r.dataset),
+            Report::Pace(r) => (r.plots(), "PACE", &r.dataset),
+            Report::Omni6d(r) => (r.plots(), "Omni6DPose", &r.dataset),
+            Report::Xdomain(r) => (r.plots(), "Cross-domain", &r.dataset),
+            Report::Accuracy(_) => return Vec::new(),
+        };
+        for p in &mut plots {
+            p.title = format!("{protocol}{}: {}", dataset_suffix(dataset), p.title);
         }
+        plots
     }
 }
 
@@ -354,6 +358,37 @@ pub(crate) fn num(v: f64, d: usize) -> String {
     } else {
         format!("{v:.d$}")
     }
+}
+
+/// A row of a protocol's Markdown tables: the column headers and the formatted cells.
+pub(crate) trait TableRow {
+    /// Headers of the value columns (the label column comes first and is not listed).
+    const COLUMNS: &'static [&'static str];
+    /// The cells, one per entry of [`Self::COLUMNS`].
+    fn cells(&self) -> Vec<String>;
+}
+
+/// The table pair of every protocol report: the method's row under `| Method |`, then
+/// `## Per class` with one row per class, labelled by `label(class, row)`.
+pub(crate) fn class_tables<R: TableRow>(
+    method: &str,
+    all: &R,
+    per_class: &BTreeMap<String, R>,
+    label: impl Fn(&str, &R) -> String,
+) -> String {
+    let head = |first: &str| {
+        let sep = "---|".repeat(R::COLUMNS.len() + 1);
+        format!("| {first} | {} |\n|{sep}\n", R::COLUMNS.join(" | "))
+    };
+    let line = |name: &str, r: &R| format!("| {name} | {} |\n", r.cells().join(" | "));
+    let mut s = head("Method");
+    s.push_str(&line(method, all));
+    s.push_str("\n## Per class\n\n");
+    s.push_str(&head("Class"));
+    for (k, r) in per_class {
+        s.push_str(&line(&label(k, r), r));
+    }
+    s
 }
 
 /// Mean over classes of per-class vectors (NaN-skipping).
