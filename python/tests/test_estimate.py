@@ -25,9 +25,12 @@ def assert_pose_matches(e, obj):
 
 
 def without_run_details(d):
-    """A CLI object without what differs between two runs or inputs (timings, the mask's name)."""
+    """A CLI object without what differs between two runs or inputs (timings, the mask's name) and
+    the CLI's own per-object `seed` annotation (the binding derives the same seed but does not
+    report it)."""
     d = copy.deepcopy(d)
     d.pop("mask", None)
+    d.pop("seed", None)
     d.get("estimate", {}).pop("timings", None)
     return d
 
