@@ -1,10 +1,13 @@
 //! Runs every committed golden case (`conformance/cases/`) of every kind through the same runner
-//! as `unipose9d golden` (`unipose9d::tools::conformance`): each stage must be within its tolerance.
+//! as `unipose9d golden` (`unipose9d::tools::conformance`): each stage must be within its
+//! tolerance, and the network cases again in the bf16 tier within their `tolerances_bf16`.
 #![cfg(feature = "tools")]
 
 use std::path::Path;
 
-use unipose9d::tools::conformance::{RunOptions, case_dirs, run_case, run_case_opts};
+use unipose9d::model::MatmulPath;
+use unipose9d::model::kernels::select::IsaCap;
+use unipose9d::tools::conformance::{RunOptions, bf16_options, case_dirs, run_case, run_case_opts};
 
 fn cases_root() -> &'static Path {
     Path::new(concat!(env!("CARGO_MANIFEST_DIR"), "/conformance/cases"))
@@ -25,6 +28,44 @@ fn check(name: &str) {
         serde_json::from_str(&std::fs::read_to_string(dir.join("case.json")).unwrap()).unwrap();
     let held = spec["tolerances"].as_object().unwrap().len();
     assert_eq!(rep.stages.len(), held, "{name}: stages compared");
+}
+
+/// Every network case in the bf16 tier. Ignored until the cases' `tolerances_bf16` are measured
+/// and declared (`unipose9d golden conformance/cases --precision bf16` prints each stage's
+/// max_rel; a stage without a declared bf16 tolerance fails naming it).
+#[test]
+#[ignore = "tolerances_bf16 not yet declared in the case files"]
+fn every_network_case_in_bf16() {
+    for name in [
+        "small",
+        "small_pth",
+        "reg_small",
+        "nonsquare_small",
+        "vits14_224",
+        "pace_network",
+    ] {
+        check_bf16(name);
+    }
+}
+
+/// The same case in the bf16 tier on every bf16 path this CPU has (AMX, then AVX512-BF16 alone),
+/// each stage under the case's declared bf16 tolerance.
+fn check_bf16(name: &str) {
+    let dir = cases_root().join(name);
+    for cap in [IsaCap::Auto, IsaCap::Avx512Bf16] {
+        let rep =
+            run_case_opts(&dir, &bf16_options(cap)).unwrap_or_else(|e| panic!("case {name}: {e}"));
+        let text: String = rep.stages.iter().map(|s| format!("{s}\n")).collect();
+        println!("{name} bf16 on {}:\n{text}", rep.path.name());
+        assert!(
+            rep.passed(),
+            "case {name} failed in bf16 on {}:\n{text}",
+            rep.path.name()
+        );
+        if cap == IsaCap::Auto && MatmulPath::Amx.supported() {
+            assert_eq!(rep.path, MatmulPath::Amx);
+        }
+    }
 }
 
 #[test]

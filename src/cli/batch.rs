@@ -66,6 +66,8 @@ pub struct BatchArgs {
     /// Leave `timings_ms` out of the records: two runs then write byte-identical lines.
     #[arg(long)]
     pub no_timings: bool,
+    #[command(flatten)]
+    pub kernels: super::kernels::KernelArgs,
 }
 
 #[derive(clap::Args, Debug)]
@@ -109,6 +111,7 @@ pub fn run(args: BatchArgs) -> anyhow::Result<()> {
         cfg.hypotheses = m;
     }
     cfg.seed = args.seed;
+    args.kernels.apply(&mut cfg.precision, &mut cfg.kernels);
     let ds = Dataset::open(&args.dataset, format, &DatasetOptions::default())?;
     let name = args.name.clone().unwrap_or_else(|| {
         args.dataset
@@ -130,6 +133,13 @@ pub fn run(args: BatchArgs) -> anyhow::Result<()> {
         eprintln!("warning: {p}");
     }
     let est = super::weights::load_estimator(args.weights.as_ref(), cfg)?;
+    let k = est.kernels().report();
+    eprintln!(
+        "precision {}: large matrix products on {}, f32 kernels on {}",
+        k.precision,
+        k.matmul.name(),
+        k.isa
+    );
     let out = ResultsFile::open(&args.out)?;
     let pending = plan.num_pending(&out.done());
     eprintln!(

@@ -24,7 +24,7 @@ use candle_core::Module;
 use serde::Serialize;
 use unipose9d::estimator::{Estimator, EstimatorConfig, draw_pairs, network_inputs};
 use unipose9d::io::{Frame, Mask, load_mask};
-use unipose9d::model::golden_init::golden_network;
+use unipose9d::model::golden_init::golden_network_with;
 use unipose9d::model::{ModelConfig, Precision, UniPose9DNet};
 use unipose9d::rng::{ChaCha8Rng, SeedableRng};
 use unipose9d::sampler::{self, GmOutput};
@@ -176,7 +176,7 @@ fn bench(args: &BenchArgs, pool: std::sync::Arc<rayon::ThreadPool>) -> anyhow::R
         ..EstimatorConfig::paper()
     };
     let est = Estimator::from_network(
-        golden_network(&cfg, 1).context("golden weights")?,
+        golden_network_with(&cfg, 1, &est_cfg.resolved_kernels()).context("golden weights")?,
         est_cfg.clone(),
     )
     .with_context(|| format!("--precision {}", args.precision))?

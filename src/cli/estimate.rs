@@ -107,6 +107,8 @@ pub struct EstimateArgs {
     /// separated (default: 0, 1, 2, …).
     #[arg(long, value_delimiter = ',', requires = "truth")]
     pub truth_inst: Vec<u64>,
+    #[command(flatten)]
+    pub kernels: super::kernels::KernelArgs,
 }
 
 #[derive(Serialize)]
@@ -116,6 +118,8 @@ struct Output {
     unipose9d_version: &'static str,
     inputs: Inputs,
     config: EstimatorConfig,
+    /// What the network ran on (precision, bf16 path: amx / avx512-bf16 / f32 fallback).
+    kernels: unipose9d::model::kernels::select::KernelReport,
     objects: Vec<ObjectOut>,
     load_s: f64,
     estimate_s: f64,
@@ -461,6 +465,7 @@ fn config(args: &EstimateArgs) -> anyhow::Result<EstimatorConfig> {
     if let Some(m) = args.hypotheses {
         cfg.hypotheses = m;
     }
+    args.kernels.apply(&mut cfg.precision, &mut cfg.kernels);
     Ok(cfg)
 }
 
@@ -793,6 +798,7 @@ pub fn run(args: EstimateArgs) -> anyhow::Result<()> {
             height: frame.height(),
         },
         config: est.config().clone(),
+        kernels: est.kernels().report(),
         objects,
         load_s,
         estimate_s,

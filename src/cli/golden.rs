@@ -17,6 +17,8 @@ use unipose9d::tools::conformance::{
     CaseReport, RunOptions, case_dirs, run_case_reported, stage_matches,
 };
 
+use super::kernels::KernelArgs;
+
 #[derive(Args)]
 pub struct GoldenArgs {
     /// Golden case folders (with case.json) or folders of cases (e.g. conformance/cases).
@@ -39,6 +41,9 @@ pub struct GoldenArgs {
     /// Print a JSON report on stdout instead of the text report.
     #[arg(long)]
     pub json: bool,
+    /// `--precision bf16` compares every network stage under the case's bf16 tolerances.
+    #[command(flatten)]
+    pub kernels: KernelArgs,
 }
 
 /// Peak resident set size of this process (Linux `VmHWM`), in bytes.
@@ -50,7 +55,14 @@ pub fn peak_rss_bytes() -> Option<u64> {
 }
 
 fn print_case(rep: &CaseReport) -> anyhow::Result<()> {
-    outln!("case {} ({}) — {}", rep.name, rep.kind, rep.dir.display());
+    outln!(
+        "case {} ({}) — {} [precision {}, matrix products on {}]",
+        rep.name,
+        rep.kind,
+        rep.dir.display(),
+        rep.precision,
+        rep.path.name()
+    );
     if let Some(why) = &rep.skipped {
         outln!("  NOT RUN: {why}");
         return Ok(());
@@ -92,11 +104,13 @@ pub fn run(args: GoldenArgs) -> anyhow::Result<bool> {
     {
         bail!("--weights {}: no such file", w.display());
     }
-    let opts = RunOptions {
+    let mut opts = RunOptions {
         weights: args.weights.clone(),
         any_weights: args.any_weights,
         stages: args.stages.clone(),
+        ..RunOptions::default()
     };
+    args.kernels.apply(&mut opts.precision, &mut opts.kernels);
     let mut reports = Vec::new();
     for dir in &dirs {
         let rep = run_case_reported(dir, &opts);

@@ -16,6 +16,7 @@ pub mod estimate;
 pub mod eval;
 pub mod golden;
 pub mod info;
+pub mod kernels;
 pub mod solve;
 pub mod stdout;
 pub mod synth;

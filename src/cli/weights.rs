@@ -40,8 +40,8 @@ pub fn load_estimator(
 
 #[cfg(feature = "embedded-weights")]
 fn load_embedded(cfg: EstimatorConfig) -> anyhow::Result<Estimator> {
-    let (net, _) = unipose9d::model::embedded::load()?;
-    Ok(Estimator::from_network(net, cfg)?)
+    use unipose9d::model::embedded::{DEFAULT_WEIGHTS, NAME};
+    Ok(Estimator::from_static_bytes(DEFAULT_WEIGHTS, NAME, cfg)?)
 }
 
 #[cfg(not(feature = "embedded-weights"))]

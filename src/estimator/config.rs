@@ -6,7 +6,7 @@ use std::path::Path;
 use serde::{Deserialize, Serialize};
 
 use crate::geometry::{HypothesisConfig, RansacConfig};
-use crate::model::Precision;
+use crate::model::{KernelConfig, Kernels, Precision};
 use crate::preprocess::PreprocessConfig;
 use crate::sampler::SamplerConfig;
 use crate::{Error, Result};
@@ -25,8 +25,11 @@ pub struct EstimatorConfig {
     pub ransac: RansacConfig,
     /// Seed of the per-object generators ([`crate::estimator`] module docs).
     pub seed: u64,
-    /// Precision of the network's large matrix products (`f32`, the default, or `bf16`).
+    /// Precision of the network's large matrix products (`f32`, the default, or `bf16`: AMX
+    /// tiles or AVX512-BF16 where the CPU has them, else f32; see [`Kernels`]).
     pub precision: Precision,
+    /// Which kernels and instruction sets run (fast/candle ops, packed/gemm Linear, ISA cap).
+    pub kernels: KernelConfig,
     /// Worker threads of the estimator's own thread pool; `None` = one per core (rayon's
     /// default, `RAYON_NUM_THREADS` if set). The estimator never runs on rayon's global pool.
     #[serde(skip_serializing_if = "Option::is_none")]
@@ -49,6 +52,7 @@ impl Default for EstimatorConfig {
             hypotheses: 1,
             hypothesis: HypothesisConfig::default(),
             precision: Precision::F32,
+            kernels: KernelConfig::default(),
             threads: None,
         }
     }
@@ -91,6 +95,10 @@ impl EstimatorConfig {
             .map_err(|e| Error::bad_file(path, e.to_string()))?;
         Ok(cfg)
     }
+    /// The kernels `precision` and `kernels` resolve to on this CPU.
+    pub fn resolved_kernels(&self) -> Kernels {
+        Kernels::new(&self.kernels, self.precision)
+    }
     /// Parses a JSON config (fields left out take the defaults) and validates it.
     pub fn from_json_str(text: &str) -> Result<Self> {
         let cfg: Self = serde_json::from_str(text).map_err(|e| Error::Config {
@@ -116,11 +124,6 @@ impl EstimatorConfig {
                     "num_pairs must be in 2..={MAX_PAIRS}, got {}",
                     self.num_pairs
                 ),
-            });
-        }
-        if self.precision == Precision::Bf16 {
-            return Err(Error::Config {
-                message: "precision bf16 is not available in this build (f32 only)".into(),
             });
         }
         if self.preprocess.num_points < 2 {

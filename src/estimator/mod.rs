@@ -140,7 +140,9 @@ fn build_pool(threads: Option<usize>) -> Result<Arc<rayon::ThreadPool>> {
 impl Estimator {
     /// Loads the weights (safetensors with the model config in its metadata, `docs/WEIGHTS.md`).
     pub fn load(weights: impl AsRef<Path>, config: EstimatorConfig) -> Result<Self> {
-        let (net, model_config) = crate::model::loader::load_network(weights.as_ref(), None)?;
+        let kernels = config.resolved_kernels();
+        let (net, model_config) =
+            crate::model::loader::load_network_with(weights.as_ref(), None, &kernels)?;
         Self::from_net(net, config).inspect(|e| debug_assert_eq!(e.model_config, model_config))
     }
 
@@ -151,8 +153,13 @@ impl Estimator {
         name: &str,
         config: EstimatorConfig,
     ) -> Result<Self> {
-        let (net, _) =
-            crate::model::loader::load_network_from_static(weights, Path::new(name), None)?;
+        let kernels = config.resolved_kernels();
+        let (net, _) = crate::model::loader::load_network_from_static(
+            weights,
+            Path::new(name),
+            None,
+            &kernels,
+        )?;
         Self::from_net(net, config)
     }
 
@@ -168,7 +175,9 @@ impl Estimator {
     }
 
     /// Wraps an already built network (e.g. golden weights from `model::golden_init`; `tools`
-    /// feature).
+    /// feature). The network must have been built on the kernels the config resolves to
+    /// ([`EstimatorConfig::resolved_kernels`], e.g. with
+    /// `model::golden_init::golden_network_with`): one estimator per choice.
     #[cfg(feature = "tools")]
     pub fn from_network(net: UniPose9DNet, config: EstimatorConfig) -> Result<Self> {
         Self::from_net(net, config)
@@ -178,6 +187,16 @@ impl Estimator {
         let model_config = net.cfg.clone();
         config.preprocess.image_size = model_config.image_size;
         config.validate()?;
+        let want = config.resolved_kernels();
+        if *net.kernels() != want {
+            return Err(Error::Config {
+                message: format!(
+                    "the network was built on {:?} but the config asks for {want:?}; build it \
+                     with the config's resolved_kernels()",
+                    net.kernels()
+                ),
+            });
+        }
         let pool = build_pool(config.threads)?;
         Ok(Estimator {
             net: Arc::new(net),
@@ -185,6 +204,11 @@ impl Estimator {
             config,
             pool,
         })
+    }
+
+    /// The kernels the network runs on (precision, bf16 path, ISA).
+    pub fn kernels(&self) -> &crate::model::Kernels {
+        self.net.kernels()
     }
 
     /// The estimator settings (with the model's image size).

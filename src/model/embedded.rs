@@ -8,7 +8,7 @@
 
 use std::path::Path;
 
-use super::{ModelConfig, UniPose9DNet};
+use super::{Kernels, ModelConfig, UniPose9DNet};
 use crate::Result;
 
 /// The safetensors bytes of `weights/unipose9d.safetensors`.
@@ -17,7 +17,8 @@ pub static DEFAULT_WEIGHTS: &[u8] = include_bytes!("../../weights/unipose9d.safe
 /// How the compiled-in weights are named in outputs and errors.
 pub const NAME: &str = "<embedded weights/unipose9d.safetensors>";
 
-/// Loads the network from the compiled-in weights (config from their metadata).
-pub fn load() -> Result<(UniPose9DNet, ModelConfig)> {
-    super::loader::load_network_from_static(DEFAULT_WEIGHTS, Path::new(NAME), None)
+/// Loads the network from the compiled-in weights (config from their metadata), every layer on
+/// `kernels`.
+pub fn load(kernels: &Kernels) -> Result<(UniPose9DNet, ModelConfig)> {
+    super::loader::load_network_from_static(DEFAULT_WEIGHTS, Path::new(NAME), None, kernels)
 }

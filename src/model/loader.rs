@@ -16,6 +16,7 @@ use candle_nn::VarBuilder;
 
 use super::config::ModelConfig;
 use super::network::UniPose9DNet;
+use super::ops::Kernels;
 use crate::{Error, Result};
 
 /// Metadata key of the model config (JSON).
@@ -261,19 +262,29 @@ pub fn check_tensors(
 /// Loads the network from a safetensors file. The config comes from `cfg` or, when `None`, from
 /// the file's metadata.
 pub fn load_network(path: &Path, cfg: Option<&ModelConfig>) -> Result<(UniPose9DNet, ModelConfig)> {
-    let header = read_header(path)?;
-    build_network(header, path, cfg, || MmapWeights::open(path))
+    load_network_with(path, cfg, &Kernels::default())
 }
 
-/// As [`load_network`] for a safetensors file held in memory for the whole run (e.g. weights
-/// compiled into the binary with `include_bytes!`); `name` stands for the file in errors.
+/// [`load_network`] with every layer on `kernels` (weights packed for them as they are read).
+pub fn load_network_with(
+    path: &Path,
+    cfg: Option<&ModelConfig>,
+    kernels: &Kernels,
+) -> Result<(UniPose9DNet, ModelConfig)> {
+    let header = read_header(path)?;
+    build_network(header, path, cfg, kernels, || MmapWeights::open(path))
+}
+
+/// As [`load_network_with`] for a safetensors file held in memory for the whole run (e.g.
+/// weights compiled into the binary with `include_bytes!`); `name` stands for the file in errors.
 pub fn load_network_from_static(
     bytes: &'static [u8],
     name: &Path,
     cfg: Option<&ModelConfig>,
+    kernels: &Kernels,
 ) -> Result<(UniPose9DNet, ModelConfig)> {
     let header = header_from_bytes(bytes, name)?;
-    build_network(header, name, cfg, || {
+    build_network(header, name, cfg, kernels, || {
         MmapWeights::new(WeightBytes::Static(bytes), name)
     })
 }
@@ -282,6 +293,7 @@ fn build_network(
     header: Header,
     path: &Path,
     cfg: Option<&ModelConfig>,
+    kernels: &Kernels,
     open: impl FnOnce() -> Result<MmapWeights>,
 ) -> Result<(UniPose9DNet, ModelConfig)> {
     let cfg = match cfg {
@@ -329,7 +341,7 @@ fn build_network(
         });
     }
     let vb = VarBuilder::from_backend(Box::new(open()?), DType::F32, Device::Cpu);
-    let net = UniPose9DNet::new(vb, &cfg).map_err(|e| Error::NetworkBuild {
+    let net = UniPose9DNet::with_kernels(vb, &cfg, kernels).map_err(|e| Error::NetworkBuild {
         path: path.to_path_buf(),
         source: e.into(),
     })?;

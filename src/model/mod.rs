@@ -21,6 +21,9 @@ internal_mod!(
 );
 
 pub use config::{ModelConfig, PointNetConfig, VitConfig};
+pub use kernels::select::{
+    IsaCap, KernelConfig, KernelReport, Kernels, LinearChoice, MatmulPath, OpsChoice,
+};
 #[cfg(feature = "tools")]
 pub use network::{NetworkInputs, NetworkStages, UniPose9DNet};
 #[cfg(not(feature = "tools"))]

@@ -11,9 +11,9 @@ use candle_core::{Module, Result, Tensor};
 use candle_nn::VarBuilder;
 
 use super::config::PointNetConfig;
-use super::kernels::best_isa;
+use super::kernels::Isa;
 use super::kernels::packed::{self, Epilogue, PackedMatrix};
-use super::ops::{self, Act};
+use super::ops::{self, Act, Kernels};
 use super::reslayer::{Lin, ResLayer, forward_chain, res_chain};
 
 /// Neighbourhood rows per chunk of the per-radius chain (see [`PointNet::forward_stages`]).
@@ -121,6 +121,8 @@ const FUSED_CHUNK_ROWS: usize = 1024;
 struct FusedLin<'a> {
     w: &'a PackedMatrix,
     bias: Vec<f32>,
+    /// The instruction set the layer's [`Kernels`] chose.
+    isa: Isa,
 }
 
 impl<'a> FusedLin<'a> {
@@ -134,6 +136,7 @@ impl<'a> FusedLin<'a> {
         Ok(Some(FusedLin {
             w,
             bias: l.bias.to_vec1::<f32>()?,
+            isa: l.weight.kernels().isa(),
         }))
     }
 
@@ -147,7 +150,7 @@ impl<'a> FusedLin<'a> {
             act,
         };
         packed::matmul_fused(
-            best_isa(),
+            self.isa,
             x,
             rows,
             self.w,
@@ -283,14 +286,14 @@ pub struct PointNet {
 
 impl PointNet {
     /// Weights under `vb` = `pointnet`; `d` = the common embedding width.
-    pub fn new(vb: VarBuilder, cfg: &PointNetConfig, d: usize) -> Result<Self> {
-        if let Some(k) = cfg
+    pub fn new(vb: VarBuilder, cfg: &PointNetConfig, d: usize, k: &Kernels) -> Result<Self> {
+        if let Some(bad) = cfg
             .neighbours
             .iter()
-            .find(|&&k| !(1..=super::config::MAX_NEIGHBOURS).contains(&k))
+            .find(|&&n| !(1..=super::config::MAX_NEIGHBOURS).contains(&n))
         {
             candle_core::bail!(
-                "pointnet config: neighbour count {k} must be in 1..={}",
+                "pointnet config: neighbour count {bad} must be in 1..={}",
                 super::config::MAX_NEIGHBOURS
             );
         }
@@ -302,10 +305,10 @@ impl PointNet {
             );
         }
         let radii = (0..cfg.radii.len())
-            .map(|k| res_chain(vb.pp("radii").pp(k), 3, &cfg.radius_dims))
+            .map(|i| res_chain(vb.pp("radii").pp(i), 3, &cfg.radius_dims, k))
             .collect::<Result<Vec<_>>>()?;
         let rd = cfg.radius_dims.last().copied().unwrap_or(3);
-        let fuse = res_chain(vb.pp("fuse"), rd * cfg.radii.len(), &cfg.fuse_dims)?;
+        let fuse = res_chain(vb.pp("fuse"), rd * cfg.radii.len(), &cfg.fuse_dims, k)?;
         let fd = cfg
             .fuse_dims
             .last()
@@ -314,7 +317,7 @@ impl PointNet {
         Ok(PointNet {
             radii,
             fuse,
-            proj: Lin::new(vb.pp("proj"), fd, d)?,
+            proj: Lin::new(vb.pp("proj"), fd, d, k)?,
             cfg: cfg.clone(),
         })
     }
@@ -347,26 +350,7 @@ impl PointNet {
                 radius.push(Tensor::from_vec(feat, (n, c), points.device())?);
                 continue;
             }
-            let local = grouped_local(&pts, idx, k, r);
-            // The N·K neighbourhood rows go through the chain in chunks of whole points, so the
-            // intermediate activations (rows × 128) stay in cache instead of streaming N·K × 128
-            // floats through memory per layer; rows are independent, so this is the same function.
-            let per_chunk = (CHUNK_ROWS / k.max(1)).max(1);
-            let mut parts = Vec::with_capacity(n.div_ceil(per_chunk));
-            for c0 in (0..n).step_by(per_chunk) {
-                let c1 = (c0 + per_chunk).min(n);
-                let rows = (c1 - c0) * k;
-                let chunk =
-                    Tensor::from_slice(&local[c0 * k * 3..c1 * k * 3], (rows, 3), points.device())?;
-                let h = forward_chain(layers, &chunk)?;
-                let c = h.dim(1)?;
-                parts.push(ops::max_over(&h.reshape((c1 - c0, k, c))?, 1)?);
-            }
-            radius.push(if parts.len() == 1 {
-                parts.remove(0)
-            } else {
-                Tensor::cat(&parts, 0)?
-            });
+            radius.push(radius_chain_tensor(layers, &pts, idx, k, r, points.device())?);
         }
         let cat = Tensor::cat(&radius, 1)?;
         let fuse = forward_chain(&self.fuse, &cat)?;
@@ -378,6 +362,39 @@ impl PointNet {
             proj,
         })
     }
+}
+
+/// One radius's chain on tensors (the path when [`FusedChain`] does not apply: candle ops, or a
+/// bf16-held weight): `[N, C]`, the max over each point's `k` neighbours.
+fn radius_chain_tensor(
+    layers: &[ResLayer],
+    pts: &[[f32; 3]],
+    idx: &[usize],
+    k: usize,
+    r: f32,
+    dev: &candle_core::Device,
+) -> Result<Tensor> {
+    let n = pts.len();
+        let local = grouped_local(pts, idx, k, r);
+        // The N·K neighbourhood rows go through the chain in chunks of whole points, so the
+        // intermediate activations (rows × 128) stay in cache instead of streaming N·K × 128
+        // floats through memory per layer; rows are independent, so this is the same function.
+        let per_chunk = (CHUNK_ROWS / k.max(1)).max(1);
+        let mut parts = Vec::with_capacity(n.div_ceil(per_chunk));
+        for c0 in (0..n).step_by(per_chunk) {
+            let c1 = (c0 + per_chunk).min(n);
+            let rows = (c1 - c0) * k;
+            let chunk =
+                Tensor::from_slice(&local[c0 * k * 3..c1 * k * 3], (rows, 3), dev)?;
+            let h = forward_chain(layers, &chunk)?;
+            let c = h.dim(1)?;
+            parts.push(ops::max_over(&h.reshape((c1 - c0, k, c))?, 1)?);
+        }
+        if parts.len() == 1 {
+            Ok(parts.remove(0))
+        } else {
+            Tensor::cat(&parts, 0)
+        }
 }
 
 impl Module for PointNet {
@@ -414,5 +431,68 @@ mod tests {
         assert_eq!(idx, vec![0, 0, 1, 1]);
         let local = grouped_local(&pts, &ball_query(&pts, 0.1, 2), 2, 0.1);
         assert_eq!(&local[0..6], &[0.0, 0.0, 0.0, 0.5, 0.0, 0.0]);
+    }
+
+    /// The fused per-radius chain gives the tensor path's numbers bitwise (f32, on the best ISA
+    /// and on scalar code), and a chain with a bf16-held weight leaves it for the tensor path.
+    #[test]
+    fn fused_chain_is_the_tensor_path_bitwise_and_bf16_layers_leave_it() {
+        use crate::model::golden_init::golden_network_with;
+        use crate::model::{IsaCap, KernelConfig, MatmulPath, ModelConfig, Precision};
+        let cfg = ModelConfig::small();
+        let pts: Vec<[f32; 3]> = (0..200)
+            .map(|i| {
+                let t = i as f32 * 0.37;
+                [
+                    0.05 * t.sin(),
+                    0.04 * (1.3 * t).cos(),
+                    0.6 + 0.03 * (0.7 * t).sin(),
+                ]
+            })
+            .collect();
+        let dev = candle_core::Device::Cpu;
+        for isa in [IsaCap::Auto, IsaCap::Scalar] {
+            let kc = KernelConfig {
+                isa,
+                ..KernelConfig::default()
+            };
+            let net = golden_network_with(&cfg, 11, &Kernels::new(&kc, Precision::F32)).unwrap();
+            let pn = &net.pointnet;
+            let balls: Vec<(f32, usize)> = pn
+                .cfg
+                .radii
+                .iter()
+                .zip(&pn.cfg.neighbours)
+                .map(|(&r, &k)| (r as f32, k))
+                .collect();
+            let all = ball_query_multi(&pts, &balls);
+            for (layers, (&(r, k), idx)) in pn.radii.iter().zip(balls.iter().zip(&all)) {
+                let chain = FusedChain::new(layers)
+                    .unwrap()
+                    .expect("f32 packed weights take the fused chain");
+                let fused = chain.forward_max(&pts, idx, k, r);
+                let tensor = radius_chain_tensor(layers, &pts, idx, k, r, &dev)
+                    .unwrap()
+                    .flatten_all()
+                    .unwrap()
+                    .to_vec1::<f32>()
+                    .unwrap();
+                assert_eq!(fused, tensor, "{isa:?}, radius {r}");
+            }
+        }
+        let k = Kernels::new(&KernelConfig::default(), Precision::Bf16);
+        let net = golden_network_with(&cfg, 11, &k).unwrap();
+        for layers in &net.pointnet.radii {
+            let bf16_held = layers.iter().any(|l| {
+                [Some(&l.fc1), Some(&l.fc2), l.fc0.as_ref()]
+                    .into_iter()
+                    .flatten()
+                    .any(|f| f.weight.path() != MatmulPath::F32)
+            });
+            assert_eq!(FusedChain::new(layers).unwrap().is_none(), bf16_held);
+            if k.matmul() == MatmulPath::F32 {
+                assert!(!bf16_held, "no bf16 path on this CPU: every weight f32");
+            }
+        }
     }
 }

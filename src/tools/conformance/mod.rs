@@ -11,6 +11,12 @@
 //! - [`Tolerance`], [`compare`]: the per-stage rule and the first bad element.
 //! - [`RunOptions`]: weights override, the weights identity check and stage selection.
 //! - [`report`]: the text, JSON and JUnit XML reports.
+//!
+//! A case that builds a network also runs in the bf16 tier ([`Precision::Bf16`] in
+//! [`RunOptions::precision`]): the same reference outputs, compared under the case's
+//! `tolerances_bf16` ([`Case::tolerance`]); every compared stage must declare one, a missing one
+//! fails that stage (its `max_rel` still reported). On a CPU without a bf16 path the network
+//! stays f32 and the bf16 tolerances hold trivially.
 
 pub mod report;
 mod run;
@@ -24,9 +30,9 @@ use candle_nn::VarBuilder;
 use serde::{Deserialize, Serialize};
 
 use crate::io::sha256::sha256_file;
-use crate::model::golden_init::golden_network;
-use crate::model::loader::{META_SOURCE_SHA256, check_tensors, load_network, read_header};
-use crate::model::{ModelConfig, UniPose9DNet};
+use crate::model::golden_init::golden_network_with;
+use crate::model::loader::{META_SOURCE_SHA256, check_tensors, load_network_with, read_header};
+use crate::model::{KernelConfig, Kernels, MatmulPath, ModelConfig, Precision, UniPose9DNet};
 use crate::{Error, Result};
 
 /// The case kinds this runner handles.
@@ -159,6 +165,9 @@ pub struct CaseSpec {
     pub params: serde_json::Value,
     #[serde(default)]
     pub tolerances: BTreeMap<String, Tolerance>,
+    /// Per-stage tolerances of the bf16 tier (same reference outputs; network-building cases).
+    #[serde(default)]
+    pub tolerances_bf16: BTreeMap<String, Tolerance>,
 }
 
 /// The first element outside the tolerance.
@@ -271,6 +280,10 @@ pub struct CaseReport {
     pub skipped: Option<String>,
     /// Wall time of the case (load, run, compare), seconds.
     pub time_s: f64,
+    /// The precision the case ran in.
+    pub precision: Precision,
+    /// What the large Linear layers ran on.
+    pub path: MatmulPath,
 }
 
 impl CaseReport {
@@ -421,9 +434,18 @@ pub struct RunOptions {
     /// starts with it followed by `.` (`pose` selects `pose.R`, `pose.t`, …), or matches a
     /// selector ending in `*` as a prefix (`pointnet.radius*`).
     pub stages: Vec<String>,
+    /// Precision of the network (`Bf16` compares under the cases' `tolerances_bf16`).
+    pub precision: Precision,
+    /// Kernel and instruction-set choice of the network.
+    pub kernels: KernelConfig,
 }
 
 impl RunOptions {
+    /// The kernels `precision` and `kernels` resolve to on this CPU.
+    pub fn resolved_kernels(&self) -> Kernels {
+        Kernels::new(&self.kernels, self.precision)
+    }
+
     /// Whether `stage` is selected.
     pub fn selects(&self, stage: &str) -> bool {
         self.stages.is_empty() || self.stages.iter().any(|s| stage_matches(s, stage))
@@ -448,6 +470,10 @@ pub struct Case {
     pub tensors: HashMap<String, Tensor>,
     /// A weights file to use instead of the case's own weights.
     pub weights_override: Option<PathBuf>,
+    /// Precision of the network the case builds.
+    pub precision: Precision,
+    /// Kernel and instruction-set choice of that network.
+    pub kernel_config: KernelConfig,
 }
 
 impl Case {
@@ -475,6 +501,8 @@ impl Case {
             dir: dir.to_path_buf(),
             tensors,
             weights_override: None,
+            precision: Precision::F32,
+            kernel_config: KernelConfig::default(),
         })
     }
 
@@ -488,9 +516,38 @@ impl Case {
         })
     }
 
-    /// The tolerance of `stage` (the stages a case holds are the keys of its `tolerances`).
+    /// The tolerance of `stage` (the stages a case holds are the keys of its `tolerances`). In
+    /// the bf16 tier, a network-building case's stage takes its `tolerances_bf16` entry, or the
+    /// f32 default when it declares none ([`Case::bf16_undeclared`] then fails the stage).
     pub fn tolerance(&self, stage: &str) -> Option<Tolerance> {
-        self.spec.tolerances.get(stage).cloned()
+        let f32_tol = self.spec.tolerances.get(stage)?;
+        if !self.bf16_tier() {
+            return Some(f32_tol.clone());
+        }
+        Some(
+            self.spec
+                .tolerances_bf16
+                .get(stage)
+                .cloned()
+                .unwrap_or_default(),
+        )
+    }
+
+    /// Why `stage` cannot pass in this run: the bf16 tier and no `tolerances_bf16` entry.
+    pub fn bf16_undeclared(&self, stage: &str) -> Option<String> {
+        (self.bf16_tier() && !self.spec.tolerances_bf16.contains_key(stage))
+            .then(|| "no bf16 tolerance declared (case.json tolerances_bf16)".to_string())
+    }
+
+    /// Whether this run compares under the bf16 tolerances: bf16 asked for, and the case builds
+    /// a network (preprocessing and pose recovery alone do not depend on the precision).
+    fn bf16_tier(&self) -> bool {
+        self.precision == Precision::Bf16 && self.spec.model_config.is_some()
+    }
+
+    /// The kernels the case's network is built on.
+    pub fn kernels(&self) -> Kernels {
+        Kernels::new(&self.kernel_config, self.precision)
     }
 
     fn bad(&self, message: String) -> Error {
@@ -516,8 +573,9 @@ impl Case {
     /// Builds the network the case's weights describe (or the override's).
     pub fn network(&self) -> Result<UniPose9DNet> {
         let cfg = self.config()?;
+        let k = &self.kernels();
         if let Some(path) = &self.weights_override {
-            return network_from_file(path, &cfg);
+            return network_from_file(path, &cfg, k);
         }
         match &self.spec.weights {
             Some(WeightsSource::Generator {
@@ -527,16 +585,16 @@ impl Case {
                 if generator != "splitmix64" {
                     return Err(self.bad(format!("unknown weight generator {generator:?}")));
                 }
-                golden_network(&cfg, *base_seed)
+                golden_network_with(&cfg, *base_seed, k)
             }
             Some(WeightsSource::File { file }) => {
-                Ok(load_network(&self.dir.join(file), Some(&cfg))?.0)
+                Ok(load_network_with(&self.dir.join(file), Some(&cfg), k)?.0)
             }
             Some(WeightsSource::Pth { pth }) => {
-                network_from_checkpoints(&[&self.dir.join(pth)], &cfg)
+                network_from_checkpoints(&[&self.dir.join(pth)], &cfg, k)
             }
             Some(WeightsSource::External { path, sha256, .. }) => match path {
-                Some(p) => network_from_file(&self.dir.join(p), &cfg),
+                Some(p) => network_from_file(&self.dir.join(p), &cfg, k),
                 None => Err(self.bad(format!(
                     "the case was made from weights outside it (sha256 {sha256}): give them with --weights"
                 ))),
@@ -592,17 +650,27 @@ fn is_safetensors(path: &Path) -> bool {
         .is_some_and(|e| e.eq_ignore_ascii_case("safetensors"))
 }
 
-/// A network from a safetensors file, or from a PyTorch checkpoint converted in memory.
-pub fn network_from_file(path: &Path, cfg: &ModelConfig) -> Result<UniPose9DNet> {
+/// A network on `kernels` from a safetensors file, or from a PyTorch checkpoint converted in
+/// memory.
+pub fn network_from_file(
+    path: &Path,
+    cfg: &ModelConfig,
+    kernels: &Kernels,
+) -> Result<UniPose9DNet> {
     if is_safetensors(path) {
-        Ok(load_network(path, Some(cfg))?.0)
+        Ok(load_network_with(path, Some(cfg), kernels)?.0)
     } else {
-        network_from_checkpoints(&[path], cfg)
+        network_from_checkpoints(&[path], cfg, kernels)
     }
 }
 
-/// Builds the network from PyTorch checkpoints (converted in memory), checking names and shapes.
-pub fn network_from_checkpoints(paths: &[&Path], cfg: &ModelConfig) -> Result<UniPose9DNet> {
+/// Builds the network on `kernels` from PyTorch checkpoints (converted in memory), checking names
+/// and shapes.
+pub fn network_from_checkpoints(
+    paths: &[&Path],
+    cfg: &ModelConfig,
+    kernels: &Kernels,
+) -> Result<UniPose9DNet> {
     let conv = crate::model::checkpoint::convert_checkpoints(paths, cfg.vit.depth)?;
     let shapes = conv
         .tensors
@@ -612,7 +680,7 @@ pub fn network_from_checkpoints(paths: &[&Path], cfg: &ModelConfig) -> Result<Un
     let path = paths.last().map(|p| p.to_path_buf()).unwrap_or_default();
     check_tensors(&path, &shapes, cfg)?;
     let vb = VarBuilder::from_tensors(conv.tensors, DType::F32, &Device::Cpu);
-    Ok(UniPose9DNet::new(vb, cfg)?)
+    Ok(UniPose9DNet::with_kernels(vb, cfg, kernels)?)
 }
 
 /// Runs one case folder with the case's own weights and every stage.
@@ -627,6 +695,9 @@ pub fn run_case_opts(dir: &Path, opts: &RunOptions) -> Result<CaseReport> {
     let t0 = std::time::Instant::now();
     let mut case = Case::load(dir)?;
     case.weights_override = opts.weights.clone();
+    case.precision = opts.precision;
+    case.kernel_config = opts.kernels;
+    let kernels = opts.resolved_kernels();
     let mut rep = CaseReport {
         name: case.spec.name.clone(),
         dir: dir.to_path_buf(),
@@ -634,6 +705,8 @@ pub fn run_case_opts(dir: &Path, opts: &RunOptions) -> Result<CaseReport> {
         stages: Vec::new(),
         skipped: None,
         time_s: 0.0,
+        precision: kernels.precision(),
+        path: kernels.matmul(),
     };
     match run::refusal(&case, opts)? {
         Some(why) => rep.skipped = Some(why),
@@ -656,6 +729,8 @@ pub fn run_case_reported(dir: &Path, opts: &RunOptions) -> CaseReport {
         stages: Vec::new(),
         skipped: Some(format!("error: {e}")),
         time_s: 0.0,
+        precision: opts.precision,
+        path: opts.resolved_kernels().matmul(),
     })
 }
 
@@ -676,7 +751,27 @@ pub fn case_dirs(path: &Path) -> Result<Vec<PathBuf>> {
 
 /// Runs every case under `path` (see [`case_dirs`]) with the case's own weights.
 pub fn run_path(path: &Path) -> Result<Vec<CaseReport>> {
-    case_dirs(path)?.iter().map(|d| run_case(d)).collect()
+    run_path_opts(path, &RunOptions::default())
+}
+
+/// [`run_path`] with `opts` (e.g. the bf16 tier, [`bf16_options`]).
+pub fn run_path_opts(path: &Path, opts: &RunOptions) -> Result<Vec<CaseReport>> {
+    case_dirs(path)?
+        .iter()
+        .map(|d| run_case_opts(d, opts))
+        .collect()
+}
+
+/// Options of the bf16 tier on this CPU, at most up to `isa` (tests force each path).
+pub fn bf16_options(isa: crate::model::kernels::select::IsaCap) -> RunOptions {
+    RunOptions {
+        precision: Precision::Bf16,
+        kernels: KernelConfig {
+            isa,
+            ..KernelConfig::default()
+        },
+        ..RunOptions::default()
+    }
 }
 
 #[cfg(test)]

@@ -72,6 +72,8 @@ pub fn to_json(reports: &[CaseReport]) -> Value {
                 "name": r.name,
                 "dir": r.dir.display().to_string(),
                 "kind": r.kind,
+                "precision": r.precision,
+                "matmul": r.path.name(),
                 "passed": r.passed(),
                 "skipped": r.skipped,
                 "first_bad_stage": r.first_bad_stage().map(|s| s.stage.clone()),

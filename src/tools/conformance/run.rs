@@ -124,13 +124,24 @@ pub(super) fn run_kind(case: &Case, opts: &RunOptions) -> Result<Vec<StageReport
             }
         }
     }
-    for (name, tol) in &case.spec.tolerances {
-        if !seen.contains(name) && opts.selects(name) {
+    for name in case.spec.tolerances.keys() {
+        if !seen.contains(name)
+            && opts.selects(name)
+            && let Some(tol) = case.tolerance(name)
+        {
             reports.push(StageReport::failed_with(
                 name,
-                tol,
+                &tol,
                 format!("the {} runner produces no stage {name}", case.spec.kind),
             ));
+        }
+    }
+    // Measured against the f32 bound, and failed: a bf16 run needs declared tolerances.
+    for r in &mut reports {
+        if r.error.is_none()
+            && let Some(why) = case.bf16_undeclared(&r.stage)
+        {
+            r.error = Some(format!("{why}; max_rel {:.3e}", r.max_rel));
         }
     }
     Ok(reports)
@@ -376,7 +387,11 @@ fn pipeline_outputs(case: &Case) -> Result<Outputs> {
     let mut out = Outputs::default();
     let net = case.network()?;
     let p = &case.spec.params;
-    let mut cfg = EstimatorConfig::default();
+    let mut cfg = EstimatorConfig {
+        precision: case.precision,
+        kernels: case.kernel_config,
+        ..EstimatorConfig::default()
+    };
     let prep = prepared(case, &mut out)?;
     let pairs: Vec<[usize; 2]> = rows(&indices(case, case.tensor("input.pairs")?, "input.pairs")?);
     cfg.num_pairs = pairs.len();
