@@ -73,7 +73,8 @@ pub use tensors::network_inputs;
 /// )?;
 /// let masks = [unipose9d::io::load_mask("samples/synth/mask_0.png")?, Mask::from_bbox(320, 240, 0, 0, 0, 0)];
 /// let results = estimator.estimate(&frame, &masks);
-/// let pose: &Pose9D = &results[0].as_ref().expect("a pose").camera_from_object;
+/// let Ok(first) = &results[0] else { panic!("no pose: {:?}", results[0]) };
+/// let pose: &Pose9D = &first.camera_from_object;
 /// assert!(pose.translation.z > 0.0 && pose.size.min_element() > 0.0);
 /// assert!(matches!(results[1], Err(Error::InvalidInput { .. }))); // the empty mask
 /// # Ok::<(), unipose9d::Error>(())

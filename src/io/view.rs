@@ -71,9 +71,10 @@ impl<'a> RgbView<'a> {
     /// ```
     /// use unipose9d::RgbView;
     /// let buf = vec![0u8; 4 * 16]; // 4 rows of 5 pixels, padded to 16 bytes
-    /// let rgb = RgbView::new(&buf, 5, 4, 16).unwrap();
+    /// let rgb = RgbView::new(&buf, 5, 4, 16)?;
     /// assert_eq!(rgb.pixel(4, 3), [0, 0, 0]);
     /// assert!(RgbView::new(&buf, 6, 4, 16).is_err()); // 18 bytes do not fit a 16-byte row
+    /// # Ok::<(), unipose9d::Error>(())
     /// ```
     pub fn new(data: &'a [u8], width: usize, height: usize, stride: usize) -> Result<Self> {
         check_extent("RGB", BUFFER, data.len(), (width, height), 3, stride)?;
@@ -150,9 +151,10 @@ impl<'a> DepthView<'a> {
     /// ```
     /// use unipose9d::DepthView;
     /// let raw = [0u16, 1000, 2500, 65535];
-    /// let d = DepthView::units(&raw, 2, 2, 2, 1.0).unwrap();
+    /// let d = DepthView::units(&raw, 2, 2, 2, 1.0)?;
     /// assert_eq!((d.metres_at(0, 0), d.metres_at(1, 0), d.metres_at(1, 1)), (0.0, 1.0, 0.0));
     /// assert!(DepthView::units(&raw, 2, 2, 2, f64::NAN).is_err());
+    /// # Ok::<(), unipose9d::Error>(())
     /// ```
     pub fn units(
         data: &'a [u16],
@@ -261,9 +263,10 @@ impl<'a> MaskView<'a> {
     /// ```
     /// use unipose9d::MaskView;
     /// let ids = [0u16, 7, 7, 3];
-    /// let m = MaskView::from_ids_u16(&ids, 2, 2, 2, 7).unwrap();
+    /// let m = MaskView::from_ids_u16(&ids, 2, 2, 2, 7)?;
     /// assert_eq!(m.count(), 2);
     /// assert_eq!(m.bbox(), Some([0, 1, 0, 1]));
+    /// # Ok::<(), unipose9d::Error>(())
     /// ```
     pub fn from_ids_u16(
         data: &'a [u16],

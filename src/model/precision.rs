@@ -14,8 +14,9 @@ use crate::Error;
 ///
 /// ```
 /// use unipose9d::model::Precision;
-/// assert_eq!("bf16".parse::<Precision>().unwrap(), Precision::Bf16);
+/// assert_eq!("bf16".parse::<Precision>()?, Precision::Bf16);
 /// assert_eq!(Precision::default().to_string(), "f32");
+/// # Ok::<(), unipose9d::Error>(())
 /// ```
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Hash, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
