@@ -1,9 +1,9 @@
 #!/usr/bin/env python3
-"""Train a small UniPose9D model on our synthetic BOP data (issue 5; paper §3.3 losses and the
-supplement's "Training Details").
+"""Train a small UniPose9D model on our synthetic BOP data (paper §3.3 losses and the supplement's
+"Training Details").
 
-Losses: the GMFlow transition NLL of the NOCS head (``notes/gmflow_math.py``: ``sample_training_pair``,
-``reverse_transition_u``, ``gm_nll``) plus the squared error of the box-size head (metres), weight
+Losses: the GMFlow transition NLL of the NOCS head (docs/SAMPLER.md: the training pair, the reverse
+transition and the mixture NLL) plus the squared error of the box-size head (metres), weight
 ``lambda_scale = 1``. AdamW, linear warmup then cosine decay, gradient clipping at norm 1. Augmentation:
 point jitter, colour jitter + Gaussian noise, dynamic zoom-in (DZI: the square ROI is shifted and
 rescaled at random before cropping).
@@ -18,6 +18,18 @@ run batched with the same modules (so the trained ``state_dict`` has the canonic
 
 writes ``<out>.pth`` (state_dict), ``<out>.json`` (config, arguments, loss log) and
 ``<out>.safetensors`` (weights + ``unipose9d.config`` metadata, loadable by the engine).
+
+Throughput and sittings:
+
+- ``--cache DIR`` decodes the object views once into memory-mapped ``.npy`` files (rebuilt when the
+  dataset or the filters change), instead of reading every PNG again at each start.
+- ``--bf16`` runs the network under ``torch.autocast("cpu", torch.bfloat16)`` (AMX / AVX512-BF16
+  matrix products through oneDNN); the losses and the optimizer stay f32.
+- Training is resumable: ``<out>.ckpt`` (model, optimizer, step, the numpy and torch random states,
+  the log and the seconds trained so far) is written every ``--ckpt-minutes`` and on SIGTERM/SIGINT;
+  ``--resume`` continues it. With ``--steps`` the schedule is a function of the step, so a run split
+  into several sittings (``--run-minutes`` caps one sitting) gives the same weights as one run;
+  ``--minutes`` is the training-time budget summed over all sittings.
 """
 from __future__ import annotations
 
@@ -25,6 +37,8 @@ import argparse
 import json
 import math
 import os
+import signal
+import socket
 import sys
 import time
 from pathlib import Path
@@ -110,6 +124,75 @@ class ObjectBank:
                     return
 
 
+CACHE_FORMAT = 1
+CACHE_ARRAYS = ("uv", "z", "nocs", "patch")
+
+
+def bank_fingerprint(root: Path, min_points: int, min_visib: float, max_images: int | None) -> dict:
+    """What a cache was built from: the dataset's scene folders and their annotation files' sizes and
+    times, and the filters."""
+    scenes = []
+    for sd in sorted(p for p in root.iterdir() if p.is_dir()):
+        st = [(sd / f).stat() for f in ("scene_camera.json", "scene_gt_9d.json", "scene_gt_info.json")]
+        scenes.append([sd.name] + [[x.st_size, int(x.st_mtime)] for x in st])
+    return dict(format=CACHE_FORMAT, root=str(root.resolve()), scenes=scenes, min_points=min_points,
+                min_visib=min_visib, max_images=max_images)
+
+
+class CachedBank:
+    """The same items as ``ObjectBank``, from a memory-mapped cache: the variable-length arrays are
+    concatenated into one ``.npy`` each and every item holds views into them."""
+
+    def __init__(self, cache: Path, fp: dict):
+        meta = json.loads((cache / "index.json").read_text())
+        if meta.get("fingerprint") != fp:
+            raise ValueError("stale cache")
+        arr = {k: np.load(cache / f"{k}.npy", mmap_mode="r") for k in CACHE_ARRAYS}
+        self.items = []
+        for it in meta["items"]:
+            a, b = it["points"]
+            pa, pside = it["patch_offset"], it["patch_side"]
+            self.items.append(dict(
+                uv=arr["uv"][a:b], z=arr["z"][a:b], nocs=arr["nocs"][a:b], K=np.array(it["K"], np.float64),
+                bbox=tuple(it["bbox"]), patch=arr["patch"][pa:pa + pside * pside * 3].reshape(pside, pside, 3),
+                px0=it["px0"], py0=it["py0"], size=np.array(it["size"], np.float32), category=it["category"]))
+
+    @staticmethod
+    def write(cache: Path, bank: "ObjectBank", fp: dict):
+        cache.mkdir(parents=True, exist_ok=True)
+        index, n, pn = [], 0, 0
+        for it in bank.items:
+            m, pside = len(it["z"]), it["patch"].shape[0]
+            index.append(dict(points=[n, n + m], patch_offset=pn, patch_side=pside, K=it["K"].tolist(),
+                              bbox=list(it["bbox"]), px0=it["px0"], py0=it["py0"], size=it["size"].tolist(),
+                              category=it["category"]))
+            n, pn = n + m, pn + pside * pside * 3
+        cat = dict(uv=np.concatenate([it["uv"] for it in bank.items]),
+                   z=np.concatenate([it["z"] for it in bank.items]),
+                   nocs=np.concatenate([it["nocs"] for it in bank.items]),
+                   patch=np.concatenate([it["patch"].reshape(-1) for it in bank.items]))
+        for k in CACHE_ARRAYS:
+            tmp = cache / f"{k}.tmp.npy"
+            np.save(tmp, cat[k])
+            os.replace(tmp, cache / f"{k}.npy")
+        tmp = cache / "index.json.tmp"
+        tmp.write_text(json.dumps(dict(fingerprint=fp, items=index)))
+        os.replace(tmp, cache / "index.json")
+
+
+def load_bank(root: Path, cache: Path | None, max_images: int | None):
+    """The object views of ``root``, through the cache when one is given (built on first use)."""
+    if cache is None:
+        return ObjectBank(root, max_images=max_images), "decoded"
+    fp = bank_fingerprint(root, 64, 0.15, max_images)
+    try:
+        return CachedBank(cache, fp), "cache"
+    except (OSError, ValueError, KeyError):
+        bank = ObjectBank(root, max_images=max_images)
+        CachedBank.write(cache, bank, fp)
+        return CachedBank(cache, fp), "decoded, cache written"
+
+
 def make_sample(item: dict, rng: np.random.Generator, cfg: dict, n_points: int, n_pairs: int, augment: bool):
     S = cfg["image_size"]
     m = len(item["z"])
@@ -175,32 +258,35 @@ def collate(samples):
 # ----------------------------------------------------------------------------- batched network
 @torch.no_grad()
 def pairwise_d2(points: torch.Tensor) -> torch.Tensor:
-    """[B, N, 3] -> [B, i, j] squared distances ``Σ_c (p_j − p_i)_c²`` in f32, the engine's formula."""
+    """[B, N, 3] -> [B, i, j] squared distances ``Σ_c (p_j − p_i)_c²`` in f32, the engine's formula
+    (summed over x, y, z in that order), one [B, N, N] channel at a time."""
     p = points.float()
-    diff = p[:, None, :, :] - p[:, :, None, :]
-    return diff[..., 0] * diff[..., 0] + diff[..., 1] * diff[..., 1] + diff[..., 2] * diff[..., 2]
+    out = None
+    for c in range(3):
+        x = p[..., c]
+        d = x[:, None, :] - x[:, :, None]
+        out = d * d if out is None else out.add_(d * d)
+    return out
 
 
 @torch.no_grad()
 def ball_query_batched(points: torch.Tensor, radius: float, k: int, d2: torch.Tensor | None = None) -> torch.Tensor:
     """CONVENTIONS §4 ball query for a batch [B, N, 3] -> [B, N, k]: the same indices as
     ``unipose9d_ref.model.ball_query`` (first k in index order with d2 < r², missing slots repeat the
-    first one found), with a cumulative count instead of a sort. ``d2`` (``pairwise_d2``) can be
-    shared between radii."""
+    first one found): the k smallest indices among those within the radius, by ``topk`` over the
+    index where within and N elsewhere. ``d2`` (``pairwise_d2``) can be shared between radii."""
     p = points.float()
     if d2 is None:
         d2 = pairwise_d2(p)
-    r32 = torch.tensor(np.float32(radius), dtype=torch.float32)
-    within = d2 < r32 * r32  # [B, i, j]
-    pos = within.to(torch.int32).cumsum(-1) - 1
-    slot = torch.where(within & (pos < k), pos, torch.full_like(pos, k)).to(torch.int64)
     n = p.shape[1]
-    j = torch.arange(n, dtype=torch.int64).expand_as(slot)
-    out = torch.full(slot.shape[:2] + (k + 1,), -1, dtype=torch.int64)
-    out.scatter_(-1, slot, j)
-    out = out[..., :k]
-    first = out[..., :1]
-    return torch.where(out < 0, first, out)
+    r32 = torch.tensor(np.float32(radius), dtype=torch.float32)
+    key = torch.where(d2 < r32 * r32, torch.arange(n, dtype=torch.int32),
+                      torch.tensor(n, dtype=torch.int32))
+    idx = torch.topk(key, min(k, n), dim=-1, largest=False, sorted=True).values.to(torch.int64)
+    if idx.shape[-1] < k:
+        idx = torch.cat([idx, idx.new_full(idx.shape[:-1] + (k - idx.shape[-1],), n)], -1)
+    first = idx[..., :1]  # a point is always within its own radius
+    return torch.where(idx >= n, first, idx)
 
 
 def forward_features(model: UniPose9D, b: dict) -> tuple[torch.Tensor, torch.Tensor]:
@@ -239,9 +325,11 @@ def forward_features(model: UniPose9D, b: dict) -> tuple[torch.Tensor, torch.Ten
     return pair, size
 
 
-def transition_nll(model: UniPose9D, pair: torch.Tensor, x0: torch.Tensor, trans_ratio: float) -> torch.Tensor:
-    """GMFlow transition loss (gmflow_math.py: sample_training_pair, reverse_transition_u, gm_nll),
-    vectorized over all pairs. pair [M, P], x0 [M, C] -> mean NLL."""
+def transition_nll(model: UniPose9D, pair: torch.Tensor, x0: torch.Tensor, trans_ratio: float,
+                   bf16: bool = False) -> torch.Tensor:
+    """GMFlow transition loss (docs/SAMPLER.md: the training pair, the reverse transition, the
+    mixture NLL), vectorized over all pairs. pair [M, P], x0 [M, C] -> mean NLL. With ``bf16`` only
+    the head's matrix products run in bf16; its outputs are cast back to f32."""
     cfg = model.cfg
     M, C = x0.shape
     Kc = cfg["gm_components"]
@@ -257,7 +345,9 @@ def transition_nll(model: UniPose9D, pair: torch.Tensor, x0: torch.Tensor, trans
     std = (s_high ** 2 - (scale * s_low) ** 2).clamp_min(0.0).sqrt()
     x_high = scale[:, None] * x_low + std[:, None] * torch.randn(M, C, dtype=torch.float64)
     temb = time_embedding(t_high.float(), cfg["time_dim"])
-    raw, logstd_u = model.nocs_head(pair, temb, x_high.float())
+    with torch.autocast("cpu", dtype=torch.bfloat16, enabled=bf16):
+        raw, logstd_u = model.nocs_head(pair, temb, x_high.float())
+    raw, logstd_u = raw.float(), logstd_u.float()
     means_u = raw[:, :Kc * C].reshape(M, Kc, C)
     logw = torch.log_softmax(raw[:, Kc * C:], dim=-1)
     # reverse_transition_u
@@ -289,12 +379,30 @@ def export_safetensors(model: UniPose9D, cfg: dict, path: Path, provenance: dict
     save_file(sd, str(path), metadata=meta)
 
 
+def load_weights(path: Path) -> dict:
+    """A state_dict from a ``.pth`` or an engine ``.safetensors`` (the canonical names either way)."""
+    if path.suffix == ".safetensors":
+        from safetensors.torch import load_file
+        return load_file(str(path))
+    return torch.load(str(path), map_location="cpu")
+
+
+def save_checkpoint(path: Path, model, opt, state: dict):
+    """Atomically: model, optimizer, step, random states, log, seconds so far."""
+    tmp = path.with_name(path.name + ".tmp")
+    torch.save(dict(model=model.state_dict(), opt=opt.state_dict(), **state), str(tmp))
+    os.replace(tmp, path)
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--data", type=Path, required=True, help="BOP-layout synthetic dataset (unipose9d synth)")
-    ap.add_argument("--out", type=Path, required=True, help="output prefix (writes .pth, .json, .safetensors)")
-    ap.add_argument("--minutes", type=float, default=60.0, help="wall-clock training budget")
-    ap.add_argument("--steps", type=int, default=0, help="stop after this many steps (0: budget only)")
+    ap.add_argument("--out", type=Path, required=True, help="output prefix (writes .pth, .json, .safetensors, .ckpt)")
+    ap.add_argument("--minutes", type=float, default=60.0, help="training-time budget, summed over all sittings")
+    ap.add_argument("--run-minutes", type=float, default=0.0, help="stop this sitting after this long (0: no cap)")
+    ap.add_argument("--run-steps", type=int, default=0, help="stop this sitting after this many steps (0: no cap)")
+    ap.add_argument("--steps", type=int, default=0,
+                    help="total steps; the schedule then follows the step (exact over resumes). 0: budget only")
     ap.add_argument("--batch", type=int, default=8)
     ap.add_argument("--points", type=int, default=1024)
     ap.add_argument("--pairs", type=int, default=256, help="pairs per object per step")
@@ -306,47 +414,101 @@ def main():
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument("--max-images", type=int, default=0)
-    ap.add_argument("--init", type=Path, default=None, help="start from this state_dict (.pth), e.g. to continue a run")
+    ap.add_argument("--init", type=Path, default=None,
+                    help="start from these weights (.pth state_dict or engine .safetensors)")
+    ap.add_argument("--cache", type=Path, default=None, help="memory-mapped object-view cache folder")
+    ap.add_argument("--bf16", action="store_true", help="bf16 autocast for the network (AMX on this CPU)")
+    ap.add_argument("--resume", action="store_true", help="continue <out>.ckpt")
+    ap.add_argument("--ckpt-minutes", type=float, default=5.0, help="checkpoint every this many minutes")
+    ap.add_argument("--log-every", type=int, default=20)
     args = ap.parse_args()
 
     torch.set_num_threads(args.threads)
-    torch.manual_seed(args.seed)
-    rng = np.random.default_rng(args.seed)
     cfg = trained_small_config()
+    ckpt_path = Path(str(args.out) + ".ckpt")
+    args.out.parent.mkdir(parents=True, exist_ok=True)
     t0 = time.time()
-    bank = ObjectBank(args.data, max_images=args.max_images or None)
-    print(f"loaded {len(bank.items)} object views in {time.time() - t0:.1f} s", flush=True)
+    bank, how = load_bank(args.data, args.cache, args.max_images or None)
+    load_s = time.time() - t0
+    print(f"loaded {len(bank.items)} object views in {load_s:.1f} s ({how})", flush=True)
+    torch.manual_seed(args.seed)  # before the model: its initialization draws from it
+    rng = np.random.default_rng(args.seed)
     model = UniPose9D(cfg)
-    if args.init is not None:
-        model.load_state_dict(torch.load(str(args.init), map_location="cpu"))
-        print(f"initialized from {args.init}", flush=True)
     opt = torch.optim.AdamW(model.parameters(), lr=args.lr, weight_decay=args.weight_decay)
+    step, trained_s, log, runs = 0, 0.0, [], []
+    ema = None
+    if args.resume:
+        ck = torch.load(str(ckpt_path), map_location="cpu", weights_only=False)
+        same = {k: ck["args"][k] for k in ("steps", "batch", "points", "pairs", "lr", "warmup", "minutes", "bf16")}
+        now = {k: getattr(args, k) for k in same}
+        if same != now:
+            sys.exit(f"{ckpt_path}: --resume with other schedule arguments: {same} (checkpoint) vs {now}")
+        model.load_state_dict(ck["model"])
+        opt.load_state_dict(ck["opt"])
+        rng.bit_generator.state = ck["numpy_rng"]
+        torch.set_rng_state(ck["torch_rng"])
+        step, trained_s, log, runs, ema = ck["step"], ck["trained_s"], ck["log"], ck["runs"], ck["ema"]
+        print(f"resumed {ckpt_path} at step {step}, {trained_s:.0f} s trained in {len(runs)} sittings", flush=True)
+    elif args.init is not None:
+        model.load_state_dict(load_weights(args.init))
+        print(f"initialized from {args.init}", flush=True)
 
-    def lr_at(step):
+    def lr_at(step, trained):
         if step < args.warmup:
             return args.lr * (step + 1) / args.warmup
         if args.steps:
             p = (step - args.warmup) / max(1, args.steps - args.warmup)
-        else:  # wall-clock budget: the cosine follows the elapsed fraction of the budget
-            p = (time.time() - start) / (args.minutes * 60)
+        else:  # training-time budget: the cosine follows the fraction of it spent (over all sittings)
+            p = trained / (args.minutes * 60)
         p = min(1.0, max(0.0, p))
         return args.lr * (0.02 + 0.98 * 0.5 * (1 + math.cos(math.pi * p)))
 
-    log = []
-    start = time.time()
-    step = 0
-    ema = None
+    stop = {"signal": None}
+
+    def on_signal(sig, _frame):
+        stop["signal"] = signal.Signals(sig).name
+
+    signal.signal(signal.SIGTERM, on_signal)
+    signal.signal(signal.SIGINT, on_signal)
+    run = dict(host=socket.gethostname(), start_step=step, start_trained_s=round(trained_s, 1),
+               started=time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()), load_s=round(load_s, 1),
+               bf16=args.bf16, threads=args.threads, torch=torch.__version__)
+    sit_start = time.time()
+    last_ckpt = time.time()
+
+    def state(final: bool = False):
+        return dict(step=step, trained_s=trained_s, log=log, runs=runs if final else runs + [dict(run, end_step=step)],
+                    ema=ema, numpy_rng=rng.bit_generator.state, torch_rng=torch.get_rng_state(),
+                    args={k: getattr(args, k) if not isinstance(getattr(args, k), Path) else str(getattr(args, k))
+                          for k in vars(args)})
+
+    reason = "done"
     while True:
-        elapsed = time.time() - start
-        if elapsed > args.minutes * 60 or (args.steps and step >= args.steps):
+        if args.steps and step >= args.steps:
+            reason = "steps"
             break
+        if trained_s >= args.minutes * 60:
+            reason = "budget"
+            break
+        if (args.run_minutes and time.time() - sit_start >= args.run_minutes * 60) or (
+                args.run_steps and step - run["start_step"] >= args.run_steps):
+            reason = "sitting"
+            break
+        if stop["signal"]:
+            reason = stop["signal"]
+            break
+        t_step = time.time()
+        lr = lr_at(step, trained_s)
         for g in opt.param_groups:
-            g["lr"] = lr_at(step)
+            g["lr"] = lr
         items = [bank.items[i] for i in rng.integers(0, len(bank.items), args.batch)]
         b = collate([make_sample(it, rng, cfg, args.points, args.pairs, True) for it in items])
-        pair, size = forward_features(model, b)
+        with torch.autocast("cpu", dtype=torch.bfloat16, enabled=args.bf16):
+            pair, size = forward_features(model, b)
+        pair, size = pair.float(), size.float()
         B, T, P = pair.shape
-        l_nocs = transition_nll(model, pair.reshape(B * T, P), b["x0"].reshape(B * T, -1), args.trans_ratio)
+        l_nocs = transition_nll(model, pair.reshape(B * T, P), b["x0"].reshape(B * T, -1), args.trans_ratio,
+                                args.bf16)
         l_size = ((size - b["size"][:, None, :]) ** 2).sum(-1).mean()
         loss = l_nocs + args.lambda_scale * l_size
         opt.zero_grad(set_to_none=True)
@@ -354,24 +516,28 @@ def main():
         gn = torch.nn.utils.clip_grad_norm_(model.parameters(), 1.0)
         opt.step()
         ema = loss.item() if ema is None else 0.98 * ema + 0.02 * loss.item()
-        if step % 20 == 0:
+        if step % args.log_every == 0:
             size_cm = math.sqrt(l_size.item() / 3) * 100
-            rec = dict(step=step, t=round(time.time() - start, 1), loss=round(loss.item(), 4), ema=round(ema, 4),
+            rec = dict(step=step, t=round(trained_s, 1), loss=round(loss.item(), 4), ema=round(ema, 4),
                        nocs=round(l_nocs.item(), 4), size_rmse_cm=round(size_cm, 3), grad_norm=round(float(gn), 3),
-                       lr=lr_at(step))
+                       lr=lr, sitting=len(runs))
             log.append(rec)
             print(json.dumps(rec), flush=True)
-        if step % 200 == 0 and step > 0:
-            torch.save(model.state_dict(), str(args.out) + ".pth")
         step += 1
+        trained_s += time.time() - t_step
+        if time.time() - last_ckpt >= args.ckpt_minutes * 60:
+            save_checkpoint(ckpt_path, model, opt, state())
+            last_ckpt = time.time()
 
-    args.out.parent.mkdir(parents=True, exist_ok=True)
+    runs.append(dict(run, end_step=step, seconds=round(time.time() - sit_start, 1), stopped=reason))
+    save_checkpoint(ckpt_path, model, opt, state(final=True))
     torch.save(model.state_dict(), str(args.out) + ".pth")
-    prov = dict(steps=step, seconds=round(time.time() - start, 1), objects=len(bank.items),
+    prov = dict(steps=step, seconds=round(trained_s, 1), objects=len(bank.items), runs=runs,
                 args={k: str(v) for k, v in vars(args).items()}, torch=torch.__version__)
     export_safetensors(model, cfg, Path(str(args.out) + ".safetensors"), prov)
     Path(str(args.out) + ".json").write_text(json.dumps(dict(config=cfg, provenance=prov, log=log), indent=1))
-    print(f"done: {step} steps in {time.time() - start:.0f} s -> {args.out}.{{pth,safetensors,json}}", flush=True)
+    print(f"stopped ({reason}) at step {step}, {trained_s:.0f} s trained over {len(runs)} sittings "
+          f"-> {args.out}.{{pth,safetensors,json,ckpt}}", flush=True)
 
 
 if __name__ == "__main__":

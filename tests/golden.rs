@@ -30,11 +30,11 @@ fn check(name: &str) {
     assert_eq!(rep.stages.len(), held, "{name}: stages compared");
 }
 
-/// Every network case in the bf16 tier. Ignored until the cases' `tolerances_bf16` are measured
-/// and declared (`unipose9d golden conformance/cases --precision bf16` prints each stage's
-/// max_rel; a stage without a declared bf16 tolerance fails naming it).
+/// Every network case in the bf16 tier, each stage within the case's declared `tolerances_bf16`
+/// (about 4× the largest error measured on the AMX and the AVX512-BF16 paths with
+/// `unipose9d golden CASE --precision bf16 --isa auto|avx512-bf16 --json`; a stage without one
+/// fails naming it). On a CPU without bf16 instructions the tier runs in f32 and passes trivially.
 #[test]
-#[ignore = "tolerances_bf16 not yet declared in the case files"]
 fn every_network_case_in_bf16() {
     for name in [
         "small",

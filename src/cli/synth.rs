@@ -18,7 +18,8 @@ pub struct SynthArgs {
     /// Seed; scene i is drawn from (seed, i), so the output does not depend on the thread count.
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
-    /// Preset: default (realistic sensor noise), clean (no noise, 0.1 mm depth unit), small (320×240).
+    /// Preset: default (realistic sensor noise), clean (no noise, 0.1 mm depth unit), small (320×240),
+    /// d4xx (RealSense D4xx-like stereo depth noise).
     #[arg(long, default_value = "default")]
     pub preset: String,
     /// JSON config file (a `SynthConfig`; missing fields take the defaults). Overrides --preset.

@@ -54,6 +54,13 @@ pub struct NoiseConfig {
     /// Axial depth noise `σ(z) = sigma0 + sigma_z2 · z²` (m; z in m), as for Kinect-type sensors.
     pub depth_sigma0_m: f64,
     pub depth_sigma_z2: f64,
+    /// Active-stereo quantisation: inverse depth `1/z` is rounded to a multiple of this step
+    /// (1/m), so the depth step grows as `step · z²` (a disparity step over focal × baseline;
+    /// 0 = off).
+    pub inverse_depth_step: f64,
+    /// Per-view depth scale error: every reading of a view is multiplied by one factor
+    /// `1 + depth_scale_sigma · N(0, 1)` (stereo calibration error; 0 = off).
+    pub depth_scale_sigma: f64,
     /// Readings outside `[min_range, max_range]` become 0 (no reading).
     pub min_range_m: f64,
     pub max_range_m: f64,
@@ -86,6 +93,8 @@ impl Default for NoiseConfig {
             enabled: true,
             depth_sigma0_m: 0.0008,
             depth_sigma_z2: 0.0019,
+            inverse_depth_step: 0.0,
+            depth_scale_sigma: 0.0,
             min_range_m: 0.2,
             max_range_m: 4.0,
             projector_baseline_m: 0.05,
@@ -104,6 +113,28 @@ impl Default for NoiseConfig {
 }
 
 impl NoiseConfig {
+    /// An Intel RealSense D4xx-like active-stereo camera (`docs/SYNTH.md`, "Sensor model"):
+    /// depth noise growing with `z²` (0.08 px of disparity noise at about 450 px focal length and a
+    /// 50 mm baseline: 3.6 mm at 1 m), inverse depth quantised to 1/16 px of disparity
+    /// (2.8 mm steps at 1 m, 11 mm at 2 m), a 2 % per-view scale error, wider invalid bands at
+    /// edges (the left-imager shadow and more edge dropout) and more holes.
+    pub fn d4xx() -> Self {
+        NoiseConfig {
+            depth_sigma0_m: 0.0005,
+            depth_sigma_z2: 0.0036,
+            inverse_depth_step: 0.0028,
+            depth_scale_sigma: 0.02,
+            min_range_m: 0.15,
+            max_range_m: 6.0,
+            projector_baseline_m: 0.05,
+            edge_dropout: 0.65,
+            flying_pixel: 0.3,
+            hole_fraction: 0.03,
+            speckle_dropout: 0.004,
+            ..NoiseConfig::default()
+        }
+    }
+
     /// No noise at all: exact depth and colour.
     pub fn off() -> Self {
         NoiseConfig {
@@ -180,11 +211,16 @@ impl Default for SynthConfig {
 
 impl SynthConfig {
     /// Named presets: `default` (= `realistic`), `clean` (no sensor noise, depth scale 0.1 mm),
-    /// `small` (320×240, 2–4 objects, realistic noise; for quick tests).
+    /// `small` (320×240, 2–4 objects, realistic noise; for quick tests), `d4xx` (the default
+    /// scenes with [`NoiseConfig::d4xx`] sensor noise; the training data of the shipped model).
     pub fn preset(name: &str) -> Result<Self> {
         match name {
             "default" | "realistic" => Ok(SynthConfig::default()),
             "clean" => Ok(SynthConfig::clean()),
+            "d4xx" => Ok(SynthConfig {
+                noise: NoiseConfig::d4xx(),
+                ..SynthConfig::default()
+            }),
             "small" => Ok(SynthConfig {
                 width: 320,
                 height: 240,
@@ -194,7 +230,7 @@ impl SynthConfig {
             }),
             other => Err(Error::Config {
                 message: format!(
-                    "unknown synth preset {other:?} (known: default, realistic, clean, small)"
+                    "unknown synth preset {other:?} (known: default, realistic, clean, small, d4xx)"
                 ),
             }),
         }
@@ -272,10 +308,17 @@ impl SynthConfig {
             ("rgb_sigma", n.rgb_sigma),
             ("exposure_jitter", n.exposure_jitter),
             ("min_range_m", n.min_range_m),
+            ("inverse_depth_step", n.inverse_depth_step),
         ] {
             if !(v >= 0.0 && v.is_finite()) {
                 return bad(format!("synth noise.{name} = {v} must be finite and ≥ 0"));
             }
+        }
+        if !(0.0..=0.2).contains(&n.depth_scale_sigma) {
+            return bad(format!(
+                "synth noise.depth_scale_sigma = {} must be within [0, 0.2]",
+                n.depth_scale_sigma
+            ));
         }
         if n.max_range_m.is_nan()
             || n.max_range_m <= n.min_range_m

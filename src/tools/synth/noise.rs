@@ -10,7 +10,9 @@
 //!    mix of its depth and the neighbour's) with probability `flying_pixel`;
 //! 4. holes — smooth value-noise blobs covering `hole_fraction` of the image, plus independent
 //!    speckle dropouts;
-//! 5. axial noise `N(0, σ(z)²)`, `σ(z) = sigma0 + sigma_z2 · z²`;
+//! 5. axial noise `N(0, σ(z)²)`, `σ(z) = sigma0 + sigma_z2 · z²`, then (active stereo) the
+//!    inverse depth rounded to a multiple of `inverse_depth_step` and one per-view scale factor
+//!    `1 + depth_scale_sigma · N(0, 1)` (both off unless set, e.g. by [`NoiseConfig::d4xx`]);
 //! 6. range limits. 0 means "no reading" (CONVENTIONS §1).
 //!
 //! Colour: exposure jitter, optional 3×3 optical blur, Gaussian noise, clamp and 8-bit quantisation.
@@ -97,7 +99,13 @@ pub fn sensor_depth<R: RngExt + ?Sized>(
             }
         }
     }
-    // 4b–6: speckle, axial noise, range.
+    // 4b–6: speckle, axial noise, quantisation, scale, range. The scale factor is drawn only when
+    // it is on, so configurations without it keep their random stream.
+    let scale = if cfg.depth_scale_sigma > 0.0 {
+        1.0 + cfg.depth_scale_sigma * rng.normal()
+    } else {
+        1.0
+    };
     for o in out.iter_mut() {
         let z = *o as f64;
         if z <= 0.0 {
@@ -108,7 +116,13 @@ pub fn sensor_depth<R: RngExt + ?Sized>(
             continue;
         }
         let sigma = cfg.depth_sigma0_m + cfg.depth_sigma_z2 * z * z;
-        let zn = z + sigma * rng.normal();
+        let mut zn = z + sigma * rng.normal();
+        if cfg.inverse_depth_step > 0.0 && zn > 0.0 {
+            let step = cfg.inverse_depth_step;
+            let d = (1.0 / (zn * step)).round().max(1.0) * step;
+            zn = 1.0 / d;
+        }
+        zn *= scale;
         *o = if zn < cfg.min_range_m || zn > cfg.max_range_m {
             0.0
         } else {
@@ -196,4 +210,106 @@ pub fn sensor_rgb<R: RngExt + ?Sized>(
         }
     }
     out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::tools::synth::NoiseConfig;
+
+    /// A counter-based stand-in for the generator's random stream.
+    struct Lcg(u64);
+    impl RngExt for Lcg {
+        fn unit(&mut self) -> f64 {
+            self.0 = self
+                .0
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            (self.0 >> 11) as f64 / (1u64 << 53) as f64
+        }
+    }
+
+    /// A flat wall at `z` metres facing the camera: no edges, no shadows.
+    fn wall(w: u32, h: u32, z: f32) -> RenderBuffers {
+        let n = (w * h) as usize;
+        RenderBuffers {
+            width: w,
+            height: h,
+            rgb: vec![[0.5; 3]; n],
+            depth: vec![z; n],
+            instance: vec![1; n],
+            nocs: vec![[0.0; 3]; n],
+            cos_view: vec![1.0; n],
+            projector_shadow: vec![false; n],
+            full: Vec::new(),
+        }
+    }
+
+    fn only_axial(cfg: NoiseConfig) -> NoiseConfig {
+        NoiseConfig {
+            hole_fraction: 0.0,
+            speckle_dropout: 0.0,
+            ..cfg
+        }
+    }
+
+    #[test]
+    fn d4xx_quantises_inverse_depth_and_the_step_grows_with_z_squared() {
+        for z in [0.5f32, 1.0, 2.0] {
+            let cfg = only_axial(NoiseConfig {
+                depth_scale_sigma: 0.0,
+                ..NoiseConfig::d4xx()
+            });
+            let out = sensor_depth(&wall(64, 64, z), &cfg, &mut Lcg(7));
+            let step = cfg.inverse_depth_step;
+            let mut levels: Vec<f64> = out
+                .iter()
+                .filter(|&&d| d > 0.0)
+                .map(|&d| {
+                    let k = 1.0 / (d as f64 * step);
+                    assert!(
+                        (k - k.round()).abs() < 1e-3,
+                        "1/z = {k} steps is not a level"
+                    );
+                    k.round()
+                })
+                .collect();
+            levels.sort_by(f64::total_cmp);
+            levels.dedup();
+            // The depth gap between neighbouring levels is ≈ step · z².
+            let zs: Vec<f64> = levels.iter().rev().map(|k| 1.0 / (k * step)).collect();
+            let gap = zs
+                .windows(2)
+                .map(|p| p[1] - p[0])
+                .fold(f64::INFINITY, f64::min);
+            let want = step * (z as f64) * (z as f64);
+            assert!((gap / want - 1.0).abs() < 0.1, "z {z}: gap {gap} vs {want}");
+        }
+    }
+
+    #[test]
+    fn d4xx_scale_error_is_one_factor_per_view() {
+        let cfg = only_axial(NoiseConfig {
+            depth_sigma0_m: 0.0,
+            depth_sigma_z2: 0.0,
+            inverse_depth_step: 0.0,
+            ..NoiseConfig::d4xx()
+        });
+        let mut means = Vec::new();
+        for seed in 0..40 {
+            let out = sensor_depth(&wall(16, 16, 1.0), &cfg, &mut Lcg(seed));
+            let first = out[0];
+            assert!(out.iter().all(|&d| d == first), "one factor per view");
+            means.push(first as f64 - 1.0);
+        }
+        let sd = (means.iter().map(|e| e * e).sum::<f64>() / means.len() as f64).sqrt();
+        assert!((0.01..0.035).contains(&sd), "scale error sd {sd}");
+    }
+
+    #[test]
+    fn default_noise_is_unchanged_by_the_stereo_terms() {
+        let cfg = NoiseConfig::default();
+        assert_eq!(cfg.inverse_depth_step, 0.0);
+        assert_eq!(cfg.depth_scale_sigma, 0.0);
+    }
 }
