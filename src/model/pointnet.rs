@@ -11,10 +11,8 @@ use candle_core::{Module, Result, Tensor};
 use candle_nn::VarBuilder;
 
 use super::config::PointNetConfig;
-use super::kernels::Isa;
-use super::kernels::packed::{self, Epilogue, PackedMatrix};
-use super::ops::{self, Act, Kernels};
-use super::reslayer::{Lin, ResLayer, forward_chain, res_chain};
+use super::ops::{self, Kernels};
+use super::reslayer::{FusedChain, Lin, ResLayer, forward_chain, res_chain};
 
 /// Neighbourhood rows per chunk of the per-radius chain (see [`PointNet::forward_stages`]).
 const CHUNK_ROWS: usize = 4096;
@@ -117,88 +115,7 @@ pub fn grouped_local(points: &[[f32; 3]], idx: &[usize], k: usize, radius: f32) 
 /// (`rows × 128` floats, four buffers) stay in the core's L2 cache.
 const FUSED_CHUNK_ROWS: usize = 1024;
 
-/// One Linear of a [`FusedChain`]: the packed weight and its bias.
-struct FusedLin<'a> {
-    w: &'a PackedMatrix,
-    bias: Vec<f32>,
-    /// The instruction set the layer's [`Kernels`] chose.
-    isa: Isa,
-}
-
-impl<'a> FusedLin<'a> {
-    fn new(l: &'a Lin) -> Result<Option<Self>> {
-        let Some(w) = ops::packed_f32(&l.weight) else {
-            return Ok(None);
-        };
-        if l.bias.dtype() != candle_core::DType::F32 {
-            return Ok(None);
-        }
-        Ok(Some(FusedLin {
-            w,
-            bias: l.bias.to_vec1::<f32>()?,
-            isa: l.weight.kernels().isa(),
-        }))
-    }
-
-    /// `out = act(residual + (x · Wᵀ + b))` on `rows` rows (the packed kernel's fused epilogue, as
-    /// [`ops::linear_fused`] runs it).
-    fn run(&self, x: &[f32], rows: usize, residual: Option<&[f32]>, act: Act, out: &mut [f32]) {
-        let ep = Epilogue {
-            accumulate: false,
-            bias: Some(&self.bias),
-            residual,
-            act,
-        };
-        packed::matmul_fused(
-            self.isa,
-            x,
-            rows,
-            self.w,
-            &mut out[..rows * self.w.n()],
-            &ep,
-        );
-    }
-}
-
-/// A per-radius ResLayer chain on packed weights, run on slices: each task gathers a chunk of
-/// neighbourhoods' local coordinates, runs every layer on buffers it reuses and max-pools over
-/// the neighbours, so nothing but the `[N, 128]` result leaves the task. Each Linear is the same
-/// kernel call with the same epilogue as [`ResLayer`]'s tensor path, and the max is exact, so
-/// the result is bitwise the same as that path's (and independent of the thread count).
-struct FusedChain<'a> {
-    /// Per layer: `(fc0, fc1, fc2)`, `fc0` only when the widths differ.
-    layers: Vec<(Option<FusedLin<'a>>, FusedLin<'a>, FusedLin<'a>)>,
-    width_max: usize,
-    width_out: usize,
-}
-
-impl<'a> FusedChain<'a> {
-    /// `None` when a weight is not held packed (candle ops chosen, another dtype).
-    fn new(layers: &'a [ResLayer]) -> Result<Option<Self>> {
-        let mut out = Vec::with_capacity(layers.len());
-        let mut width_max = 3;
-        for l in layers {
-            let fc0 = match &l.fc0 {
-                Some(f) => match FusedLin::new(f)? {
-                    Some(f) => Some(f),
-                    None => return Ok(None),
-                },
-                None => None,
-            };
-            let (Some(fc1), Some(fc2)) = (FusedLin::new(&l.fc1)?, FusedLin::new(&l.fc2)?) else {
-                return Ok(None);
-            };
-            width_max = width_max.max(l.d_in).max(l.d_out);
-            out.push((fc0, fc1, fc2));
-        }
-        let width_out = layers.last().map_or(3, |l| l.d_out);
-        Ok(Some(FusedChain {
-            layers: out,
-            width_max,
-            width_out,
-        }))
-    }
-
+impl FusedChain<'_> {
     /// `[N, width_out]` row-major: the max over each point's `k` neighbours of the chain applied
     /// to `(p_j − p_i) / r` (`idx` `[N·k]` from the ball query).
     fn forward_max(&self, pts: &[[f32; 3]], idx: &[usize], k: usize, r: f32) -> Vec<f32> {
@@ -219,7 +136,7 @@ impl<'a> FusedChain<'a> {
                 let p0 = ci * per_chunk;
                 let np = o.len() / c;
                 let rows = np * k;
-                let [cur, a1, skip, next] = bufs;
+                let cur = &mut bufs[0];
                 // Local coordinates (p_j − p_i) / r of the chunk's neighbourhoods, [rows, 3].
                 for (pi, i) in (p0..p0 + np).enumerate() {
                     let p = pts[i];
@@ -231,22 +148,8 @@ impl<'a> FusedChain<'a> {
                         }
                     }
                 }
-                let mut d = 3;
-                for (fc0, fc1, fc2) in &self.layers {
-                    let x = &cur[..rows * d];
-                    fc1.run(x, rows, None, Act::Relu, a1);
-                    let w = fc1.w.n();
-                    let residual: &[f32] = match fc0 {
-                        Some(f) => {
-                            f.run(x, rows, None, Act::None, skip);
-                            &skip[..rows * w]
-                        }
-                        None => x,
-                    };
-                    fc2.run(&a1[..rows * w], rows, Some(residual), Act::None, next);
-                    std::mem::swap(cur, next);
-                    d = w;
-                }
+                self.run_layers(bufs, rows, 3, None, None);
+                let cur = &bufs[0];
                 // Max over each point's k rows.
                 for (pi, orow) in o.chunks_exact_mut(c).enumerate() {
                     orow.copy_from_slice(&cur[pi * k * c..(pi * k + 1) * c]);

@@ -4,7 +4,18 @@
 use candle_core::{Module, Result, Tensor};
 use candle_nn::VarBuilder;
 
-use super::ops::{self, Kernels, LinearWeight};
+use super::kernels::{self, Isa};
+use super::kernels::packed::{self, Epilogue, PackedMatrix};
+use super::ops::{self, Act, Kernels, LinearWeight};
+
+/// Rows per task of [`FusedChain::forward_rows`] (at most; the blocks are evened out over the
+/// threads): a block's four activation buffers stay in the core's L2 cache.
+const ROW_BLOCK: usize = 192;
+/// Largest chain (its weights' bytes) that [`forward_chain`] runs fused over blocks of rows: each
+/// task streams every weight once per block, which pays while they stay in a core's L2 cache
+/// (the box head's 1.4 MB) and loses to the per-layer split (each thread a share of the panels)
+/// when they do not (the NOCS head's 2 MB 512 → 512 layer).
+const FUSED_WEIGHT_BYTES: usize = 3 << 19;
 
 /// A linear layer in PyTorch layout (`weight` `[out, in]`, `bias` `[out]`), applied with
 /// [`ops::linear`]. The weight is held once, packed for the Linear kernel ([`LinearWeight`]).
@@ -117,13 +128,180 @@ pub fn res_chain(
     Ok(layers)
 }
 
-/// Applies a chain of layers in order.
+/// Applies a chain of layers in order. With packed f32 weights of at most
+/// [`FUSED_WEIGHT_BYTES`] and a 2-D f32 input the chain runs fused over blocks of rows
+/// ([`FusedChain::forward_rows`], bitwise the same).
 pub fn forward_chain(layers: &[ResLayer], x: &Tensor) -> Result<Tensor> {
+    if let (Some(first), Some(last)) = (layers.first(), layers.last())
+        && x.dtype() == candle_core::DType::F32
+        && x.device().is_cpu()
+        && x.rank() == 2
+        && x.dim(1)? == first.d_in
+        && let Some(chain) = FusedChain::new(layers)?
+        && chain.weight_len() * 4 <= FUSED_WEIGHT_BYTES
+    {
+        let m = x.dim(0)?;
+        let x = x.contiguous()?;
+        let y = kernels::with_slice(&x, |xs| chain.forward_rows(xs, m, first.d_in))?;
+        return Tensor::from_vec(y, (m, last.d_out), x.device());
+    }
     let mut h = x.clone();
     for l in layers {
         h = l.forward(&h)?;
     }
     Ok(h)
+}
+
+/// One Linear of a [`FusedChain`]: the packed weight and its bias.
+pub(crate) struct FusedLin<'a> {
+    w: &'a PackedMatrix,
+    bias: Vec<f32>,
+    /// The instruction set the layer's [`Kernels`] chose.
+    isa: Isa,
+}
+
+impl<'a> FusedLin<'a> {
+    fn new(l: &'a Lin) -> Result<Option<Self>> {
+        let Some(w) = ops::packed_f32(&l.weight) else {
+            return Ok(None);
+        };
+        if l.bias.dtype() != candle_core::DType::F32 {
+            return Ok(None);
+        }
+        Ok(Some(FusedLin {
+            w,
+            bias: l.bias.to_vec1::<f32>()?,
+            isa: l.weight.kernels().isa(),
+        }))
+    }
+
+    /// `out = act(residual + (x · Wᵀ + b))` on `rows` rows (the packed kernel's fused epilogue, as
+    /// [`ops::linear_fused`] runs it), on the calling thread.
+    fn run(&self, x: &[f32], rows: usize, residual: Option<&[f32]>, act: Act, out: &mut [f32]) {
+        let ep = Epilogue {
+            accumulate: false,
+            bias: Some(&self.bias),
+            residual,
+            act,
+        };
+        let out = &mut out[..rows * self.w.n()];
+        packed::matmul_fused_on((self.isa, false), (x, rows), self.w, out, &ep);
+    }
+}
+
+/// A ResLayer chain on packed weights, run on slices, one block of rows per task: every layer
+/// runs on four buffers the task reuses, so the intermediate activations stay in the core's cache
+/// and nothing but the block's result leaves the task ([`FusedChain::forward_rows`]; the
+/// PointNet's per-radius chain also gathers its neighbourhoods and max-pools inside the task).
+/// Each Linear is the same kernel call with the same epilogue as [`ResLayer`]'s tensor path, whose
+/// every output is one FMA chain independent of the blocking, so the result is bitwise that
+/// path's (and independent of the thread count).
+pub(crate) struct FusedChain<'a> {
+    /// Per layer: `(fc0, fc1, fc2)`, `fc0` only when the widths differ.
+    layers: Vec<(Option<FusedLin<'a>>, FusedLin<'a>, FusedLin<'a>)>,
+    pub(crate) width_max: usize,
+    pub(crate) width_out: usize,
+}
+
+impl<'a> FusedChain<'a> {
+    /// `None` when a weight is not held packed (candle ops chosen, another dtype).
+    pub(crate) fn new(layers: &'a [ResLayer]) -> Result<Option<Self>> {
+        let mut out = Vec::with_capacity(layers.len());
+        let mut width_max = 3;
+        for l in layers {
+            let fc0 = match &l.fc0 {
+                Some(f) => match FusedLin::new(f)? {
+                    Some(f) => Some(f),
+                    None => return Ok(None),
+                },
+                None => None,
+            };
+            let (Some(fc1), Some(fc2)) = (FusedLin::new(&l.fc1)?, FusedLin::new(&l.fc2)?) else {
+                return Ok(None);
+            };
+            width_max = width_max.max(l.d_in).max(l.d_out);
+            out.push((fc0, fc1, fc2));
+        }
+        let width_out = layers.last().map_or(3, |l| l.d_out);
+        Ok(Some(FusedChain {
+            layers: out,
+            width_max,
+            width_out,
+        }))
+    }
+
+    /// The number of weight values in the chain.
+    pub(crate) fn weight_len(&self) -> usize {
+        let len = |f: &FusedLin| f.w.n() * f.w.k();
+        self.layers
+            .iter()
+            .map(|(fc0, fc1, fc2)| fc0.as_ref().map_or(0, len) + len(fc1) + len(fc2))
+            .sum()
+    }
+
+    /// The chain on `rows` rows of width `d_in`, read from `input` (or from `bufs[0]` when
+    /// `None`); the result (`rows × width_out`) is written to `output` (or left in `bufs[0]`).
+    /// Each buffer holds `rows × width_max`.
+    pub(crate) fn run_layers(
+        &self,
+        bufs: &mut [Vec<f32>; 4],
+        rows: usize,
+        d_in: usize,
+        input: Option<&[f32]>,
+        mut output: Option<&mut [f32]>,
+    ) {
+        let [cur, a1, skip, next] = bufs;
+        let mut d = d_in;
+        let last = self.layers.len().saturating_sub(1);
+        for (li, (fc0, fc1, fc2)) in self.layers.iter().enumerate() {
+            let x = match input {
+                Some(xs) if li == 0 => &xs[..rows * d],
+                _ => &cur[..rows * d],
+            };
+            fc1.run(x, rows, None, Act::Relu, a1);
+            let w = fc1.w.n();
+            let residual: &[f32] = match fc0 {
+                Some(f) => {
+                    f.run(x, rows, None, Act::None, skip);
+                    &skip[..rows * w]
+                }
+                None => x,
+            };
+            match output.as_deref_mut() {
+                Some(o) if li == last => {
+                    fc2.run(&a1[..rows * w], rows, Some(residual), Act::None, o);
+                    return;
+                }
+                _ => fc2.run(&a1[..rows * w], rows, Some(residual), Act::None, next),
+            }
+            std::mem::swap(cur, next);
+            d = w;
+        }
+    }
+
+    /// The chain on `x` (`[m, d_in]` row-major, `d_in` the first layer's input width):
+    /// `[m, width_out]`, in blocks of rows, one rayon task each (about [`ROW_BLOCK`] rows, as many
+    /// blocks per thread).
+    pub(crate) fn forward_rows(&self, x: &[f32], m: usize, d_in: usize) -> Vec<f32> {
+        use rayon::prelude::*;
+        let c = self.width_out;
+        let mut out = vec![0f32; m * c];
+        if m == 0 || c == 0 {
+            return out;
+        }
+        let threads = rayon::current_num_threads().max(1);
+        let per_thread = m.div_ceil(threads * ROW_BLOCK);
+        let block = m.div_ceil(threads * per_thread).div_ceil(12) * 12;
+        let width = self.width_max.max(d_in);
+        let buf = || -> [Vec<f32>; 4] { std::array::from_fn(|_| vec![0f32; block * width]) };
+        out.par_chunks_mut(block * c)
+            .zip(x.par_chunks(block * d_in))
+            .for_each_init(buf, |bufs, (o, xs)| {
+                let rows = o.len() / c;
+                self.run_layers(bufs, rows, d_in, Some(xs), Some(o));
+            });
+        out
+    }
 }
 
 #[cfg(test)]
@@ -180,5 +358,55 @@ mod tests {
             .unwrap();
         // 2 → relu 2 → -2 + 2 = 0; -3 → relu 0 → 0 + -3 = -3 (no activation after the sum)
         assert_eq!(y, vec![0.0, -3.0]);
+    }
+
+    /// The fused row-block chain is bitwise the layer-by-layer tensor path, for any thread
+    /// count, on shapes with row tails and a projection and an identity skip.
+    #[test]
+    fn fused_chain_is_bitwise_the_layer_by_layer_path() {
+        let dims = [24usize, 24, 3];
+        let d_in = 40;
+        let mut m = HashMap::new();
+        let mut a = d_in;
+        let mut phase = 0.0f32;
+        let mut rand = |len: usize| -> Vec<f32> {
+            phase += 0.37;
+            (0..len).map(|i| (i as f32 * 0.713 + phase).sin()).collect()
+        };
+        for (i, &b) in dims.iter().enumerate() {
+            let mut put = |name: &str, shape: &[usize]| {
+                let len = shape.iter().product();
+                m.insert(format!("{i}.{name}"), t(&rand(len), shape));
+            };
+            put("fc1.weight", &[b, a]);
+            put("fc1.bias", &[b]);
+            put("fc2.weight", &[b, b]);
+            put("fc2.bias", &[b]);
+            if a != b {
+                put("fc0.weight", &[b, a]);
+                put("fc0.bias", &[b]);
+            }
+            a = b;
+        }
+        let vb = VarBuilder::from_tensors(m, DType::F32, &Device::Cpu);
+        let layers = res_chain(vb, d_in, &dims, &Kernels::default()).unwrap();
+        assert!(FusedChain::new(&layers).unwrap().is_some());
+        let rows = 413;
+        let x = t(&rand(rows * d_in), &[rows, d_in]);
+        let mut want = x.clone();
+        for l in &layers {
+            want = l.forward(&want).unwrap();
+        }
+        let want: Vec<f32> = want.flatten_all().unwrap().to_vec1().unwrap();
+        for threads in [1, 2, 3] {
+            let pool = rayon::ThreadPoolBuilder::new()
+                .num_threads(threads)
+                .build()
+                .unwrap();
+            let got = pool.install(|| forward_chain(&layers, &x)).unwrap();
+            assert_eq!(got.dims(), &[rows, 3]);
+            let got: Vec<f32> = got.flatten_all().unwrap().to_vec1().unwrap();
+            assert_eq!(got, want, "{threads} threads");
+        }
     }
 }

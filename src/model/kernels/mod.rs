@@ -44,7 +44,7 @@ fn fast(t: &Tensor) -> bool {
 }
 
 /// Runs `f` on the contiguous `f32` data of `t` (which must be contiguous, f32, on the CPU).
-fn with_slice<R>(t: &Tensor, f: impl FnOnce(&[f32]) -> R) -> CResult<R> {
+pub(crate) fn with_slice<R>(t: &Tensor, f: impl FnOnce(&[f32]) -> R) -> CResult<R> {
     let (storage, layout) = t.storage_and_layout();
     let Some((start, end)) = layout.contiguous_offsets() else {
         candle_core::bail!("kernels: tensor is not contiguous")

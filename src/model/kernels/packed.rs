@@ -186,6 +186,19 @@ pub fn matmul_fused(
     out: &mut [f32],
     ep: &Epilogue,
 ) {
+    matmul_fused_on((isa, true), (x, m), w, out, ep)
+}
+
+/// [`matmul_fused`], on rayon's pool when `parallel`, else on the calling thread alone (for
+/// callers that already run one task per block of rows). The same result either way: it does
+/// not depend on the split.
+pub fn matmul_fused_on(
+    (isa, parallel): (Isa, bool),
+    (x, m): (&[f32], usize),
+    w: &PackedMatrix,
+    out: &mut [f32],
+    ep: &Epilogue,
+) {
     let (n, k) = (w.n, w.k);
     assert_eq!(x.len(), m * k, "packed matmul: x has {} ≠ {m}·{k}", x.len());
     assert_eq!(
@@ -215,7 +228,7 @@ pub fn matmul_fused(
     let isa = if isa.supported() { isa } else { Isa::Scalar };
     let panels = n.div_ceil(NR);
     let threads = rayon::current_num_threads().max(1);
-    let (pt, rt) = if m * n * k.max(1) < PAR_MIN_FLOPS || threads == 1 {
+    let (pt, rt) = if m * n * k.max(1) < PAR_MIN_FLOPS || threads == 1 || !parallel {
         (1, 1)
     } else {
         split(threads, panels, m.div_ceil(mr(isa)))
