@@ -35,6 +35,8 @@ enum Command {
     Batch(cli::batch::BatchArgs),
     /// Join batch results files (shards) into one, sorted by key; the last duplicate wins.
     Merge(cli::batch::MergeArgs),
+    /// Fit the per-object confidence on a calibration split and write weights that carry it.
+    Calibrate(cli::calibrate::CalibrateArgs),
     /// Time the paper-config network (golden weights, sample frame) on this CPU, stage by stage.
     Bench(cli::bench::BenchArgs),
 }
@@ -52,5 +54,6 @@ fn main() -> std::process::ExitCode {
         Command::Batch(args) => cli::batch::run(args),
         Command::Merge(args) => cli::batch::merge(args),
         Command::Bench(args) => cli::bench::run(args),
+        Command::Calibrate(args) => cli::calibrate::run(args),
     })
 }

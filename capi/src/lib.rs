@@ -45,6 +45,9 @@ pub struct unipose9d_pose {
     pub size: [f64; 3],
     /// Inlier pairs of the best RANSAC set over the kept pairs.
     pub inlier_ratio: f64,
+    /// Calibrated probability that the pose is within 10° and 5 cm; NaN when the weights carry
+    /// no confidence model (`docs/EVAL.md` "Confidence").
+    pub confidence: f64,
 }
 
 /// An opaque loaded model (weights plus settings); thread-safe: one estimator can be used from
@@ -283,6 +286,7 @@ pub unsafe extern "C" fn unipose9d_estimate_rgbd(
                         o.translation = p.translation.to_array();
                         o.size = p.size.to_array();
                         o.inlier_ratio = e.inlier_ratio;
+                        o.confidence = e.confidence.unwrap_or(f64::NAN);
                         o.ok = 1;
                         done += 1;
                     }

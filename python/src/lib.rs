@@ -315,6 +315,10 @@ struct Estimate {
     inlier_ratio: Option<f64>,
     #[pyo3(get)]
     weak: Option<bool>,
+    /// Calibrated probability that the pose is within 10° and 5 cm (None when the object failed
+    /// or the weights carry no confidence model).
+    #[pyo3(get)]
+    confidence: Option<f64>,
     /// The CLI's JSON object for this mask (`ObjectRecord`).
     record: String,
 }
@@ -616,6 +620,7 @@ impl Estimator {
                             quaternion: Some(p.quaternion_wxyz()),
                             inlier_ratio: Some(e.inlier_ratio),
                             weak: Some(e.weak),
+                            confidence: e.confidence,
                             record: json,
                         }
                     }
@@ -627,6 +632,7 @@ impl Estimator {
                         quaternion: None,
                         inlier_ratio: None,
                         weak: None,
+                        confidence: None,
                         record: json,
                     },
                 })

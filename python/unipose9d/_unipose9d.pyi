@@ -39,6 +39,9 @@ class Estimate:
     @property
     def weak(self) -> Optional[bool]:
         """Too little RANSAC support for a confident pose."""
+    @property
+    def confidence(self) -> Optional[float]:
+        """Calibrated probability that the pose is within 10 deg and 5 cm (None without a model)."""
     def to_dict(self) -> Dict[str, Any]:
         """The CLI's JSON object for this mask (`unipose9d estimate`, docs/CLI.md)."""
 

@@ -109,24 +109,13 @@ pub fn run(args: EvalArgs) -> anyhow::Result<()> {
             .map(|s| s.to_string_lossy().into_owned())
             .unwrap_or_default()
     });
-    let mut gt_problems = Vec::new();
     let classes = args.classes.as_deref().map(load_class_map).transpose()?;
-    let gts: Vec<GtRecord> = if args.dataset.is_file() {
-        read_jsonl(&args.dataset)?
-    } else {
-        let format: Format = match &args.format {
-            Some(f) => f.parse()?,
-            None => detect_format(&args.dataset),
-        };
-        let ds = Dataset::open(&args.dataset, format, &DatasetOptions::default())?;
-        let (gts, problems) = gt_records(&ds, &name, classes.as_ref());
-        for p in &problems {
-            eprintln!("warning: {p}");
-        }
-        gt_problems = problems;
-        gts
-    };
-    let mut gts = gts;
+    let (mut gts, gt_problems) = load_ground_truth(
+        &args.dataset,
+        args.format.as_deref(),
+        classes.as_ref(),
+        &name,
+    )?;
     let mut dropped_gt = Vec::new();
     if let Some(t) = args.min_visib {
         let before = gts.len();
@@ -213,6 +202,29 @@ pub fn run(args: EvalArgs) -> anyhow::Result<()> {
     outln!("{head}");
     eprintln!("wrote {}", written.join(", "));
     Ok(())
+}
+
+/// The ground truth of `dataset` (a GT JSONL file, or a BOP/NOCS folder of layout `format`,
+/// detected when `None`) and the problems met reading it (also printed as warnings).
+pub fn load_ground_truth(
+    dataset: &std::path::Path,
+    format: Option<&str>,
+    classes: Option<&std::collections::BTreeMap<u64, String>>,
+    name: &str,
+) -> anyhow::Result<(Vec<GtRecord>, Vec<String>)> {
+    if dataset.is_file() {
+        return Ok((read_jsonl(dataset)?, Vec::new()));
+    }
+    let format: Format = match format {
+        Some(f) => f.parse()?,
+        None => detect_format(dataset),
+    };
+    let ds = Dataset::open(dataset, format, &DatasetOptions::default())?;
+    let (gts, problems) = gt_records(&ds, name, classes);
+    for p in &problems {
+        eprintln!("warning: {p}");
+    }
+    Ok((gts, problems))
 }
 
 /// BOP when the folder (or a subfolder) has `scene_camera.json`, else NOCS.

@@ -11,6 +11,7 @@ macro_rules! outln {
 
 pub mod batch;
 pub mod bench;
+pub mod calibrate;
 pub mod convert;
 pub mod estimate;
 pub mod eval;

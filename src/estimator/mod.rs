@@ -44,6 +44,7 @@ mod tensors;
 use std::path::Path;
 use std::sync::Arc;
 
+use crate::geometry::ConfidenceModel;
 use crate::io::{Frame, FrameView, Mask, MaskView};
 use crate::model::{ModelConfig, UniPose9DNet};
 use crate::preprocess::Preprocessed;
@@ -85,6 +86,8 @@ pub struct Estimator {
     model_config: ModelConfig,
     config: EstimatorConfig,
     pool: Arc<rayon::ThreadPool>,
+    /// The calibrated confidence model stored with the weights, if any.
+    confidence: Option<Arc<ConfidenceModel>>,
 }
 
 impl std::fmt::Debug for Estimator {
@@ -142,9 +145,13 @@ impl Estimator {
     /// Loads the weights (safetensors with the model config in its metadata, `docs/WEIGHTS.md`).
     pub fn load(weights: impl AsRef<Path>, config: EstimatorConfig) -> Result<Self> {
         let kernels = config.resolved_kernels();
-        let (net, model_config) =
-            crate::model::loader::load_network_with(weights.as_ref(), None, &kernels)?;
-        Self::from_net(net, config).inspect(|e| debug_assert_eq!(e.model_config, model_config))
+        let path = weights.as_ref();
+        let (net, model_config) = crate::model::loader::load_network_with(path, None, &kernels)?;
+        let header = crate::model::loader::read_header(path)?;
+        let confidence = ConfidenceModel::from_metadata(&header.metadata, path)?;
+        Self::from_net(net, config)
+            .inspect(|e| debug_assert_eq!(e.model_config, model_config))
+            .map(|e| e.with_confidence_model(confidence))
     }
 
     /// As [`Estimator::load`] for a safetensors file that lives in memory for the whole run
@@ -155,13 +162,23 @@ impl Estimator {
         config: EstimatorConfig,
     ) -> Result<Self> {
         let kernels = config.resolved_kernels();
-        let (net, _) = crate::model::loader::load_network_from_static(
-            weights,
-            Path::new(name),
-            None,
-            &kernels,
-        )?;
-        Self::from_net(net, config)
+        let path = Path::new(name);
+        let (net, _) =
+            crate::model::loader::load_network_from_static(weights, path, None, &kernels)?;
+        let header = crate::model::loader::header_from_bytes(weights, path)?;
+        let confidence = ConfidenceModel::from_metadata(&header.metadata, path)?;
+        Self::from_net(net, config).map(|e| e.with_confidence_model(confidence))
+    }
+
+    /// Replaces the confidence model (`None`: estimates carry no `confidence`).
+    pub fn with_confidence_model(mut self, model: Option<ConfidenceModel>) -> Self {
+        self.confidence = model.map(Arc::new);
+        self
+    }
+
+    /// The calibrated confidence model, if the weights carry one.
+    pub fn confidence_model(&self) -> Option<&ConfidenceModel> {
+        self.confidence.as_deref()
     }
 
     /// Runs this estimator on `pool` (shared with other work) instead of its own pool.
@@ -204,6 +221,7 @@ impl Estimator {
             model_config,
             config,
             pool,
+            confidence: None,
         })
     }
 

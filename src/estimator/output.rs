@@ -4,7 +4,7 @@
 use serde::{Deserialize, Serialize};
 
 use crate::Result;
-use crate::geometry::{HopReport, Pose9D, PoseHypothesis, PoseSolution};
+use crate::geometry::{ConfidenceSignals, HopReport, Pose9D, PoseHypothesis, PoseSolution};
 
 /// Wall-clock seconds per stage for one object (objects of one call run in parallel, so their
 /// times overlap).
@@ -41,6 +41,13 @@ pub struct Estimate {
     /// first is `camera_from_object` ([`crate::geometry::hypotheses`]).
     pub hypotheses: Vec<PoseHypothesis>,
     pub timings: StageTimings,
+    /// The evidence the confidence is computed from ([`crate::geometry::confidence`]).
+    #[serde(default)]
+    pub signals: ConfidenceSignals,
+    /// Calibrated probability that the pose is within 10° and 5 cm; `None` when the weights
+    /// carry no confidence model ([`crate::geometry::confidence::META_CONFIDENCE`]).
+    #[serde(default)]
+    pub confidence: Option<f64>,
 }
 
 /// Every draw of one object (module docs), for replay.

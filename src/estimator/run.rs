@@ -211,6 +211,13 @@ impl Estimator {
             self.config.hypotheses,
             None,
         )?;
+        let signals = crate::geometry::confidence::signals(
+            &calibrated,
+            &solution,
+            &draws.hypotheses,
+            &hypotheses,
+            prep.num_valid,
+        );
         timings.sampler_s = sampler_s;
         timings.pose_s = t0.elapsed().as_secs_f64();
         let est = Estimate {
@@ -224,6 +231,8 @@ impl Estimator {
             valid_points: prep.num_valid,
             hypotheses,
             timings,
+            confidence: self.confidence.as_ref().map(|m| m.predict(&signals)),
+            signals,
         };
         let trace = record.then(|| Trace {
             draws,

@@ -11,9 +11,11 @@
 //! Module map: [`pose`] (the 9D pose and its conversions), [`kabsch`] (faer reference and Horn
 //! fast path), [`calibration`] (CONVENTIONS §8 per-pair γ), [`ransac`] (one hop: batched SoA scoring),
 //! [`nhop`] (Algorithm 1), [`hypotheses`] (ranked distinct poses from the scored hops,
-//! [`solve_pairs_hypotheses`]), [`symmetry`] (object symmetries and symmetry-aware rotation errors).
+//! [`solve_pairs_hypotheses`]), [`symmetry`] (object symmetries and symmetry-aware rotation errors),
+//! [`confidence`] (per-object signals and the calibrated confidence model stored with the weights).
 
 pub mod calibration;
+pub mod confidence;
 pub mod hypotheses;
 pub mod kabsch;
 pub mod nhop;
@@ -23,6 +25,7 @@ pub mod symmetry;
 pub mod synthetic;
 
 pub use calibration::{CalibratedPairs, PairInput, calibrate_pairs};
+pub use confidence::{ConfidenceModel, ConfidenceSignals};
 pub use hypotheses::{HypothesisConfig, ObjectSymmetry, PoseHypothesis};
 pub use kabsch::{Rigid, Similarity, horn_rotation, kabsch, kabsch_fast, umeyama};
 pub use nhop::{

@@ -487,6 +487,44 @@ impl candle_nn::var_builder::SimpleBackend for MmapWeights {
     }
 }
 
+/// A copy of a whole safetensors file (`bytes`) with `entries` set in its `__metadata__` (added
+/// or replaced): the header is rewritten (padded with spaces to a multiple of 8 bytes, as
+/// safetensors allows) and the tensor bytes are copied unchanged. `name` stands for the file in
+/// errors.
+///
+/// # Errors
+/// [`Error::BadWeights`] when `bytes` is not a safetensors file.
+pub fn with_metadata(bytes: &[u8], name: &Path, entries: &[(&str, String)]) -> Result<Vec<u8>> {
+    let bad = |m: String| Error::BadWeights {
+        path: name.to_path_buf(),
+        message: m,
+    };
+    // Checks the length and that the header parses.
+    header_from_bytes(bytes, name)?;
+    let n = u64::from_le_bytes(bytes[..8].try_into().map_err(|_| bad("too short".into()))?);
+    let end = 8 + n as usize;
+    let mut json: serde_json::Map<String, serde_json::Value> =
+        serde_json::from_slice(&bytes[8..end]).map_err(|e| bad(format!("header is not JSON: {e}")))?;
+    let meta = json
+        .entry("__metadata__")
+        .or_insert_with(|| serde_json::Value::Object(serde_json::Map::new()));
+    let serde_json::Value::Object(meta) = meta else {
+        return Err(bad("__metadata__ is not a JSON object".into()));
+    };
+    for (k, v) in entries {
+        meta.insert(k.to_string(), serde_json::Value::String(v.clone()));
+    }
+    let mut header = serde_json::to_vec(&json).map_err(|e| bad(e.to_string()))?;
+    while header.len() % 8 != 0 {
+        header.push(b' ');
+    }
+    let mut out = Vec::with_capacity(8 + header.len() + bytes.len() - end);
+    out.extend_from_slice(&(header.len() as u64).to_le_bytes());
+    out.extend_from_slice(&header);
+    out.extend_from_slice(&bytes[end..]);
+    Ok(out)
+}
+
 /// Writes tensors as a safetensors file with the config (and any extra metadata) in its header.
 pub fn save_weights(
     path: &Path,
@@ -565,6 +603,44 @@ mod tests {
             t.iter()
                 .any(|(n, s)| n == "nocs_head.logstd.weight" && s == &vec![1, 512])
         );
+    }
+
+    #[test]
+    fn with_metadata_adds_a_key_and_keeps_the_tensors() {
+        let a: Vec<u8> = (0..24u8).collect();
+        let b: Vec<u8> = (100..108u8).collect();
+        let views = vec![
+            (
+                "a",
+                safetensors::tensor::TensorView::new(safetensors::Dtype::F32, vec![2, 3], &a)
+                    .unwrap(),
+            ),
+            (
+                "b",
+                safetensors::tensor::TensorView::new(safetensors::Dtype::F32, vec![2], &b)
+                    .unwrap(),
+            ),
+        ];
+        let meta = HashMap::from([(META_FORMAT.to_string(), "1".to_string())]);
+        let bytes = safetensors::serialize(views, Some(meta)).unwrap();
+        let name = Path::new("w.safetensors");
+        let out = with_metadata(&bytes, name, &[("k.x", "{\"v\": 1}".to_string())]).unwrap();
+        let h = header_from_bytes(&out, name).unwrap();
+        assert_eq!(h.metadata.get("k.x").map(String::as_str), Some("{\"v\": 1}"));
+        assert_eq!(h.metadata.get(META_FORMAT).map(String::as_str), Some("1"));
+        let n = u64::from_le_bytes(out[..8].try_into().unwrap()) as usize;
+        assert_eq!(n % 8, 0);
+        let st = safetensors::SafeTensors::deserialize(&out).unwrap();
+        assert_eq!(st.tensor("a").unwrap().data(), &a[..]);
+        assert_eq!(st.tensor("b").unwrap().data(), &b[..]);
+        assert_eq!(st.tensor("a").unwrap().shape(), &[2, 3]);
+        // Replacing the key again keeps one value; garbage is a typed error.
+        let again = with_metadata(&out, name, &[("k.x", "2".to_string())]).unwrap();
+        assert_eq!(header_from_bytes(&again, name).unwrap().metadata["k.x"], "2");
+        assert!(matches!(
+            with_metadata(b"\x05\0\0\0\0\0\0\0{oops", name, &[]),
+            Err(Error::BadWeights { .. })
+        ));
     }
 
     #[test]

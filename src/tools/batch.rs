@@ -478,6 +478,8 @@ fn result_record(
             r.obj_id = o.obj_id;
             r.class_name.clone_from(&o.class_name);
             r.score = Some(o.det_score.unwrap_or(e.inlier_ratio));
+            r.confidence = e.confidence;
+            r.signals = Some(e.signals);
             let t = &e.timings;
             r.timings_ms = (!plan.no_timings).then(|| {
                 BTreeMap::from([

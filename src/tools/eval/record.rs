@@ -16,7 +16,7 @@ use std::path::Path;
 use glam::{DMat3, DVec3};
 use serde::{Deserialize, Deserializer, Serialize};
 
-use crate::geometry::Symmetry;
+use crate::geometry::{ConfidenceSignals, Symmetry};
 use crate::geometry::{Pose9D, mat3_from_rows, mat3_rows};
 use crate::{Error, Result};
 
@@ -99,6 +99,13 @@ pub struct PredictionRecord {
     /// asked for more than one (`--hypotheses M`, schema 2).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub hypotheses: Option<Vec<HypothesisRecord>>,
+    /// Calibrated probability that the pose is within 10° and 5 cm (weights with a confidence
+    /// model, [`crate::geometry::confidence`]).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub confidence: Option<f64>,
+    /// The evidence the confidence is computed from (what `unipose9d calibrate` fits on).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub signals: Option<ConfidenceSignals>,
 }
 
 /// One ranked pose hypothesis of a [`PredictionRecord`].
@@ -161,6 +168,8 @@ impl PredictionRecord {
             timings_ms: None,
             error: None,
             hypotheses: None,
+            confidence: None,
+            signals: None,
         }
     }
 
@@ -181,6 +190,8 @@ impl PredictionRecord {
             timings_ms: None,
             error: Some(error.into()),
             hypotheses: None,
+            confidence: None,
+            signals: None,
         }
     }
 

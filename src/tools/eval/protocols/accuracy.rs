@@ -8,7 +8,8 @@
 //! APs: every object has exactly one prediction (from its own mask), so there is nothing to rank.
 //! A ground truth without a usable prediction counts as a failure (IoU 0, 180°, infinite distance).
 //! When the predictions carry ranked hypotheses, the report adds their best-of-k (oracle) scores
-//! and weight calibration ([`super::best_of`]).
+//! and weight calibration ([`super::best_of`]); when they carry a `confidence`, its reliability
+//! table, expected calibration error and reliability diagram ([`super::confidence`]).
 
 use std::collections::BTreeMap;
 
@@ -71,6 +72,9 @@ pub struct AccuracyReport {
     /// Best-of-k and weight calibration, when the predictions carry several hypotheses.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub hypotheses: Option<super::best_of::BestOfReport>,
+    /// Reliability table and ECE of the confidence, when the predictions carry one.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub confidence: Option<super::confidence::ConfidenceReport>,
 }
 
 fn row(iou: &[f64], deg: &[f64], cm: &[f64], missing: usize) -> AccuracyRow {
@@ -118,6 +122,7 @@ pub fn evaluate(cfg: &EvalConfig, gts: &[GtRecord], preds: &[PredictionRecord]) 
         per_class,
         input,
         hypotheses: super::best_of::evaluate(cfg, gts, preds),
+        confidence: super::confidence::evaluate(cfg, gts, preds),
     }
 }
 
@@ -136,6 +141,9 @@ impl AccuracyReport {
         ));
         if let Some(h) = &self.hypotheses {
             s.push_str(&h.markdown());
+        }
+        if let Some(c) = &self.confidence {
+            s.push_str(&c.markdown());
         }
         s.push_str(&super::stats_markdown(&self.input));
         s

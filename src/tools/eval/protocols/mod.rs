@@ -11,10 +11,12 @@
 //! - [`omni6d`]: Omni6DPose — AUC@IoU25/50/75 and VUS at 5°2 cm, 5°5 cm, 10°2 cm, 10°5 cm.
 //! - [`xdomain`]: YCB-Video / HOPE — median rotation error, Acc@5°, Acc@2 cm.
 //! - [`accuracy`]: per-object medians and success rates (IoU25/50, 5°2 cm, 10°5 cm) per class —
-//!   the acceptance table of our trained model on synthetic data (`weights/README.md`).
+//!   the acceptance table of our trained model on synthetic data (`weights/README.md`), with the
+//!   [`confidence`] reliability table when the records carry a confidence.
 
 pub mod accuracy;
 pub mod best_of;
+pub mod confidence;
 pub mod nocs;
 pub mod omni6d;
 pub mod pace;
@@ -306,7 +308,11 @@ impl Report {
             Report::Pace(r) => (r.plots(), "PACE", &r.dataset),
             Report::Omni6d(r) => (r.plots(), "Omni6DPose", &r.dataset),
             Report::Xdomain(r) => (r.plots(), "Cross-domain", &r.dataset),
-            Report::Accuracy(_) => return Vec::new(),
+            Report::Accuracy(r) => (
+                r.confidence.iter().map(|c| c.plot()).collect(),
+                "Accuracy",
+                &r.dataset,
+            ),
         };
         for p in &mut plots {
             p.title = format!("{protocol}{}: {}", dataset_suffix(dataset), p.title);
