@@ -127,7 +127,7 @@ fn calibrate_then_estimate_and_eval_carry_the_confidence() {
     }
     let h = read_header(&cal).unwrap();
     let orig = read_header(&shipped()).unwrap();
-    assert!(orig.metadata.get(META_CONFIDENCE).is_none());
+    assert!(!orig.metadata.contains_key(META_CONFIDENCE));
     for (k, v) in &orig.metadata {
         assert_eq!(h.metadata.get(k), Some(v), "{k}");
     }

@@ -518,7 +518,7 @@ fn solve_spd<const D: usize>(a: [[f64; D]; D], g: [f64; D]) -> Option<[f64; D]> 
         for j in 0..=i {
             let s = a[i][j] - (0..j).map(|k| l[i][k] * l[j][k]).sum::<f64>();
             if i == j {
-                if !(s > 0.0) {
+                if s.is_nan() || s <= 0.0 {
                     return None;
                 }
                 l[i][i] = s.sqrt();
@@ -638,13 +638,9 @@ mod tests {
             - (0..NUM_FEATURES)
                 .map(|j| m.coef[j] * m.mean[j] / m.scale[j])
                 .sum::<f64>();
-        for j in 0..NUM_FEATURES {
+        for (j, truth) in truth_w.iter().enumerate() {
             let w = m.coef[j] / m.scale[j];
-            assert!(
-                (w - truth_w[j]).abs() < 0.08,
-                "w{j} = {w}, truth {}",
-                truth_w[j]
-            );
+            assert!((w - truth).abs() < 0.08, "w{j} = {w}, truth {truth}");
         }
         assert!((b_raw - truth_b).abs() < 0.08, "b = {b_raw}");
         // A well-specified model is calibrated on its own data.

@@ -99,7 +99,7 @@ impl ConfidenceReport {
     /// The reliability table as Markdown.
     pub fn markdown(&self) -> String {
         let mut s = format!(
-            "\n## Confidence calibration\n\nThe predicted probability of being within 10° 5 cm against the observed share, in 10 bins, over {} objects ({} with a pose but no confidence left out). Mean confidence {}, observed {}, **expected calibration error {}**.\n\n| Confidence | Mean confidence | Observed 10°5cm | Objects |\n|---|---|---|---|\n",
+            "\n## Confidence calibration\n\nThe predicted probability of being within 10° 5 cm against the observed share, in 10 bins, over {} objects ({} with a pose but no confidence left out). Mean confidence {}, observed {} %, **expected calibration error {}**.\n\n| Confidence | Mean confidence | Observed 10°5cm (%) | Objects |\n|---|---|---|---|\n",
             self.n,
             self.n_without,
             num(self.mean_confidence, 3),
