@@ -39,6 +39,9 @@ typedef struct unipose9d_pose {
     double size[3];
     // Inlier pairs of the best RANSAC set over the kept pairs.
     double inlier_ratio;
+    // Calibrated probability that the pose is within 10° and 5 cm; NaN when the weights carry
+    // no confidence model (`docs/EVAL.md` "Confidence").
+    double confidence;
 } unipose9d_pose;
 
 // An opaque loaded model (weights plus settings); thread-safe: one estimator can be used from
