@@ -7,12 +7,13 @@
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
-use anyhow::{Context, bail};
+use anyhow::{Context, anyhow, bail};
 use serde::Serialize;
 use unipose9d::estimator::{EstimatorConfig, ObjectRecord};
 use unipose9d::geometry::Pose9D;
 use unipose9d::io::{self, Frame, Intrinsics, Mask};
 use unipose9d::tools::eval::GtRecord;
+use unipose9d::tools::eval::truth::{self, GroundTruth, TruthComparison};
 
 /// Version of the output JSON layout (`docs/CLI.md`). 2: each estimate has `hypotheses`.
 pub const SCHEMA_VERSION: u32 = 2;
@@ -146,59 +147,30 @@ struct ObjectOut {
     /// The seed this object drew from: object_seed(config seed, (scene, image, instance)).
     seed: u64,
     #[serde(skip_serializing_if = "Option::is_none")]
-    truth: Option<TruthOut>,
+    truth: Option<TruthComparison>,
 }
 
-/// The ground truth of one object and the estimate's errors against it.
-#[derive(Serialize, Clone)]
-struct TruthOut {
-    scene_id: String,
-    im_id: u64,
-    inst_id: u64,
-    class_name: String,
-    rotation: [[f64; 3]; 3],
-    translation: [f64; 3],
-    size: [f64; 3],
-    /// Symmetry-aware rotation error, degrees.
-    rotation_error_deg: Option<f64>,
-    /// Box-centre distance, cm.
-    translation_error_cm: Option<f64>,
-    /// Largest per-axis size error, cm.
-    size_error_cm: Option<f64>,
-    /// Oriented-box IoU after symmetry calibration.
-    iou: Option<f64>,
-}
-
-/// Ground-truth records for the masks, in mask order. The ground-truth frame must be the input
-/// frame: same image size and intrinsics and, when both RGB files have the same format, the same
-/// RGB file content; otherwise it is an error (never a comparison with another scene).
+/// Ground-truth records for the masks, in mask order (`--truth`, `--truth-scene`,
+/// `--truth-inst`). The ground-truth frame must be the input frame
+/// ([`truth::check_input_frame`]); otherwise it is an error (never a comparison with another
+/// scene).
 fn load_truth(
     args: &EstimateArgs,
     frame: &Frame,
     rgb: &Path,
     n: usize,
 ) -> anyhow::Result<Option<Vec<GtRecord>>> {
-    use unipose9d::tools::dataset::{Dataset, DatasetOptions, Format};
     let Some(dir) = &args.truth else {
         return Ok(None);
     };
-    let ds = Dataset::open(dir, Format::Bop, &DatasetOptions::default())?;
-    let (gts, _) = unipose9d::tools::eval::dataset_gt::gt_records(&ds, "truth", None);
+    let gt = GroundTruth::open(dir)?;
     let scene = match args.truth_scene {
         Some(s) => s.to_string(),
-        None => gts
-            .first()
-            .map(|g| g.scene_id.clone())
-            .with_context(|| format!("{}: no ground-truth objects", dir.display()))?,
+        None => gt.first_scene()?,
     };
     let im = args.image_id.unwrap_or(0);
-    let canon = unipose9d::tools::eval::record::canonical_scene_id;
-    if let Some(rec) = ds
-        .frames
-        .iter()
-        .find(|f| canon(&f.scene_id.to_string()) == canon(&scene) && f.im_id == im)
-    {
-        check_truth_frame(dir, rec, frame, rgb)?;
+    if let Some(rec) = gt.frame_of(&scene, im) {
+        truth::check_input_frame(dir, rec, frame, rgb).map_err(|e| anyhow!("--truth {e}"))?;
     }
     let insts: Vec<u64> = if args.truth_inst.is_empty() {
         (0..n as u64).collect()
@@ -210,105 +182,7 @@ fn load_truth(
             args.truth_inst.len()
         );
     };
-    insts
-        .iter()
-        .map(|&i| {
-            find_gt(&gts, &scene, im, i).cloned().with_context(|| {
-                format!(
-                    "{}: no ground truth for scene {scene}, image {im}, instance {i}",
-                    dir.display()
-                )
-            })
-        })
-        .collect::<anyhow::Result<Vec<_>>>()
-        .map(Some)
-}
-
-/// Refuses a ground-truth frame that is not the input frame (image size, intrinsics, RGB file).
-fn check_truth_frame(
-    dir: &Path,
-    rec: &unipose9d::tools::dataset::FrameRecord,
-    frame: &Frame,
-    rgb: &Path,
-) -> anyhow::Result<()> {
-    let what = format!(
-        "--truth {}: scene {} image {} is not the input frame",
-        dir.display(),
-        rec.scene_id,
-        rec.im_id
-    );
-    if let Ok((w, h)) = image::image_dimensions(&rec.rgb_path)
-        && (w as usize, h as usize) != (frame.width(), frame.height())
-    {
-        bail!(
-            "{what}: its image {} is {w}×{h}, the input {} is {}×{}",
-            rec.rgb_path.display(),
-            rgb.display(),
-            frame.width(),
-            frame.height()
-        );
-    }
-    if let Some(cam) = &rec.camera {
-        let (a, b) = (&cam.intrinsics, &frame.intrinsics);
-        let close = |x: f64, y: f64| (x - y).abs() <= 1e-6 * x.abs().max(y.abs()).max(1.0);
-        if !(close(a.fx, b.fx) && close(a.fy, b.fy) && close(a.cx, b.cx) && close(a.cy, b.cy)) {
-            bail!(
-                "{what}: its intrinsics are fx {} fy {} cx {} cy {}, the input's fx {} fy {} cx {} cy {}",
-                a.fx,
-                a.fy,
-                a.cx,
-                a.cy,
-                b.fx,
-                b.fy,
-                b.cx,
-                b.cy
-            );
-        }
-    }
-    let ext = |p: &Path| p.extension().map(|e| e.to_ascii_lowercase());
-    if ext(&rec.rgb_path) == ext(rgb)
-        && let (Ok(x), Ok(y)) = (std::fs::read(&rec.rgb_path), std::fs::read(rgb))
-        && x != y
-    {
-        bail!(
-            "{what}: its RGB file {} differs from the input {} (same format, different content)",
-            rec.rgb_path.display(),
-            rgb.display()
-        );
-    }
-    Ok(())
-}
-
-/// The ground truth of instance `inst` in image `im` of scene `scene`.
-fn find_gt<'a>(gts: &'a [GtRecord], scene: &str, im: u64, inst: u64) -> Option<&'a GtRecord> {
-    let canon = unipose9d::tools::eval::record::canonical_scene_id;
-    gts.iter()
-        .find(|g| canon(&g.scene_id) == canon(scene) && g.im_id == im && g.inst_id == inst)
-}
-
-fn truth_out(g: &GtRecord, est: Option<&Pose9D>) -> TruthOut {
-    use unipose9d::tools::eval::protocols::EvalConfig;
-    use unipose9d::tools::eval::protocols::omni6d::score_object;
-    let score = est.map(|p| {
-        let sc = score_object(&EvalConfig::default(), g, p, true);
-        let ds = (p.size - glam::DVec3::from_array(g.size))
-            .abs()
-            .max_element();
-        (sc, 100.0 * ds)
-    });
-    TruthOut {
-        scene_id: g.scene_id.clone(),
-        im_id: g.im_id,
-        inst_id: g.inst_id,
-        class_name: g.class().to_string(),
-        rotation: g.rotation,
-        translation: g.translation,
-        size: g.size,
-        rotation_error_deg: score.map(|s| s.0.rotation_deg),
-        translation_error_cm: score.map(|s| s.0.translation_cm),
-        size_error_cm: score.map(|s| s.1),
-        iou: score.map(|s| s.0.iou),
-    }
+    Ok(Some(gt.instances(&scene, im, &insts)?))
 }
 
 fn print_comparison(objects: &[ObjectOut]) -> anyhow::Result<()> {
@@ -485,13 +359,7 @@ fn write_overlay(path: &Path, frame: &Frame, objects: &[ObjectOut]) -> anyhow::R
         .iter()
         .map(|o| OverlayObject {
             pose: o.record.camera_from_object,
-            truth: o.truth.as_ref().map(|t| {
-                Pose9D::new(
-                    unipose9d::geometry::mat3_from_rows(t.rotation),
-                    glam::DVec3::from_array(t.translation),
-                    glam::DVec3::from_array(t.size),
-                )
-            }),
+            truth: o.truth.as_ref().map(TruthComparison::pose),
             label: label(
                 o.record.index,
                 o.truth.as_ref().map(|t| t.class_name.as_str()),
@@ -589,29 +457,11 @@ struct Job {
     image_id: u64,
 }
 
-/// `--frame`: one frame of a BOP dataset, all its objects, its ground truth.
+/// `--frame`: one frame of a BOP dataset, all its objects (the objects, keys and so seeds of a
+/// `batch` run over it), its ground truth.
 fn bop_job(args: &EstimateArgs, dir: &Path) -> anyhow::Result<Job> {
-    use unipose9d::tools::dataset::{Dataset, DatasetOptions, Format};
-    let ds = Dataset::open(dir, Format::Bop, &DatasetOptions::default())?;
-    let rec = ds
-        .frames
-        .iter()
-        .find(|f| {
-            args.scene_id.is_none_or(|s| f.scene_id == s)
-                && args.image_id.is_none_or(|i| f.im_id == i)
-        })
-        .with_context(|| {
-            format!(
-                "{}: no frame{}{}",
-                dir.display(),
-                args.scene_id
-                    .map(|s| format!(" in scene {s}"))
-                    .unwrap_or_default(),
-                args.image_id
-                    .map(|i| format!(" with image id {i}"))
-                    .unwrap_or_default()
-            )
-        })?;
+    let gt = GroundTruth::open(dir)?;
+    let rec = gt.frame(args.scene_id, args.image_id)?;
     let frame = rec.load()?.with_depth_predicted(args.depth_predicted);
     if rec.objects.is_empty() {
         bail!(
@@ -621,41 +471,29 @@ fn bop_job(args: &EstimateArgs, dir: &Path) -> anyhow::Result<Job> {
             rec.im_id
         );
     }
-    let scene = unipose9d::tools::eval::record::canonical_scene_id(&rec.scene_id.to_string());
-    let key = |inst: u64| (scene.clone(), rec.im_id, Some(inst));
-    if let Some(p) = &args.detections {
+    let job = unipose9d::tools::batch::frame_job(&gt.dataset, rec);
+    let (masks, keys, truth) = match &args.detections {
         // Detections replace the ground-truth masks; instance k = the k-th detection of the frame
         // (as in `batch`), so there is no ground truth to pair them with.
-        let (masks, _, _) = detection_masks(p, Some(rec.scene_id), Some(rec.im_id), &frame)?;
-        return Ok(Job {
-            keys: (0..masks.len() as u64).map(key).collect(),
-            frame,
-            masks,
-            truth: None,
-            rgb: rec.rgb_path.clone(),
-            depth: rec.depth_path.clone(),
-            depth_scale: rec.camera.map_or(1.0, |c| c.depth_scale),
-            image_id: rec.im_id,
-        });
-    }
-    let masks = (0..rec.objects.len())
-        .map(|i| rec.load_mask(i, frame.width(), frame.height()))
-        .collect::<Result<Vec<_>, _>>()?;
-    let keys = rec
-        .objects
-        .iter()
-        .map(|o| key(unipose9d::tools::eval::dataset_gt::instance_id(o)))
-        .collect();
-    let (gts, _) = unipose9d::tools::eval::dataset_gt::gt_records(&ds, "frame", None);
-    let truth: Vec<GtRecord> = rec
-        .objects
-        .iter()
-        .filter_map(|o| {
-            let inst = unipose9d::tools::eval::dataset_gt::instance_id(o);
-            find_gt(&gts, &rec.scene_id.to_string(), rec.im_id, inst).cloned()
-        })
-        .collect();
-    let truth = (truth.len() == masks.len()).then_some(truth);
+        Some(p) => {
+            let (masks, _, _) = detection_masks(p, Some(rec.scene_id), Some(rec.im_id), &frame)?;
+            let (scene, im, _) = job.frame_key();
+            let keys = (0..masks.len() as u64)
+                .map(|k| (scene.clone(), im, Some(k)))
+                .collect();
+            (masks, keys, None)
+        }
+        None => {
+            let masks = job
+                .objects
+                .iter()
+                .map(|o| o.mask.load(frame.width(), frame.height()))
+                .collect::<Result<Vec<_>, _>>()?;
+            let keys = job.keys();
+            let truth = gt.for_keys(&keys);
+            (masks, keys, truth)
+        }
+    };
     Ok(Job {
         frame,
         masks,
@@ -760,7 +598,7 @@ pub fn run(args: EstimateArgs) -> anyhow::Result<()> {
         truth
             .as_ref()
             .and_then(|t| t.get(i))
-            .map(|g| truth_out(g, p))
+            .map(|g| TruthComparison::new(g, p))
     };
     let objects: Vec<ObjectOut> = results
         .into_iter()

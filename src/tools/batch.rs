@@ -184,6 +184,10 @@ impl FrameJob {
     pub fn key(&self, o: &ObjectJob) -> RecordKey {
         (self.scene_key(), self.frame.im_id, Some(o.inst_id))
     }
+    /// Keys of all its objects, in object order.
+    pub fn keys(&self) -> Vec<RecordKey> {
+        self.objects.iter().map(|o| self.key(o)).collect()
+    }
     /// Key of the frame-level record (a frame with a problem and no objects).
     pub fn frame_key(&self) -> RecordKey {
         (self.scene_key(), self.frame.im_id, None)
@@ -251,6 +255,28 @@ fn model_symmetry(ds: &Dataset, obj_id: u64) -> Option<ObjectSymmetry> {
     (!sym.is_none()).then(|| sym.object_symmetry())
 }
 
+/// Frame `f` of `ds` with its ground-truth objects (masks from the dataset), each with the
+/// instance id of its record key ([`crate::tools::eval::dataset_gt::instance_id`]). `estimate
+/// --frame` runs the same objects with the same keys (so the same seeds) as a batch run.
+pub fn frame_job(ds: &Dataset, f: &FrameRecord) -> FrameJob {
+    let objects = f
+        .objects
+        .iter()
+        .map(|o| ObjectJob {
+            inst_id: crate::tools::eval::dataset_gt::instance_id(o),
+            obj_id: Some(o.obj_id),
+            class_name: o.category.clone(),
+            det_score: None,
+            mask: o.mask.clone(),
+            symmetry: model_symmetry(ds, o.obj_id),
+        })
+        .collect();
+    FrameJob {
+        frame: f.clone(),
+        objects,
+    }
+}
+
 /// Lists the frames and objects of `opts.shard`. Frames without objects are dropped, except those
 /// with a metadata problem (they get a frame-level failed record).
 pub fn plan(ds: &Dataset, opts: &BatchOptions) -> Result<Plan> {
@@ -264,42 +290,31 @@ pub fn plan(ds: &Dataset, opts: &BatchOptions) -> Result<Plan> {
         if !opts.shard.contains(f.scene_id, f.im_id) {
             continue;
         }
-        let objects: Vec<ObjectJob> = match &dets {
-            Some(d) => d
-                .get(&(f.scene_id, f.im_id))
-                .map(Vec::as_slice)
-                .unwrap_or_default()
-                .iter()
-                .enumerate()
-                .map(|(k, det): (usize, &Detection)| ObjectJob {
-                    inst_id: k as u64,
-                    obj_id: det.obj_id,
-                    class_name: None,
-                    det_score: det.score,
-                    mask: det.mask.clone(),
-                    symmetry: det.obj_id.and_then(|id| model_symmetry(ds, id)),
-                })
-                .collect(),
-            None => f
-                .objects
-                .iter()
-                .map(|o| ObjectJob {
-                    inst_id: crate::tools::eval::dataset_gt::instance_id(o),
-                    obj_id: Some(o.obj_id),
-                    class_name: o.category.clone(),
-                    det_score: None,
-                    mask: o.mask.clone(),
-                    symmetry: model_symmetry(ds, o.obj_id),
-                })
-                .collect(),
+        let job = match &dets {
+            Some(d) => FrameJob {
+                frame: f.clone(),
+                objects: d
+                    .get(&(f.scene_id, f.im_id))
+                    .map(Vec::as_slice)
+                    .unwrap_or_default()
+                    .iter()
+                    .enumerate()
+                    .map(|(k, det): (usize, &Detection)| ObjectJob {
+                        inst_id: k as u64,
+                        obj_id: det.obj_id,
+                        class_name: None,
+                        det_score: det.score,
+                        mask: det.mask.clone(),
+                        symmetry: det.obj_id.and_then(|id| model_symmetry(ds, id)),
+                    })
+                    .collect(),
+            },
+            None => frame_job(ds, f),
         };
-        if objects.is_empty() && f.problem.is_none() {
+        if job.objects.is_empty() && f.problem.is_none() {
             continue;
         }
-        jobs.push(FrameJob {
-            frame: f.clone(),
-            objects,
-        });
+        jobs.push(job);
     }
     if let Some(d) = &dets {
         let known: BTreeSet<(u64, u64)> = ds.frames.iter().map(|f| (f.scene_id, f.im_id)).collect();
@@ -672,6 +687,9 @@ pub fn merge(out: &Path, inputs: &[PathBuf]) -> Result<usize> {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::geometry::mat3_from_rows;
+    use crate::tools::eval::truth::GroundTruth;
+    use glam::DVec3;
 
     #[test]
     fn shard_parse_and_env() {
@@ -748,5 +766,51 @@ mod tests {
         drop(f);
         assert_eq!(read_results(&p).unwrap(), vec![a, b]);
         std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    /// `estimate --frame` joins a frame's objects with their ground truth by the keys a batch
+    /// run gives them ([`frame_job`], [`GroundTruth::for_keys`]).
+    #[test]
+    fn joins_a_frame_by_record_key() -> Result<()> {
+        let gt = GroundTruth::open(&crate::tools::eval::truth::tests::sample())?;
+        assert_eq!(gt.first_scene()?, "0");
+        let rec = gt.frame(None, None)?;
+        assert_eq!((rec.scene_id, rec.im_id, rec.objects.len()), (0, 0, 4));
+        // The keys of a batch run over this frame find each object's own ground truth.
+        let job = frame_job(&gt.dataset, rec);
+        let keys = job.keys();
+        let want: Vec<(String, u64, Option<u64>)> =
+            (0..4).map(|i| ("0".into(), 0, Some(i))).collect();
+        assert_eq!(keys, want);
+        let joined = gt
+            .for_keys(&keys)
+            .ok_or(Error::invalid("test", "no truth"))?;
+        let ids: Vec<_> = joined.iter().map(|g| (g.inst_id, g.obj_id)).collect();
+        assert_eq!(
+            ids,
+            [(0, Some(1)), (1, Some(2)), (2, Some(3)), (3, Some(4))]
+        );
+        assert_eq!(joined[0].class(), "chair");
+        assert_eq!(joined[1].class(), "mug");
+        // The ground-truth box centre is R·(min + size/2) + t of models_info (metres).
+        let r = mat3_from_rows(joined[0].rotation);
+        let t = DVec3::new(-0.9217551303094679, -40.720619423338654, 606.6608949728302) * 1e-3;
+        let min = DVec3::new(-44.0636049352228, -94.39410680868605, -38.51004741393495) * 1e-3;
+        let size = DVec3::from_array(joined[0].size);
+        let centre = r * (min + size * 0.5) + t;
+        assert!((DVec3::from_array(joined[0].translation) - centre).length() < 1e-12);
+        // Scene ids are compared canonically; a key without an instance or with an unknown one
+        // has nothing to join.
+        assert_eq!(gt.get("000000", 0, 1), Some(&joined[1]));
+        assert_eq!(gt.for_keys(&[("0".into(), 0, None)]), None);
+        assert_eq!(
+            gt.for_keys(&[keys[0].clone(), ("0".into(), 0, Some(4))]),
+            None
+        );
+        assert_eq!(
+            gt.instances("0", 0, &[1, 0])?,
+            [joined[1].clone(), joined[0].clone()]
+        );
+        Ok(())
     }
 }

@@ -20,3 +20,4 @@ pub mod record;
 pub use record::{GtRecord, PredictionRecord};
 pub mod plot;
 pub mod protocols;
+pub mod truth;
