@@ -8,7 +8,7 @@ use glam::{DMat3, DVec3};
 use proptest::prelude::*;
 use unipose9d::geometry::synthetic::{SyntheticSpec, generate, random_rotation, uniform};
 use unipose9d::geometry::{
-    HypothesisConfig, ObjectSymmetry, RansacConfig, solve_pairs, solve_pairs_hypotheses,
+    HypothesisConfig, RansacConfig, Symmetry, solve_pairs, solve_pairs_hypotheses,
 };
 use unipose9d::rng::seeded;
 
@@ -151,10 +151,7 @@ fn single_set_gives_one_hypothesis() {
 #[test]
 fn known_symmetry_merges_the_flip() {
     let s = DMat3::from_axis_angle(DVec3::Y, std::f64::consts::PI);
-    let sym = ObjectSymmetry {
-        discrete: vec![s],
-        continuous: vec![],
-    };
+    let sym = Symmetry::discrete(&[s]);
     for seed in 0..4u64 {
         let (p, _) = planted(seed, 0.3, 0.15, s);
         let cfg = RansacConfig::default();
@@ -168,7 +165,7 @@ fn known_symmetry_merges_the_flip() {
             .1;
         assert_eq!(merged[0].camera_from_object, sol.camera_from_object);
         for h in &merged[1..] {
-            let d = sym.rotation_distance_deg(
+            let d = sym.rotation_error_deg(
                 &h.camera_from_object.rotation,
                 &sol.camera_from_object.rotation,
             );

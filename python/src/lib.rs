@@ -570,19 +570,19 @@ impl Estimator {
             Some(IBuf::U8(b)) => {
                 let (s, st) = b.slice();
                 for id in nonzero_ids(b, w, h) {
-                    views.push(MaskView::from_ids_u8(s, w, h, st, id).map_err(py_err)?);
+                    views.push(MaskView::from_ids(s, w, h, st, id).map_err(py_err)?);
                 }
             }
             Some(IBuf::U16(b)) => {
                 let (s, st) = b.slice();
                 for id in nonzero_ids(b, w, h) {
-                    views.push(MaskView::from_ids_u16(s, w, h, st, id).map_err(py_err)?);
+                    views.push(MaskView::from_ids(s, w, h, st, id).map_err(py_err)?);
                 }
             }
             Some(IBuf::U32(b)) => {
                 let (s, st) = b.slice();
                 for id in nonzero_ids(b, w, h) {
-                    views.push(MaskView::from_ids_u32(s, w, h, st, id).map_err(py_err)?);
+                    views.push(MaskView::from_ids(s, w, h, st, id).map_err(py_err)?);
                 }
             }
         }

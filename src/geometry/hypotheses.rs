@@ -23,7 +23,7 @@
 //!
 //! Two poses are *distinct* when their rotations differ by more than
 //! [`HypothesisConfig::rotation_deg`] — modulo the object's symmetry when it is known
-//! ([`ObjectSymmetry`]) — or their translations by more than
+//! ([`Symmetry::rotation_error_deg`]) — or their translations by more than
 //! [`HypothesisConfig::translation_m`]. Everything is sequential and deterministic given the
 //! scored hops, so the hypotheses, like the solution, do not depend on the thread count.
 
@@ -35,6 +35,7 @@ use super::kabsch::{Rigid, kabsch};
 use super::nhop::PoseSolution;
 use super::pose::{Pose9D, rotation_angle};
 use super::ransac::{PairSoA, ScoringTransform, inlier_mask, tau_squared};
+use super::symmetry::Symmetry;
 use crate::{Error, Result};
 
 /// Largest number of hypotheses per object.
@@ -118,55 +119,10 @@ pub struct PoseHypothesis {
     pub weight: f64,
 }
 
-/// An object's symmetry group for telling hypotheses apart: discrete rotations (object frame; the
-/// identity is implicit) and at most a few continuous axes (object frame).
-#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
-pub struct ObjectSymmetry {
-    /// Discrete symmetry rotations, object frame.
-    pub discrete: Vec<DMat3>,
-    /// Axes of continuous rotational symmetry, object frame.
-    pub continuous: Vec<DVec3>,
-}
-
-impl ObjectSymmetry {
-    /// Smallest rotation angle (degrees) between `a` and any symmetry-equivalent of `b`: with a
-    /// continuous axis `u`, the angle between `a u` and `b S u`; with two independent axes, 0;
-    /// otherwise the geodesic angle of `aᵀ b S`; minimised over `S` in the discrete group (and
-    /// the identity).
-    pub fn rotation_distance_deg(&self, a: &DMat3, b: &DMat3) -> f64 {
-        let axes: Vec<DVec3> = self
-            .continuous
-            .iter()
-            .map(|u| u.normalize_or_zero())
-            .filter(|u| u.length() > 0.5)
-            .collect();
-        if axes
-            .iter()
-            .enumerate()
-            .any(|(i, u)| axes[i + 1..].iter().any(|v| u.cross(*v).length() > 1e-6))
-        {
-            return 0.0;
-        }
-        std::iter::once(DMat3::IDENTITY)
-            .chain(self.discrete.iter().copied())
-            .map(|s| {
-                let bs = *b * s;
-                match axes.first() {
-                    Some(u) => {
-                        let (p, q) = (*a * *u, bs * *u);
-                        p.cross(q).length().atan2(p.dot(q)).to_degrees()
-                    }
-                    None => rotation_angle(a.transpose() * bs).to_degrees(),
-                }
-            })
-            .fold(f64::INFINITY, f64::min)
-    }
-}
-
 /// Rotation distance in degrees, symmetry-aware when `sym` is given.
-pub fn rotation_distance_deg(a: &DMat3, b: &DMat3, sym: Option<&ObjectSymmetry>) -> f64 {
+pub fn rotation_distance_deg(a: &DMat3, b: &DMat3, sym: Option<&Symmetry>) -> f64 {
     match sym {
-        Some(s) => s.rotation_distance_deg(a, b),
+        Some(s) => s.rotation_error_deg(a, b),
         None => rotation_angle(a.transpose() * *b).to_degrees(),
     }
 }
@@ -176,7 +132,7 @@ pub fn distinct(
     a: (&DMat3, DVec3),
     b: (&DMat3, DVec3),
     cfg: &HypothesisConfig,
-    sym: Option<&ObjectSymmetry>,
+    sym: Option<&Symmetry>,
 ) -> bool {
     (a.1 - b.1).length() > cfg.translation_m
         || rotation_distance_deg(a.0, b.0, sym) > cfg.rotation_deg
@@ -189,7 +145,7 @@ pub fn distinct(
 pub fn merge_equivalent(
     hyps: &[PoseHypothesis],
     cfg: &HypothesisConfig,
-    sym: &ObjectSymmetry,
+    sym: &Symmetry,
 ) -> Vec<PoseHypothesis> {
     let mut out: Vec<PoseHypothesis> = Vec::with_capacity(hyps.len());
     for h in hyps {
@@ -237,7 +193,7 @@ pub fn rank_hypotheses(
     trail: Option<&RansacTrail>,
     cfg: &HypothesisConfig,
     count: usize,
-    sym: Option<&ObjectSymmetry>,
+    sym: Option<&Symmetry>,
 ) -> Vec<PoseHypothesis> {
     let p0 = sol.camera_from_object;
     let mut out = vec![PoseHypothesis {
@@ -337,19 +293,13 @@ mod tests {
         let a = DMat3::IDENTITY;
         let flip = axis_angle(DVec3::Y, std::f64::consts::PI);
         assert!((rotation_distance_deg(&a, &flip, None) - 180.0).abs() < 1e-9);
-        let sym = ObjectSymmetry {
-            discrete: vec![flip],
-            continuous: vec![],
-        };
+        let sym = Symmetry::discrete(&[flip]);
         assert!(rotation_distance_deg(&a, &flip, Some(&sym)) < 1e-9);
         let spin = axis_angle(DVec3::Y, 1.0);
-        let cont = ObjectSymmetry {
-            discrete: vec![],
-            continuous: vec![DVec3::Y],
-        };
-        assert!(cont.rotation_distance_deg(&a, &spin) < 1e-9);
+        let cont = Symmetry::y_continuous();
+        assert!(cont.rotation_error_deg(&a, &spin) < 1e-9);
         let tilt = axis_angle(DVec3::X, 0.5);
-        assert!((cont.rotation_distance_deg(&a, &tilt) - 0.5f64.to_degrees()).abs() < 1e-9);
+        assert!((cont.rotation_error_deg(&a, &tilt) - 0.5f64.to_degrees()).abs() < 1e-9);
     }
 
     #[test]

@@ -23,7 +23,7 @@ pub mod symmetry;
 pub mod synthetic;
 
 pub use calibration::{CalibratedPairs, PairInput, calibrate_pairs};
-pub use hypotheses::{HypothesisConfig, ObjectSymmetry, PoseHypothesis};
+pub use hypotheses::{HypothesisConfig, PoseHypothesis};
 pub use kabsch::{Rigid, Similarity, horn_rotation, kabsch, kabsch_fast, umeyama};
 pub use nhop::{
     HopReport, PoseSolution, draw_hypotheses, solve_calibrated_replay,

@@ -20,13 +20,12 @@ use serde::{Deserialize, Serialize};
 
 use super::Point3;
 use super::calibration::{CalibratedPairs, PairInput, calibrate_pairs};
-use super::hypotheses::{
-    HypothesisConfig, ObjectSymmetry, PoseHypothesis, RansacTrail, rank_hypotheses,
-};
+use super::hypotheses::{HypothesisConfig, PoseHypothesis, RansacTrail, rank_hypotheses};
 use super::kabsch::Rigid;
 use super::kabsch::{kabsch, polar_rotation};
 use super::pose::Pose9D;
 use super::ransac::{PairSoA, RansacConfig, draw_pair_indices, run_hop_scored};
+use super::symmetry::Symmetry;
 use crate::rng::Rng;
 use crate::{Error, Result};
 
@@ -116,7 +115,7 @@ pub fn solve_pairs_hypotheses<P: Point3, R: Rng + ?Sized>(
     config: &RansacConfig,
     hyp: &HypothesisConfig,
     count: usize,
-    sym: Option<&ObjectSymmetry>,
+    sym: Option<&Symmetry>,
     rng: &mut R,
 ) -> Result<(PoseSolution, Vec<PoseHypothesis>)> {
     config.validate()?;
@@ -137,7 +136,7 @@ pub fn solve_pairs_replay_hypotheses<P: Point3>(
     draws: &[Vec<[usize; 2]>],
     hyp: &HypothesisConfig,
     count: usize,
-    sym: Option<&ObjectSymmetry>,
+    sym: Option<&Symmetry>,
 ) -> Result<(PoseSolution, Vec<PoseHypothesis>)> {
     config.validate()?;
     let c = calibrate_pairs(input, config.min_nocs_distance)?;
@@ -166,7 +165,7 @@ pub fn solve_calibrated_replay_hypotheses(
     draws: &[Vec<[usize; 2]>],
     hyp: &HypothesisConfig,
     count: usize,
-    sym: Option<&ObjectSymmetry>,
+    sym: Option<&Symmetry>,
 ) -> Result<(PoseSolution, Vec<PoseHypothesis>)> {
     config.validate()?;
     check_usable(c)?;
@@ -180,7 +179,7 @@ fn hypotheses_of(
     draws: &[Vec<[usize; 2]>],
     hyp: &HypothesisConfig,
     count: usize,
-    sym: Option<&ObjectSymmetry>,
+    sym: Option<&Symmetry>,
 ) -> Result<(PoseSolution, Vec<PoseHypothesis>)> {
     hyp.validate(count)?;
     let (sol, trail) = run(c, config, draws, count > 1)?;

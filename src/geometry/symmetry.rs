@@ -62,23 +62,6 @@ pub struct Symmetry {
 pub const SPHERE_DISCRETE_COUNT: usize = 2000;
 
 impl Symmetry {
-    /// The symmetry in the form the pose-hypothesis ranking uses
-    /// ([`super::hypotheses::ObjectSymmetry`]); a full symmetry becomes two continuous axes.
-    pub fn object_symmetry(&self) -> super::hypotheses::ObjectSymmetry {
-        let continuous = if self.full {
-            vec![DVec3::X, DVec3::Y]
-        } else {
-            self.continuous
-                .iter()
-                .map(|a| DVec3::from_array(*a))
-                .collect()
-        };
-        super::hypotheses::ObjectSymmetry {
-            discrete: self.discrete.iter().map(|m| mat3_from_rows(*m)).collect(),
-            continuous,
-        }
-    }
-
     /// No symmetry.
     pub fn none() -> Self {
         Self::default()

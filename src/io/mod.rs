@@ -30,7 +30,7 @@ pub use self::intrinsics::{
     CameraEntry, load_intrinsics, load_scene_camera, parse_camera_entry, parse_intrinsics,
     parse_scene_camera,
 };
-pub use self::view::{DepthView, FrameView, MaskView, RgbView};
+pub use self::view::{DepthView, FrameView, IdPixel, MaskView, RgbView};
 
 use crate::{Error, Result};
 use serde::{Deserialize, Serialize};

@@ -209,6 +209,39 @@ enum MaskData<'a> {
     Id32(&'a [u32], u32),
 }
 
+/// The pixel type of an instance-id map: `u8`, `u16` or `u32` ([`MaskView::from_ids`]).
+pub trait IdPixel: Copy + Into<u64> + sealed::IdData {}
+impl IdPixel for u8 {}
+impl IdPixel for u16 {}
+impl IdPixel for u32 {}
+
+mod sealed {
+    use super::MaskData;
+
+    /// An id map as a view holds it (opaque outside the crate).
+    pub struct IdMap<'a>(pub(super) MaskData<'a>);
+
+    /// How a view holds an id map of this pixel type (not implementable outside the crate).
+    pub trait IdData: Sized {
+        fn id_data(data: &[Self], id: Self) -> IdMap<'_>;
+    }
+    impl IdData for u8 {
+        fn id_data(data: &[u8], id: u8) -> IdMap<'_> {
+            IdMap(MaskData::Id8(data, id))
+        }
+    }
+    impl IdData for u16 {
+        fn id_data(data: &[u16], id: u16) -> IdMap<'_> {
+            IdMap(MaskData::Id16(data, id))
+        }
+    }
+    impl IdData for u32 {
+        fn id_data(data: &[u32], id: u32) -> IdMap<'_> {
+            IdMap(MaskData::Id32(data, id))
+        }
+    }
+}
+
 /// A borrowed H×W instance mask (module docs).
 #[derive(Clone, Debug)]
 pub struct MaskView<'a> {
@@ -246,49 +279,25 @@ impl<'a> MaskView<'a> {
         Self::checked(MaskData::Nonzero(data), data.len(), width, height, stride)
     }
 
-    /// The pixels of an 8-bit instance-id map equal to `id`.
-    pub fn from_ids_u8(
-        data: &'a [u8],
-        width: usize,
-        height: usize,
-        stride: usize,
-        id: u8,
-    ) -> Result<Self> {
-        Self::checked(MaskData::Id8(data, id), data.len(), width, height, stride)
-            .map(|m| m.with_id_source(u64::from(id)))
-    }
-
-    /// The pixels of a 16-bit instance-id map equal to `id`.
+    /// The pixels of an instance-id map (`u8`, `u16` or `u32` ids) equal to `id`.
     ///
     /// ```
     /// use unipose9d::MaskView;
     /// let ids = [0u16, 7, 7, 3];
-    /// let m = MaskView::from_ids_u16(&ids, 2, 2, 2, 7)?;
+    /// let m = MaskView::from_ids(&ids, 2, 2, 2, 7)?;
     /// assert_eq!(m.count(), 2);
     /// assert_eq!(m.bbox(), Some([0, 1, 0, 1]));
     /// # Ok::<(), unipose9d::Error>(())
     /// ```
-    pub fn from_ids_u16(
-        data: &'a [u16],
+    pub fn from_ids<T: IdPixel>(
+        data: &'a [T],
         width: usize,
         height: usize,
         stride: usize,
-        id: u16,
+        id: T,
     ) -> Result<Self> {
-        Self::checked(MaskData::Id16(data, id), data.len(), width, height, stride)
-            .map(|m| m.with_id_source(u64::from(id)))
-    }
-
-    /// The pixels of a 32-bit instance-id map equal to `id`.
-    pub fn from_ids_u32(
-        data: &'a [u32],
-        width: usize,
-        height: usize,
-        stride: usize,
-        id: u32,
-    ) -> Result<Self> {
-        Self::checked(MaskData::Id32(data, id), data.len(), width, height, stride)
-            .map(|m| m.with_id_source(u64::from(id)))
+        Self::checked(T::id_data(data, id).0, data.len(), width, height, stride)
+            .map(|m| m.with_id_source(id.into()))
     }
 
     fn with_id_source(mut self, id: u64) -> Self {

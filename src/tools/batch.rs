@@ -33,7 +33,7 @@ use rayon::prelude::*;
 
 use crate::estimator::{Estimate, Estimator};
 use crate::geometry::hypotheses::merge_equivalent;
-use crate::geometry::{HypothesisConfig, ObjectSymmetry, PoseHypothesis};
+use crate::geometry::{HypothesisConfig, PoseHypothesis, Symmetry};
 use crate::tools::dataset::detections::{self, Detection};
 use crate::tools::dataset::{Dataset, FrameRecord, MaskSource};
 use crate::tools::eval::record::{HypothesisRecord, PredictionRecord, canonical_scene_id};
@@ -166,7 +166,7 @@ pub struct ObjectJob {
     pub mask: MaskSource,
     /// The object model's symmetry from the dataset's model info, when it has one: pose
     /// hypotheses equivalent under it are merged ([`crate::geometry::hypotheses::merge_equivalent`]).
-    pub symmetry: Option<ObjectSymmetry>,
+    pub symmetry: Option<Symmetry>,
 }
 
 /// One frame to process.
@@ -250,9 +250,9 @@ fn pending<'a>(j: &'a FrameJob, done: &BTreeSet<RecordKey>) -> Vec<&'a ObjectJob
 }
 
 /// The symmetry of model `obj_id` in the dataset's model info, if it has any.
-fn model_symmetry(ds: &Dataset, obj_id: u64) -> Option<ObjectSymmetry> {
+fn model_symmetry(ds: &Dataset, obj_id: u64) -> Option<Symmetry> {
     let sym = &ds.models.get(&obj_id)?.symmetry;
-    (!sym.is_none()).then(|| sym.object_symmetry())
+    (!sym.is_none()).then(|| sym.clone())
 }
 
 /// Frame `f` of `ds` with its ground-truth objects (masks from the dataset), each with the

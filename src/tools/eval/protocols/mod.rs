@@ -368,6 +368,53 @@ pub(crate) trait TableRow {
     fn cells(&self) -> Vec<String>;
 }
 
+/// A protocol row whose mean row (the benchmark's mAP row) is the mean over the classes of each
+/// metric (NaN-skipping, [`super::ap::mean`]) and the sum of each count. Written by
+/// [`class_row!`], which declares the row's fields once.
+pub(crate) trait ClassMean: Sized {
+    /// The mean row of `rows`.
+    fn mean_of(rows: &[&Self]) -> Self;
+}
+
+/// Declares a protocol row: `metrics` are `f64` fractions or errors averaged over the classes for
+/// the mean row, `counts` are `usize` sums ([`ClassMean`]).
+macro_rules! class_row {
+    (
+        $(#[$meta:meta])*
+        pub struct $name:ident {
+            metrics: { $($(#[$fmeta:meta])* $metric:ident),* $(,)? },
+            counts: { $($(#[$cmeta:meta])* $count:ident),* $(,)? } $(,)?
+        }
+    ) => {
+        $(#[$meta])*
+        #[derive(Debug, Clone, Default, PartialEq, serde::Serialize, serde::Deserialize)]
+        pub struct $name {
+            $($(#[$fmeta])* pub $metric: f64,)*
+            $($(#[$cmeta])* pub $count: usize,)*
+        }
+
+        impl $crate::tools::eval::protocols::ClassMean for $name {
+            fn mean_of(rows: &[&Self]) -> Self {
+                Self {
+                    $($metric: $crate::tools::eval::ap::mean(rows.iter().map(|r| r.$metric)),)*
+                    $($count: rows.iter().map(|r| r.$count).sum(),)*
+                }
+            }
+        }
+    };
+}
+pub(crate) use class_row;
+
+/// Per-class rows (classes in name order) and their mean row.
+pub(crate) fn rows_with_mean<T, R: ClassMean>(
+    per_class: &BTreeMap<String, T>,
+    row: impl Fn(&T) -> R,
+) -> (BTreeMap<String, R>, R) {
+    let rows: BTreeMap<String, R> = per_class.iter().map(|(k, t)| (k.clone(), row(t))).collect();
+    let mean = R::mean_of(&rows.values().collect::<Vec<_>>());
+    (rows, mean)
+}
+
 /// The table pair of every protocol report: the method's row under `| Method |`, then
 /// `## Per class` with one row per class, labelled by `label(class, row)`.
 pub(crate) fn class_tables<R: TableRow>(

@@ -12,27 +12,35 @@ use std::collections::BTreeMap;
 
 use serde::{Deserialize, Serialize};
 
-use super::{EvalConfig, Frame, InputStats, TableRow, assemble, class_tables, mean_curve, pct};
+use super::{
+    EvalConfig, Frame, InputStats, TableRow, assemble, class_row, class_tables, mean_curve, pct,
+    rows_with_mean,
+};
 use crate::geometry::Pose9D;
-use crate::tools::eval::ap::{ApAccumulator, ApGrid, ClassAp, FrameClass, mean};
+use crate::tools::eval::ap::{ApAccumulator, ApGrid, ClassAp, FrameClass};
 use crate::tools::eval::iou::{IouMode, iou, iou_max_over_y_rotations};
 use crate::tools::eval::plot::{PlotSpec, Series};
 use crate::tools::eval::record::{GtRecord, PredictionRecord};
 use crate::tools::eval::rotation::{rotation_error_deg, translation_error_m, y_axis_error_deg};
 
-/// The paper's NOCS columns for one class (or the mean), as fractions.
-#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
-pub struct NocsRow {
-    pub iou25: f64,
-    pub iou50: f64,
-    pub iou75: f64,
-    pub deg5_cm2: f64,
-    pub deg5_cm5: f64,
-    pub deg10_cm2: f64,
-    pub deg10_cm5: f64,
-    pub deg10_cm10: f64,
-    pub n_gt: usize,
-    pub n_pred: usize,
+class_row! {
+    /// The paper's NOCS columns for one class (or the mean), as fractions.
+    pub struct NocsRow {
+        metrics: {
+            iou25,
+            iou50,
+            iou75,
+            deg5_cm2,
+            deg5_cm5,
+            deg10_cm2,
+            deg10_cm5,
+            deg10_cm10,
+        },
+        counts: {
+            n_gt,
+            n_pred,
+        },
+    }
 }
 
 impl TableRow for NocsRow {
@@ -277,24 +285,7 @@ pub fn evaluate(cfg: &EvalConfig, gts: &[GtRecord], preds: &[PredictionRecord]) 
         )
     });
     let tables = gt_class_tables(acc, gts);
-    let per_class: BTreeMap<String, NocsRow> = tables
-        .iter()
-        .map(|(k, t)| (k.clone(), row(&grid, t)))
-        .collect();
-    let rows: Vec<&NocsRow> = per_class.values().collect();
-    let m = |f: fn(&NocsRow) -> f64| mean(rows.iter().map(|r| f(r)));
-    let mean_row = NocsRow {
-        iou25: m(|r| r.iou25),
-        iou50: m(|r| r.iou50),
-        iou75: m(|r| r.iou75),
-        deg5_cm2: m(|r| r.deg5_cm2),
-        deg5_cm5: m(|r| r.deg5_cm5),
-        deg10_cm2: m(|r| r.deg10_cm2),
-        deg10_cm5: m(|r| r.deg10_cm5),
-        deg10_cm10: m(|r| r.deg10_cm10),
-        n_gt: rows.iter().map(|r| r.n_gt).sum(),
-        n_pred: rows.iter().map(|r| r.n_pred).sum(),
-    };
+    let (per_class, mean_row) = rows_with_mean(&tables, |t| row(&grid, t));
     NocsReport {
         dataset: cfg.dataset.clone(),
         method: cfg.method.clone(),

@@ -18,7 +18,8 @@ use std::collections::BTreeMap;
 use serde::{Deserialize, Serialize};
 
 use super::{
-    Compat, EvalConfig, InputStats, TableRow, assemble, class_tables, mean_curve, num, pct,
+    Compat, EvalConfig, InputStats, TableRow, assemble, class_row, class_tables, mean_curve, num,
+    pct, rows_with_mean,
 };
 use crate::geometry::Pose9D;
 use crate::tools::eval::ap::{auc_midpoint, fraction, mean, vus_midpoint};
@@ -27,21 +28,26 @@ use crate::tools::eval::plot::{PlotSpec, Series};
 use crate::tools::eval::record::{GtRecord, PredictionRecord};
 use crate::tools::eval::rotation::{Symmetry, rotation_error_deg, translation_error_m};
 
-/// The paper's Omni6DPose columns, as fractions, plus mean errors.
-#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
-pub struct Omni6dRow {
-    pub auc_iou25: f64,
-    pub auc_iou50: f64,
-    pub auc_iou75: f64,
-    pub vus_5deg_2cm: f64,
-    pub vus_5deg_5cm: f64,
-    pub vus_10deg_2cm: f64,
-    pub vus_10deg_5cm: f64,
-    pub iou_mean: f64,
-    pub deg_mean: f64,
-    pub cm_mean: f64,
-    pub n_gt: usize,
-    pub n_missing: usize,
+class_row! {
+    /// The paper's Omni6DPose columns, as fractions, plus mean errors.
+    pub struct Omni6dRow {
+        metrics: {
+            auc_iou25,
+            auc_iou50,
+            auc_iou75,
+            vus_5deg_2cm,
+            vus_5deg_5cm,
+            vus_10deg_2cm,
+            vus_10deg_5cm,
+            iou_mean,
+            deg_mean,
+            cm_mean,
+        },
+        counts: {
+            n_gt,
+            n_missing,
+        },
+    }
 }
 
 impl TableRow for Omni6dRow {
@@ -337,24 +343,7 @@ fn row(e: &ObjectErrors) -> Omni6dRow {
 /// Scores the Omni6DPose protocol.
 pub fn evaluate(cfg: &EvalConfig, gts: &[GtRecord], preds: &[PredictionRecord]) -> Omni6dReport {
     let (errs, input) = object_errors(cfg, gts, preds, true);
-    let per_class: BTreeMap<String, Omni6dRow> =
-        errs.iter().map(|(k, e)| (k.clone(), row(e))).collect();
-    let rows: Vec<&Omni6dRow> = per_class.values().collect();
-    let m = |f: fn(&Omni6dRow) -> f64| mean(rows.iter().map(|r| f(r)));
-    let mean_row = Omni6dRow {
-        auc_iou25: m(|r| r.auc_iou25),
-        auc_iou50: m(|r| r.auc_iou50),
-        auc_iou75: m(|r| r.auc_iou75),
-        vus_5deg_2cm: m(|r| r.vus_5deg_2cm),
-        vus_5deg_5cm: m(|r| r.vus_5deg_5cm),
-        vus_10deg_2cm: m(|r| r.vus_10deg_2cm),
-        vus_10deg_5cm: m(|r| r.vus_10deg_5cm),
-        iou_mean: m(|r| r.iou_mean),
-        deg_mean: m(|r| r.deg_mean),
-        cm_mean: m(|r| r.cm_mean),
-        n_gt: rows.iter().map(|r| r.n_gt).sum(),
-        n_missing: rows.iter().map(|r| r.n_missing).sum(),
-    };
+    let (per_class, mean_row) = rows_with_mean(&errs, row);
     Omni6dReport {
         dataset: cfg.dataset.clone(),
         method: cfg.method.clone(),

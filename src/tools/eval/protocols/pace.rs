@@ -17,26 +17,34 @@ use std::collections::BTreeMap;
 use serde::{Deserialize, Serialize};
 
 use super::nocs::{ApCurves, accumulate, gt_class_tables};
-use super::{Compat, EvalConfig, InputStats, TableRow, assemble, class_tables, pct};
+use super::{
+    Compat, EvalConfig, InputStats, TableRow, assemble, class_row, class_tables, pct,
+    rows_with_mean,
+};
 use crate::tools::eval::ap::{ApGrid, ClassAp, mean};
 use crate::tools::eval::iou::{IouMode, iou};
 use crate::tools::eval::plot::PlotSpec;
 use crate::tools::eval::record::{GtRecord, PredictionRecord};
 use crate::tools::eval::rotation::translation_error_m;
 
-/// The paper's PACE columns, as fractions.
-#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
-pub struct PaceRow {
-    pub iou25: f64,
-    pub iou50: f64,
-    pub ap_0_20deg: f64,
-    pub ap_0_60deg: f64,
-    pub ap_0_5cm: f64,
-    pub ap_0_15cm: f64,
-    pub ap_0_20deg_0_5cm: f64,
-    pub ap_0_60deg_0_15cm: f64,
-    pub n_gt: usize,
-    pub n_pred: usize,
+class_row! {
+    /// The paper's PACE columns, as fractions.
+    pub struct PaceRow {
+        metrics: {
+            iou25,
+            iou50,
+            ap_0_20deg,
+            ap_0_60deg,
+            ap_0_5cm,
+            ap_0_15cm,
+            ap_0_20deg_0_5cm,
+            ap_0_60deg_0_15cm,
+        },
+        counts: {
+            n_gt,
+            n_pred,
+        },
+    }
 }
 
 impl TableRow for PaceRow {
@@ -144,24 +152,7 @@ pub fn evaluate(cfg: &EvalConfig, gts: &[GtRecord], preds: &[PredictionRecord]) 
         )
     });
     let tables = gt_class_tables(acc, gts);
-    let per_class: BTreeMap<String, PaceRow> = tables
-        .iter()
-        .map(|(k, t)| (k.clone(), row(&grid, t)))
-        .collect();
-    let rows: Vec<&PaceRow> = per_class.values().collect();
-    let m = |f: fn(&PaceRow) -> f64| mean(rows.iter().map(|r| f(r)));
-    let mean_row = PaceRow {
-        iou25: m(|r| r.iou25),
-        iou50: m(|r| r.iou50),
-        ap_0_20deg: m(|r| r.ap_0_20deg),
-        ap_0_60deg: m(|r| r.ap_0_60deg),
-        ap_0_5cm: m(|r| r.ap_0_5cm),
-        ap_0_15cm: m(|r| r.ap_0_15cm),
-        ap_0_20deg_0_5cm: m(|r| r.ap_0_20deg_0_5cm),
-        ap_0_60deg_0_15cm: m(|r| r.ap_0_60deg_0_15cm),
-        n_gt: rows.iter().map(|r| r.n_gt).sum(),
-        n_pred: rows.iter().map(|r| r.n_pred).sum(),
-    };
+    let (per_class, mean_row) = rows_with_mean(&tables, |t| row(&grid, t));
     PaceReport {
         dataset: cfg.dataset.clone(),
         method: cfg.method.clone(),
