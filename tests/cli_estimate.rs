@@ -5,7 +5,7 @@
 use std::path::Path;
 
 mod common;
-use common::{estimate, sample, weights};
+use common::{estimate, estimate_owned, s, sample, sample_frame_args, weights};
 
 #[test]
 fn estimate_writes_pose_json_and_overlay() {
@@ -13,32 +13,20 @@ fn estimate_writes_pose_json_and_overlay() {
     let w = weights(dir.path());
     let out = dir.path().join("pose.json");
     let overlay = dir.path().join("overlay.png");
-    let s = |p: &Path| p.to_str().unwrap().to_string();
-    let o = estimate(&[
-        "--rgb",
-        &s(&sample("rgb.png")),
-        "--depth",
-        &s(&sample("depth.png")),
-        "--mask",
-        &s(&sample("mask_0.png")),
-        "--mask",
-        &s(&sample("mask_1.png")),
-        "--intrinsics",
-        &s(&sample("scene_camera.json")),
-        "--image-id",
-        "0",
-        "--weights",
-        &s(&w),
-        "--preset",
-        "fast",
-        "--seed",
-        "3",
-        "--depth-predicted",
-        "--out",
-        &s(&out),
-        "--overlay",
-        &s(&overlay),
-    ]);
+    let mut args = sample_frame_args(&["mask_0.png", "mask_1.png"], &w);
+    args.extend(
+        [
+            "--seed",
+            "3",
+            "--depth-predicted",
+            "--out",
+            &s(&out),
+            "--overlay",
+            &s(&overlay),
+        ]
+        .map(String::from),
+    );
+    let o = estimate_owned(&args);
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let v: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(&out).unwrap()).unwrap();
@@ -77,7 +65,6 @@ fn estimate_writes_pose_json_and_overlay() {
 fn estimate_reports_bad_inputs() {
     let dir = tempfile::tempdir().unwrap();
     let w = weights(dir.path());
-    let s = |p: &Path| p.to_str().unwrap().to_string();
     let out = dir.path().join("pose.json");
     // Missing RGB file: non-zero exit naming the file, nothing written.
     let o = estimate(&[
@@ -151,7 +138,6 @@ fn estimate_frame_of_a_bop_scene_compares_with_ground_truth() {
     let dir = tempfile::tempdir().unwrap();
     let w = weights(dir.path());
     let out = dir.path().join("pose.json");
-    let s = |p: &Path| p.to_str().unwrap().to_string();
     let o = estimate(&[
         "--frame",
         &s(&sample("000000")),
@@ -216,28 +202,10 @@ fn estimate_frame_of_a_bop_scene_compares_with_ground_truth() {
 fn estimate_precision_bf16_reports_its_path() {
     let dir = tempfile::tempdir().unwrap();
     let w = weights(dir.path());
-    let s = |p: &Path| p.to_str().unwrap().to_string();
     let run = |precision: &str, out: &Path| {
-        estimate(&[
-            "--rgb",
-            &s(&sample("rgb.png")),
-            "--depth",
-            &s(&sample("depth.png")),
-            "--mask",
-            &s(&sample("mask_0.png")),
-            "--intrinsics",
-            &s(&sample("scene_camera.json")),
-            "--image-id",
-            "0",
-            "--weights",
-            &s(&w),
-            "--preset",
-            "fast",
-            "--precision",
-            precision,
-            "--out",
-            &s(out),
-        ])
+        let mut args = sample_frame_args(&["mask_0.png"], &w);
+        args.extend(["--precision", precision, "--out", &s(out)].map(String::from));
+        estimate_owned(&args)
     };
     let out = dir.path().join("bf16.json");
     let o = run("bf16", &out);

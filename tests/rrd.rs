@@ -8,36 +8,13 @@
 use std::path::Path;
 
 mod common;
-use common::{estimate, s, sample, weights};
+use common::{estimate_owned, s, sample_frame_args, weights};
 
 /// The single-object-files mode on the committed sample, two masks, `--rrd`.
 fn files_args(w: &Path, out: &Path, rrd: &Path) -> Vec<String> {
-    [
-        "--rgb",
-        &s(&sample("rgb.png")),
-        "--depth",
-        &s(&sample("depth.png")),
-        "--mask",
-        &s(&sample("mask_0.png")),
-        "--mask",
-        &s(&sample("mask_1.png")),
-        "--intrinsics",
-        &s(&sample("scene_camera.json")),
-        "--image-id",
-        "0",
-        "--weights",
-        &s(w),
-        "--preset",
-        "fast",
-        "--seed",
-        "3",
-        "--out",
-        &s(out),
-        "--rrd",
-        &s(rrd),
-    ]
-    .map(String::from)
-    .to_vec()
+    let mut args = sample_frame_args(&["mask_0.png", "mask_1.png"], w);
+    args.extend(["--seed", "3", "--out", &s(out), "--rrd", &s(rrd)].map(String::from));
+    args
 }
 
 #[cfg(not(feature = "viz"))]
@@ -48,7 +25,7 @@ fn rrd_without_viz_feature_is_refused_clearly() {
     let out = dir.path().join("pose.json");
     let rrd = dir.path().join("out.rrd");
     let args = files_args(&w, &out, &rrd);
-    let o = estimate(&args.iter().map(String::as_str).collect::<Vec<_>>());
+    let o = estimate_owned(&args);
     assert!(!o.status.success());
     let err = String::from_utf8_lossy(&o.stderr);
     assert!(
@@ -63,6 +40,7 @@ fn rrd_without_viz_feature_is_refused_clearly() {
 #[cfg(feature = "viz")]
 mod viz {
     use super::*;
+    use super::common::{estimate, sample};
 
     use std::io::BufReader;
 
@@ -280,7 +258,7 @@ mod viz {
         let out = dir.path().join("pose.json");
         let rrd = dir.path().join("out.rrd");
         let args = files_args(&w, &out, &rrd);
-        let o = estimate(&args.iter().map(String::as_str).collect::<Vec<_>>());
+        let o = estimate_owned(&args);
         assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
         let v: Value = serde_json::from_str(&std::fs::read_to_string(&out).unwrap()).unwrap();
         let chunks = read_rrd(&rrd);
@@ -460,7 +438,7 @@ mod viz {
         let mut args = files_args(&w, &out, &rrd);
         let i = args.iter().position(|a| a.ends_with("mask_1.png")).unwrap();
         args[i] = s(&empty);
-        let o = estimate(&args.iter().map(String::as_str).collect::<Vec<_>>());
+        let o = estimate_owned(&args);
         assert!(!o.status.success());
         let v: Value = serde_json::from_str(&std::fs::read_to_string(&out).unwrap()).unwrap();
         assert_eq!(v["objects"][1]["ok"], false);
@@ -479,7 +457,7 @@ mod viz {
         let out = dir.path().join("pose.json");
         let rrd = dir.path().join("missing/out.rrd");
         let args = files_args(&w, &out, &rrd);
-        let o = estimate(&args.iter().map(String::as_str).collect::<Vec<_>>());
+        let o = estimate_owned(&args);
         assert!(!o.status.success());
         let err = String::from_utf8_lossy(&o.stderr);
         assert!(err.contains(&s(&rrd)), "{err}");

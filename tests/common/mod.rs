@@ -37,3 +37,34 @@ pub fn estimate(args: &[&str]) -> std::process::Output {
         .output()
         .unwrap()
 }
+
+/// The committed sample frame as `estimate` arguments: its RGB, depth, the masks `masks` (file
+/// names in `samples/synth/`), the BOP camera file at image 0, the weights `w` and the `fast`
+/// preset. Append the rest (`--out`, …) and run with [`estimate_owned`].
+pub fn sample_frame_args(masks: &[&str], w: &Path) -> Vec<String> {
+    let mut args = vec![
+        "--rgb".to_string(),
+        s(&sample("rgb.png")),
+        "--depth".into(),
+        s(&sample("depth.png")),
+    ];
+    for m in masks {
+        args.extend(["--mask".to_string(), s(&sample(m))]);
+    }
+    args.extend([
+        "--intrinsics".to_string(),
+        s(&sample("scene_camera.json")),
+        "--image-id".into(),
+        "0".into(),
+        "--weights".into(),
+        s(w),
+        "--preset".into(),
+        "fast".into(),
+    ]);
+    args
+}
+
+/// [`estimate`] with owned arguments.
+pub fn estimate_owned(args: &[String]) -> std::process::Output {
+    estimate(&args.iter().map(String::as_str).collect::<Vec<_>>())
+}
