@@ -39,8 +39,8 @@ fn rrd_without_viz_feature_is_refused_clearly() {
 
 #[cfg(feature = "viz")]
 mod viz {
-    use super::*;
     use super::common::{estimate, sample};
+    use super::*;
 
     use std::io::BufReader;
 
