@@ -25,6 +25,27 @@ fn shipped() -> PathBuf {
     root().join("weights/unipose9d.safetensors")
 }
 
+/// A copy of the shipped weights without their confidence model (the header's metadata entry
+/// removed; tensors and offsets untouched), written into `dir`.
+fn uncalibrated(dir: &Path) -> PathBuf {
+    let bytes = std::fs::read(shipped()).unwrap();
+    let n = u64::from_le_bytes(bytes[..8].try_into().unwrap()) as usize;
+    let mut header: serde_json::Map<String, Value> =
+        serde_json::from_slice(&bytes[8..8 + n]).unwrap();
+    header
+        .get_mut("__metadata__")
+        .and_then(Value::as_object_mut)
+        .unwrap()
+        .remove(META_CONFIDENCE);
+    let json = serde_json::to_vec(&header).unwrap();
+    let mut out = (json.len() as u64).to_le_bytes().to_vec();
+    out.extend_from_slice(&json);
+    out.extend_from_slice(&bytes[8 + n..]);
+    let p = dir.join("uncalibrated.safetensors");
+    std::fs::write(&p, out).unwrap();
+    p
+}
+
 fn run(args: &[&str]) -> Output {
     let o = Command::new(BIN)
         .args(args)
@@ -85,8 +106,9 @@ fn calibrate_then_estimate_and_eval_carry_the_confidence() {
         ..SynthConfig::default()
     };
     generate(&data, 2, 8000, &cfg).unwrap();
+    let uncal = uncalibrated(t.path());
     let res = t.path().join("calib.jsonl");
-    batch(&data, &res, None);
+    batch(&data, &res, Some(&uncal));
     let recs = lines(&res);
     assert!(recs.len() >= 4, "{} records", recs.len());
     for r in recs.iter().filter(|r| r.get("error").is_none()) {
@@ -104,7 +126,7 @@ fn calibrate_then_estimate_and_eval_carry_the_confidence() {
         "--dataset",
         s(&data),
         "--weights",
-        s(&shipped()),
+        s(&uncal),
         "--out",
         s(&cal),
     ]);
@@ -113,10 +135,7 @@ fn calibrate_then_estimate_and_eval_carry_the_confidence() {
     assert!(stdout.contains("ln_inlier_ratio"), "{stdout}");
 
     // The tensors are the input's, byte for byte; the metadata gained the model.
-    let (a, b) = (
-        std::fs::read(shipped()).unwrap(),
-        std::fs::read(&cal).unwrap(),
-    );
+    let (a, b) = (std::fs::read(&uncal).unwrap(), std::fs::read(&cal).unwrap());
     let (sa, sb) = (
         safetensors::SafeTensors::deserialize(&a).unwrap(),
         safetensors::SafeTensors::deserialize(&b).unwrap(),
@@ -126,7 +145,7 @@ fn calibrate_then_estimate_and_eval_carry_the_confidence() {
         assert_eq!(ta.data(), sb.tensor(&name).unwrap().data(), "{name}");
     }
     let h = read_header(&cal).unwrap();
-    let orig = read_header(&shipped()).unwrap();
+    let orig = read_header(&uncal).unwrap();
     assert!(!orig.metadata.contains_key(META_CONFIDENCE));
     for (k, v) in &orig.metadata {
         assert_eq!(h.metadata.get(k), Some(v), "{k}");
@@ -166,11 +185,13 @@ fn calibrate_then_estimate_and_eval_carry_the_confidence() {
         n += 1;
     }
     assert!(n >= 2);
-    // … and null with the uncalibrated shipped weights.
+    // … and null with weights that carry no confidence model.
     run(&[
         "estimate",
         "--frame",
         s(&frame),
+        "--weights",
+        s(&uncal),
         "--preset",
         "fast",
         "--out",
@@ -229,17 +250,24 @@ fn calibrate_then_estimate_and_eval_carry_the_confidence() {
 #[test]
 fn broken_confidence_metadata_is_refused_at_load() {
     let t = tempfile::tempdir().unwrap();
-    let bytes = std::fs::read(shipped()).unwrap();
+    let uncal = uncalibrated(t.path());
+    let bytes = std::fs::read(&uncal).unwrap();
     let cfg = || EstimatorConfig {
         threads: Some(1),
         ..EstimatorConfig::fast()
     };
-    // Without the key: loads, no model.
+    // Without the key: loads, no model; the shipped weights carry one.
+    assert!(
+        Estimator::load(&uncal, cfg())
+            .unwrap()
+            .confidence_model()
+            .is_none()
+    );
     assert!(
         Estimator::load(shipped(), cfg())
             .unwrap()
             .confidence_model()
-            .is_none()
+            .is_some()
     );
     let good = ConfidenceModel {
         version: 1,

@@ -9,13 +9,17 @@ use std::process::Command;
 
 use unipose9d::estimator::{Estimator, EstimatorConfig};
 
-/// Bounds on the sample frame's four objects (median over the objects), about twice what the
-/// committed weights measure (see `weights/README.md`).
-/// Measured: translation 1.19 / 5.07 / 7.20 / 1.71 cm (median 3.39), rotation 12.7° / 76.0° /
-/// 99.8° / 16.8° (median 46.4°), IoU 0.24 / 0.23 / 0.19 / 0.59 (median 0.235).
-const MAX_MEDIAN_CM: f64 = 7.0;
-const MAX_MEDIAN_DEG: f64 = 80.0;
-const MIN_MEDIAN_IOU: f64 = 0.12;
+/// Bounds on the sample frame's four objects (median over the objects), near what the committed
+/// weights measure (see `weights/README.md`, "README sample").
+/// Measured: translation 0.49 / 1.59 / 3.63 / 0.95 cm (median 1.27), rotation 6.1° / 39.4° /
+/// 89.6° / 4.9° (median 22.8°), IoU 0.40 / 0.52 / 0.32 / 0.54 (median 0.462); confidence
+/// 0.61 / 0.63 / 0.08 / 0.77.
+const MAX_MEDIAN_CM: f64 = 1.5;
+const MAX_MEDIAN_DEG: f64 = 26.0;
+const MIN_MEDIAN_IOU: f64 = 0.42;
+/// The committed weights carry a confidence model: every object's confidence is in [0, 1], and
+/// the worst object (the brick, 90° off) gets the lowest.
+const MAX_WORST_CONFIDENCE: f64 = 0.2;
 
 fn root() -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR"))
@@ -65,11 +69,17 @@ fn readme_main_command_estimates_the_sample_frame() {
     let mut cm = Vec::new();
     let mut deg = Vec::new();
     let mut iou = Vec::new();
+    let mut conf = Vec::new();
     for o in objs {
         let t = &o["truth"];
         cm.push(t["translation_error_cm"].as_f64().unwrap());
         deg.push(t["rotation_error_deg"].as_f64().unwrap());
         iou.push(t["iou"].as_f64().unwrap());
+        let c = o["estimate"]["confidence"]
+            .as_f64()
+            .expect("the shipped weights carry a confidence model");
+        assert!((0.0..=1.0).contains(&c), "confidence {c}");
+        conf.push((c, t["rotation_error_deg"].as_f64().unwrap()));
         let size: Vec<f64> = o["camera_from_object"]["size"]
             .as_array()
             .unwrap()
@@ -87,4 +97,11 @@ fn readme_main_command_estimates_the_sample_frame() {
     assert!(mcm < MAX_MEDIAN_CM, "median translation error {mcm} cm");
     assert!(mdeg < MAX_MEDIAN_DEG, "median rotation error {mdeg}°");
     assert!(miou > MIN_MEDIAN_IOU, "median IoU {miou}");
+    let worst = conf.iter().max_by(|a, b| a.1.total_cmp(&b.1)).unwrap();
+    let lowest = conf.iter().map(|c| c.0).fold(f64::INFINITY, f64::min);
+    assert_eq!(
+        worst.0, lowest,
+        "the worst pose gets the lowest confidence: {conf:?}"
+    );
+    assert!(worst.0 < MAX_WORST_CONFIDENCE, "{conf:?}");
 }
