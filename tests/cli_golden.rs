@@ -23,8 +23,11 @@ fn case(name: &str) -> PathBuf {
     cases().join(name)
 }
 
+/// The weights the real-frame `pace_*` cases were made from: our phase-2 shipped model, kept in
+/// `conformance/weights/` when the default model moved on (`conformance/README.md`).
 fn shipped_weights() -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("weights/unipose9d.safetensors")
+    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+        .join("conformance/weights/unipose9d_phase2.safetensors")
 }
 
 fn golden(args: &[&str]) -> Output {
