@@ -159,8 +159,10 @@ fn sample_poses_equal_the_library_and_failures_are_per_object() {
         assert_eq!(o.translation, p.translation.to_array());
         assert_eq!(o.size, p.size.to_array());
         assert_eq!(o.inlier_ratio, w.inlier_ratio);
-        // The shipped weights carry no confidence model: NaN, as the library's None.
-        assert!(w.confidence.is_none() && o.confidence.is_nan());
+        // The shipped weights carry a confidence model: the library's value, in [0, 1].
+        let c = w.confidence.expect("the shipped weights are calibrated");
+        assert!((0.0..=1.0).contains(&c));
+        assert_eq!(o.confidence, c);
     }
     unsafe { unipose9d_estimator_free(est) };
 }
