@@ -71,11 +71,16 @@ def load_png(path: Path) -> np.ndarray:
     return np.array(Image.open(path))
 
 
+MIN_POINTS = 64  # valid depth points an object view needs to be used
+MIN_VISIB = 0.15  # visible fraction an object view needs to be used
+
+
 class ObjectBank:
     """Every usable object view of a BOP-layout synthetic dataset, reduced to what training needs:
     valid pixels (u, v, depth, NOCS), the mask bbox, and an RGB patch around it (masked)."""
 
-    def __init__(self, root: Path, min_points: int = 64, min_visib: float = 0.15, max_images: int | None = None):
+    def __init__(self, root: Path, min_points: int = MIN_POINTS, min_visib: float = MIN_VISIB,
+                 max_images: int | None = None):
         self.items = []
         scenes = sorted(p for p in root.iterdir() if p.is_dir())
         n_img = 0
@@ -184,7 +189,7 @@ def load_bank(root: Path, cache: Path | None, max_images: int | None):
     """The object views of ``root``, through the cache when one is given (built on first use)."""
     if cache is None:
         return ObjectBank(root, max_images=max_images), "decoded"
-    fp = bank_fingerprint(root, 64, 0.15, max_images)
+    fp = bank_fingerprint(root, MIN_POINTS, MIN_VISIB, max_images)
     try:
         return CachedBank(cache, fp), "cache"
     except (OSError, ValueError, KeyError):
