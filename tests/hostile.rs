@@ -80,7 +80,6 @@ fn run_cases(cases: Vec<Case>, inputs: &Path, out: &Path) -> usize {
         cmd.args(&c.args)
             .stdin(Stdio::null())
             .stderr(Stdio::piped());
-        let mut pipe_reader = None;
         match c.stdout {
             Stdout::Null => {
                 cmd.stdout(Stdio::null());
@@ -89,9 +88,11 @@ fn run_cases(cases: Vec<Case>, inputs: &Path, out: &Path) -> usize {
                 cmd.stdout(std::fs::File::create("/dev/full").unwrap());
             }
             Stdout::ClosedPipe => {
+                // The reading end is closed before the child starts, so its first write meets
+                // a pipe with no reader. (Closing it after `spawn` raced the child's write.)
                 let (r, w) = std::io::pipe().unwrap();
+                drop(r);
                 cmd.stdout(w);
-                pipe_reader = Some(r);
             }
         }
         let fsize = c.fsize;
@@ -119,8 +120,6 @@ fn run_cases(cases: Vec<Case>, inputs: &Path, out: &Path) -> usize {
             });
         }
         let child = cmd.spawn().unwrap();
-        // The reading end is closed before the child writes anything.
-        drop(pipe_reader);
         drop(cmd);
         let o = child.wait_with_output().unwrap();
         let err = String::from_utf8_lossy(&o.stderr).to_string();
