@@ -1,7 +1,14 @@
 //! GM-ODE sampler arithmetic at the paper's size (B = 2048 pairs, Kc = 32, 16 × 2): the crate's
 //! f64-per-pair rayon implementation (`unipose9d::sampler::sample`) against the same order-1 step
 //! written with candle f32 tensor ops. The "network" returns a fixed GM, so only the sampler's own
-//! work is timed. Run: `cargo bench --features tools --bench sampler`.
+//! work is timed. Run: `cargo bench --features tools --bench sampler` (`RAYON_NUM_THREADS` sets the
+//! threads).
+//!
+//! `mixture_order1` / `mixture_order2` are the sampler's whole mixture part as the estimator runs
+//! it (the network left out): each step parses the head's raw output with `GmOutput::from_raw`
+//! (log-softmax of the logits), then the u → x0 conversion, the optional order-2 correction and
+//! the substeps. `sampler 16 × 2` of `unipose9d bench` minus 16 `nocs head, one evaluation` is the
+//! same part plus the tensor copies of the head's output.
 
 use candle_core::{D, Device, Tensor};
 use criterion::{Criterion, criterion_group, criterion_main};
@@ -12,10 +19,14 @@ const B: usize = 2048;
 const K: usize = 32;
 const C: usize = 6;
 
-fn fixed_gm() -> GmOutput {
+/// A fixed raw head output `[B, K·C + K]` (standard normals) and its log-std `[B]`.
+fn fixed_raw() -> (Vec<f32>, Vec<f32>) {
     let mut rng = seeded(1);
-    let raw = standard_normals(&mut rng, B * (K * C + K));
-    let logstd = vec![-1.0f32; B];
+    (standard_normals(&mut rng, B * (K * C + K)), vec![-1.0f32; B])
+}
+
+fn fixed_gm() -> GmOutput {
+    let (raw, logstd) = fixed_raw();
     GmOutput::from_raw(&raw, &logstd, B, K, C).expect("shapes") // ok: bench setup
 }
 
@@ -88,6 +99,17 @@ fn bench(c: &mut Criterion) {
     g.bench_function("candle_f32_tensors", |b| {
         b.iter(|| sample_candle(&gm, &x_init, &cfg).expect("candle")) // ok: bench
     });
+    let (raw, logstd) = fixed_raw();
+    let parse = |_: &[f32], _: f64| GmOutput::from_raw(&raw, &logstd, B, K, C);
+    for (name, order) in [("mixture_order1", 1u8), ("mixture_order2", 2)] {
+        let cfg = SamplerConfig {
+            order,
+            ..SamplerConfig::default()
+        };
+        g.bench_function(name, |b| {
+            b.iter(|| sample(&parse, &x_init, C, &cfg, false).expect("sample")) // ok: bench
+        });
+    }
     g.bench_function("head_clone_only", |b| {
         b.iter(|| {
             for _ in 0..16 {
