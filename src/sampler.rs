@@ -10,8 +10,12 @@
 //! (`gm_2nd_order`, no guidance) is applied to each step's GM.
 //!
 //! The sampler is batched: all pairs of all objects of a frame go through one [`GmHead::eval`] per
-//! step (the pairs share the time). The per-pair mixture arithmetic is done in `f64` on plain slices,
-//! in parallel over pairs with rayon; the result does not depend on the thread count.
+//! step (the pairs share the time). The per-pair mixture arithmetic (the logits' log-softmax in
+//! [`GmOutput::from_raw`], u → x0, the order-2 correction, the substeps) is done in `f64`, eight
+//! pairs side by side (structure of arrays over the pairs, so each loop body is one branch-free
+//! vector operation; exponentials by a vectorizable f64 `exp`), in parallel over fixed blocks of
+//! 64 pairs with rayon, without allocations per pair or step; the result does not depend on the
+//! thread count, nor on which pairs share a block.
 //!
 //! Formulas: `docs/SAMPLER.md` (GMFlow's `FlowEulerODE` sampler, `output_mode = "mean"`, derived
 //! there step by step) and `docs/CONVENTIONS.md` §7.
@@ -141,7 +145,8 @@ pub struct GmOutput {
 
 impl GmOutput {
     /// Parses the NOCS head's raw output `[B, Kc·C + Kc]` (means at `k·C + c`, then Kc logits)
-    /// and its log-std `[B]`; the logits are log-softmaxed (in f64).
+    /// and its log-std `[B]`; the logits are log-softmaxed (in f64, [`LANES`] rows side by side,
+    /// in parallel over fixed blocks of rows).
     pub fn from_raw(
         raw: &[f32],
         logstd: &[f32],
@@ -150,30 +155,35 @@ impl GmOutput {
         channels: usize,
     ) -> Result<Self> {
         let width = components * channels + components;
-        if raw.len() != batch * width || logstd.len() != batch {
+        if components == 0 || channels == 0 || raw.len() != batch * width || logstd.len() != batch
+        {
             return Err(Error::ShapeMismatch {
                 message: format!(
-                    "GM head output: raw has {} values and logstd {}, expected {}×{} and {}",
+                    "GM head output: raw has {} values and logstd {}, expected {}×{} and {} \
+                     ({} components ≥ 1 of {} channels ≥ 1)",
                     raw.len(),
                     logstd.len(),
                     batch,
                     width,
-                    batch
+                    batch,
+                    components,
+                    channels
                 ),
             });
         }
         let kc = components * channels;
-        let mut means = Vec::with_capacity(batch * kc);
-        let mut logw = Vec::with_capacity(batch * components);
-        let mut buf = vec![0f64; components];
-        for row in raw.chunks_exact(width) {
-            means.extend_from_slice(&row[..kc]);
-            for (b, &l) in buf.iter_mut().zip(&row[kc..]) {
-                *b = f64::from(l);
-            }
-            log_softmax_in_place(&mut buf);
-            logw.extend(buf.iter().map(|&l| l as f32));
-        }
+        let mut means = vec![0f32; batch * kc];
+        let mut logw = vec![0f32; batch * components];
+        let per = ITEMS_PER_TASK;
+        raw.par_chunks(per * width)
+            .zip(means.par_chunks_mut(per * kc))
+            .zip(logw.par_chunks_mut(per * components))
+            .for_each_init(
+                || vec![[0.0; LANES]; components],
+                |buf, ((raw, means), logw)| {
+                    parse_rows_mv(best_isa(), raw, means, logw, buf);
+                },
+            );
         Ok(GmOutput {
             batch,
             components,
@@ -270,16 +280,19 @@ pub fn standard_normals<R: Rng + ?Sized>(rng: &mut R, n: usize) -> Vec<f32> {
     out
 }
 
-/// One item's x0-GM in f64.
-#[derive(Clone, Debug)]
-struct Gm {
-    means: Vec<f64>,
-    logw: Vec<f64>,
-    logstd: f64,
-}
+/// Items the mixture kernels process side by side: one AVX-512 register of `f64` (two AVX2
+/// registers). The kernels hold a group of items structure-of-arrays (`[value][lane]`), so every
+/// loop body is the same branch-free operation on `LANES` independent items.
+const LANES: usize = 8;
 
-/// Order 2: an item's previous (uncorrected) x0-GM and the `x` it was predicted at.
-type PrevStep = Option<(Gm, Vec<f64>)>;
+/// One `f64` per lane.
+type Lanes = [f64; LANES];
+
+/// Items per rayon task of the mixture update and of [`GmOutput::from_raw`] (an item is a
+/// fraction of a microsecond of work). The split is fixed, so the result does not depend on the
+/// thread count.
+const ITEMS_PER_TASK: usize = 64;
+const _: () = assert!(ITEMS_PER_TASK.is_multiple_of(LANES));
 
 /// Order-2 scalars of one step: `(h, previous (t, h), ca)`.
 type Order2Step = (f64, Option<(f64, f64)>, f64);
@@ -293,29 +306,60 @@ struct StepCtx<'a> {
     order2: Option<Order2Step>,
 }
 
-/// Items per rayon task of the mixture update (an item is about a microsecond of work).
-const ITEMS_PER_TASK: usize = 64;
+/// The x0-GMs of a lane group: means `[K·C]` (index `k·C + c`), log-weights `[K]`, log-std.
+#[derive(Clone, Debug)]
+struct LaneGm {
+    means: Vec<Lanes>,
+    logw: Vec<Lanes>,
+    logstd: Lanes,
+}
 
-/// One worker's buffers for [`step_items`]: an item's x0-GM means `[K·C]`, log-weights and
-/// weights `[K]`, `x_b`, `x0` and `ν` `[C]`.
+impl LaneGm {
+    fn new(k: usize, c: usize) -> Self {
+        LaneGm {
+            means: vec![[0.0; LANES]; k * c],
+            logw: vec![[0.0; LANES]; k],
+            logstd: [0.0; LANES],
+        }
+    }
+}
+
+/// Order 2: a lane group's previous (uncorrected) x0-GM and the `x` it was predicted at.
+struct PrevGroup {
+    gm: LaneGm,
+    x: Vec<Lanes>,
+}
+
+/// One worker's buffers for [`step_block`]: the group's x0-GM and its order-2 correction,
+/// weights `[K]`, `x_b`, `x`, `x0`, `ν` and the order-2 means `[C]`, and the non-finite fallback's
+/// `[LANES·K]`.
 struct Scratch {
-    means: Vec<f64>,
-    logw: Vec<f64>,
-    w: Vec<f64>,
-    xb: Vec<f64>,
-    x0: Vec<f64>,
-    nu: Vec<f64>,
+    gm: LaneGm,
+    corr: LaneGm,
+    w: Vec<Lanes>,
+    xb: Vec<Lanes>,
+    x: Vec<Lanes>,
+    x0: Vec<Lanes>,
+    nu: Vec<Lanes>,
+    mean: Vec<Lanes>,
+    mean_prev: Vec<Lanes>,
+    col: Vec<f64>,
 }
 
 impl Scratch {
     fn new(k: usize, c: usize) -> Self {
+        let v = |n| vec![[0.0; LANES]; n];
         Scratch {
-            means: vec![0.0; k * c],
-            logw: vec![0.0; k],
-            w: vec![0.0; k],
-            xb: vec![0.0; c],
-            x0: vec![0.0; c],
-            nu: vec![0.0; c],
+            gm: LaneGm::new(k, c),
+            corr: LaneGm::new(k, c),
+            w: v(k),
+            xb: v(c),
+            x: v(c),
+            x0: v(c),
+            nu: v(c),
+            mean: v(c),
+            mean_prev: v(c),
+            col: vec![0.0; LANES * k],
         }
     }
 }
@@ -356,7 +400,7 @@ pub fn sample<H: GmHead + ?Sized>(
     let n = cfg.total_substeps();
     let (times, sigmas) = flow_schedule(n, cfg.shift);
     let mut xs: Vec<f64> = x_init.iter().map(|&v| f64::from(v)).collect();
-    let mut prev: Vec<PrevStep> = vec![None; batch];
+    let mut prev: Vec<Option<PrevGroup>> = (0..batch.div_ceil(LANES)).map(|_| None).collect();
     let mut xf = x_init.to_vec();
     let mut trajectory = record.then(|| Trajectory {
         sigmas: sigmas.clone(),
@@ -389,7 +433,7 @@ pub fn sample<H: GmHead + ?Sized>(
         let per = ITEMS_PER_TASK;
         xs.par_chunks_mut(per * channels)
             .zip(subs.par_chunks_mut(per * sc))
-            .zip(prev.par_chunks_mut(per))
+            .zip(prev.par_chunks_mut(per / LANES))
             .enumerate()
             .for_each_init(
                 || Scratch::new(k, channels),
@@ -401,7 +445,7 @@ pub fn sample<H: GmHead + ?Sized>(
                         logw: &gm_u.logw[b0 * k..b1 * k],
                         logstd: &gm_u.logstd[b0..b1],
                     };
-                    step_items(&rows, xb, pv, &ctx, rec, scr);
+                    step_block(&rows, xb, pv, &ctx, rec, scr);
                 },
             );
         if let Some((h, _, _)) = order2 {
@@ -427,97 +471,196 @@ pub fn sample<H: GmHead + ?Sized>(
     Ok(SampleOutput { x: xf, trajectory })
 }
 
-/// Runs [`step_items_body`] compiled for the best instruction set (the loops over components
+/// Runs [`step_block_body`] compiled for the best instruction set (the loops over the lanes
 /// vectorize; every build runs the same IEEE operations, so the result is the same).
-fn step_items(
+fn step_block(
     gm_u: &GmRows,
     xs: &mut [f64],
-    prev: &mut [PrevStep],
+    prev: &mut [Option<PrevGroup>],
     ctx: &StepCtx,
     rec: &mut [f64],
     scr: &mut Scratch,
 ) {
-    step_items_mv(best_isa(), gm_u, xs, prev, ctx, rec, scr);
+    step_block_mv(best_isa(), gm_u, xs, prev, ctx, rec, scr);
 }
 
 crate::model::kernels::simd::multiversion!(
-    fn step_items_mv(
+    fn step_block_mv(
         gm_u: &GmRows,
         xs: &mut [f64],
-        prev: &mut [PrevStep],
+        prev: &mut [Option<PrevGroup>],
         ctx: &StepCtx,
         rec: &mut [f64],
         scr: &mut Scratch,
-    ) => step_items_body
+    ) => step_block_body
 );
 
-/// One network step for a block of items (`xs` `[b, C]`, `prev` `[b]`): u → x0, the optional
-/// order-2 correction, then the substeps. `rec` receives `x` after each substep
-/// (`[b, num_substeps, C]`).
+/// One network step for a block of items (`xs` `[b, C]`, `prev` one entry per group of
+/// [`LANES`] items): u → x0, the optional order-2 correction, then the substeps. `rec` receives
+/// `x` after each substep (`[b, num_substeps, C]`). The lanes past the block's last item repeat
+/// that item; their results are dropped.
 #[inline(always)]
-fn step_items_body(
+fn step_block_body(
     gm_u: &GmRows,
     xs: &mut [f64],
-    prev: &mut [PrevStep],
+    prev: &mut [Option<PrevGroup>],
     ctx: &StepCtx,
     rec: &mut [f64],
     scr: &mut Scratch,
 ) {
     let c = scr.xb.len();
     let k = scr.w.len();
+    let nb = xs.len() / c;
     let subs = ctx.sigmas.len() - 1;
     let sb = ctx.sigmas[0];
     let ls_shift = sb.max(EPS).ln();
-    for (b, x) in xs.chunks_exact_mut(c).enumerate() {
+    for (g, pv) in prev.iter_mut().enumerate() {
+        let i0 = g * LANES;
+        let n = (nb - i0).min(LANES);
+        let item = |l: usize| i0 + l.min(n - 1);
+        for l in 0..LANES {
+            let b = item(l);
+            for (d, &v) in scr.xb.iter_mut().zip(&xs[b * c..(b + 1) * c]) {
+                d[l] = v;
+            }
+            scr.gm.logstd[l] = f64::from(gm_u.logstd[b]);
+        }
+        let rows = |l: usize, w: usize| &gm_u.logw[item(l) * w..(item(l) + 1) * w];
+        to_lanes(std::array::from_fn(|l| rows(l, k)), &mut scr.gm.logw);
+        let rows = |l: usize| &gm_u.means[item(l) * k * c..(item(l) + 1) * k * c];
+        to_lanes(std::array::from_fn(rows), &mut scr.gm.means);
         // u → x0 (CONVENTIONS §6): μ_x0 = x_t − σ μ_u, logstd_x0 = logstd_u + ln max(σ, 1e-6).
-        scr.xb.copy_from_slice(x);
-        for (m, mu) in scr
-            .means
-            .chunks_exact_mut(c)
-            .zip(gm_u.means[b * k * c..(b + 1) * k * c].chunks_exact(c))
-        {
-            for ((m, mu), xb) in m.iter_mut().zip(mu).zip(&scr.xb) {
-                *m = xb - sb * f64::from(*mu);
+        let xb = scr.xb.as_flattened();
+        for m in scr.gm.means.as_flattened_mut().chunks_exact_mut(c * LANES) {
+            for (m, xb) in m.iter_mut().zip(xb) {
+                *m = xb - sb * *m;
             }
         }
-        for (l, &v) in scr.logw.iter_mut().zip(&gm_u.logw[b * k..(b + 1) * k]) {
-            *l = f64::from(v);
+        for v in scr.gm.logstd.iter_mut() {
+            *v += ls_shift;
         }
-        let mut logstd = f64::from(gm_u.logstd[b]) + ls_shift;
         if let Some((h, prev_th, ca)) = ctx.order2 {
-            let raw = Gm {
-                means: scr.means.clone(),
-                logw: scr.logw.clone(),
-                logstd,
+            let corrected = match (pv.as_ref(), prev_th) {
+                (Some(p), Some((prev_t, prev_h))) => {
+                    let Scratch {
+                        gm,
+                        corr,
+                        w,
+                        xb,
+                        nu,
+                        mean,
+                        mean_prev,
+                        col,
+                        ..
+                    } = &mut *scr;
+                    let times = (ctx.t, prev_t, h, prev_h, ca);
+                    second_order_lanes(gm, p, xb, times, (corr, w, nu, mean, mean_prev, col));
+                    true
+                }
+                _ => false,
             };
-            if let (Some((prev_gm, prev_x)), Some((prev_t, prev_h))) = (prev[b].as_ref(), prev_th) {
-                let g = second_order(&raw, prev_gm, &scr.xb, prev_x, ctx.t, prev_t, h, prev_h, ca);
-                scr.means.copy_from_slice(&g.means);
-                scr.logw.copy_from_slice(&g.logw);
-                logstd = g.logstd;
+            match pv {
+                Some(p) => {
+                    p.gm.means.copy_from_slice(&scr.gm.means);
+                    p.gm.logw.copy_from_slice(&scr.gm.logw);
+                    p.gm.logstd = scr.gm.logstd;
+                    p.x.copy_from_slice(&scr.xb);
+                }
+                None => {
+                    *pv = Some(PrevGroup {
+                        gm: scr.gm.clone(),
+                        x: scr.xb.clone(),
+                    })
+                }
             }
-            prev[b] = Some((raw, scr.xb.clone()));
+            if corrected {
+                std::mem::swap(&mut scr.gm, &mut scr.corr);
+            }
         }
+        scr.x.copy_from_slice(&scr.xb);
         for s in 0..subs {
             let (sig, sig_to) = (ctx.sigmas[s], ctx.sigmas[s + 1]);
             if s == 0 {
-                gm_mean_into(&scr.means, &scr.logw, &mut scr.w, &mut scr.x0);
+                mean_lanes(&scr.gm, (&mut scr.w, &mut scr.col), &mut scr.x0);
             } else {
-                posterior_mean_into(
-                    (&scr.means, &scr.logw, logstd),
-                    x,
+                posterior_lanes(
+                    &scr.gm,
+                    &scr.x,
                     &scr.xb,
                     (sig, sb),
-                    (&mut scr.w, &mut scr.nu),
+                    (&mut scr.w, &mut scr.nu, &mut scr.col),
                     &mut scr.x0,
                 );
             }
-            for (x, x0) in x.iter_mut().zip(&scr.x0) {
+            let x0 = scr.x0.as_flattened();
+            for (x, x0) in scr.x.as_flattened_mut().iter_mut().zip(x0) {
                 *x += (*x - x0) / sig * (sig_to - sig);
             }
-            let o = (b * subs + s) * c;
-            rec[o..o + c].copy_from_slice(x);
+            for l in 0..n {
+                let o = ((i0 + l) * subs + s) * c;
+                for (r, x) in rec[o..o + c].iter_mut().zip(&scr.x) {
+                    *r = x[l];
+                }
+            }
         }
+        for l in 0..n {
+            let o = (i0 + l) * c;
+            for (d, x) in xs[o..o + c].iter_mut().zip(&scr.x) {
+                *d = x[l];
+            }
+        }
+    }
+}
+
+crate::model::kernels::simd::multiversion!(
+    fn parse_rows_mv(raw: &[f32], means: &mut [f32], logw: &mut [f32], buf: &mut [Lanes]) =>
+        parse_rows_body
+);
+
+/// [`GmOutput::from_raw`] for a block of rows: copies the means and log-softmaxes the logits,
+/// [`LANES`] rows at a time (`buf` `[K]`), bitwise [`log_softmax_in_place`] of each row.
+#[inline(always)]
+fn parse_rows_body(raw: &[f32], means: &mut [f32], logw: &mut [f32], buf: &mut [Lanes]) {
+    let k = buf.len();
+    let rows = logw.len() / k;
+    let kc = means.len() / rows;
+    let width = kc + k;
+    for (row, m) in raw.chunks_exact(width).zip(means.chunks_exact_mut(kc)) {
+        m.copy_from_slice(&row[..kc]);
+    }
+    for i0 in (0..rows).step_by(LANES) {
+        let n = (rows - i0).min(LANES);
+        let item = |l: usize| i0 + l.min(n - 1);
+        to_lanes(
+            std::array::from_fn(|l| &raw[item(l) * width + kc..(item(l) + 1) * width]),
+            buf,
+        );
+        let lse = log_sum_exp_lanes(buf);
+        for l in 0..n {
+            for (o, v) in logw[(i0 + l) * k..(i0 + l + 1) * k].iter_mut().zip(buf.iter()) {
+                *o = (v[l] - lse[l]) as f32;
+            }
+        }
+    }
+}
+
+/// `out[j][l] = rows[l][j]` in f64 (every row as long as `out`): blocks of [`LANES`] × [`LANES`]
+/// values are read as rows and written as lanes (a register transpose), the rest one by one.
+#[inline(always)]
+fn to_lanes(rows: [&[f32]; LANES], out: &mut [Lanes]) {
+    let n = out.len();
+    let full = n - n % LANES;
+    for (j0, o) in (0..full).step_by(LANES).zip(out.chunks_exact_mut(LANES)) {
+        let t: [[f64; LANES]; LANES] = std::array::from_fn(|l| {
+            let r = &rows[l][j0..j0 + LANES];
+            std::array::from_fn(|i| f64::from(r[i]))
+        });
+        for (i, o) in o.iter_mut().enumerate() {
+            *o = std::array::from_fn(|l| t[l][i]);
+        }
+    }
+    for (j, o) in out.iter_mut().enumerate().skip(full) {
+        *o = std::array::from_fn(|l| f64::from(rows[l][j]));
     }
 }
 
@@ -567,17 +710,11 @@ fn exp_f64(x: f64) -> f64 {
     if x < LO { 0.0 } else { y }
 }
 
-/// `w = softmax(l)` ([`softmax_self`]).
-#[inline(always)]
-fn softmax_into(l: &[f64], w: &mut [f64]) {
-    w.copy_from_slice(l);
-    softmax_self(w);
-}
-
+/// Log-softmax in place. A non-finite maximum (all −∞, a +∞ or NaN logit) leaves `v` as is; the
+/// caller's result becomes non-finite.
 fn log_softmax_in_place(v: &mut [f64]) {
     let m = v.iter().copied().fold(f64::NEG_INFINITY, f64::max);
     if m == f64::NEG_INFINITY || !m.is_finite() {
-        // All −∞ (or a +∞/NaN logit): leave as is; the caller's result becomes non-finite.
         return;
     }
     let lse = m + v.iter().map(|x| exp_f64(x - m)).sum::<f64>().ln();
@@ -594,197 +731,311 @@ fn softmax_in_place(v: &mut [f64]) {
     }
 }
 
-/// Mixture mean `Σ_k softmax(logw)_k μ_k` (`means` `[K, C]`), with `w` `[K]` as scratch.
+/// Lane-wise maximum over `v` (`NEG_INFINITY` for an empty or all-NaN lane).
 #[inline(always)]
-fn gm_mean_into(means: &[f64], logw: &[f64], w: &mut [f64], out: &mut [f64]) {
-    let c = out.len();
-    softmax_into(logw, w);
-    out.fill(0.0);
-    for (wk, m) in w.iter().zip(means.chunks_exact(c)) {
-        for (o, mv) in out.iter_mut().zip(m) {
-            *o += wk * mv;
+fn max_lanes(v: &[Lanes]) -> Lanes {
+    let mut m = [f64::NEG_INFINITY; LANES];
+    for v in v {
+        for l in 0..LANES {
+            m[l] = if v[l] > m[l] { v[l] } else { m[l] };
+        }
+    }
+    m
+}
+
+/// Unnormalized softmax in place, lane-wise: `w_k ← e^(w_k − max_k w_k)`; returns `(Σ_k w_k,
+/// mass)`, so that `w_k / Σ` is `softmax(w)_k` and `mass = Σ_k softmax(w)_k` (1). A lane whose
+/// maximum is not finite (all −∞, or a +∞) gets [`softmax_in_place`]'s weights, a sum of 1 and
+/// their own mass (0 for all −∞; `col` `[LANES·K]` is their scratch); a NaN makes the lane NaN.
+#[inline(always)]
+fn softmax_lanes(w: &mut [Lanes], col: &mut [f64]) -> (Lanes, Lanes) {
+    let m = max_lanes(w);
+    let bad = m.iter().any(|v| !v.is_finite());
+    if bad {
+        save_lanes(w, &m, col);
+    }
+    let mut sum = [0.0; LANES];
+    for v in w.iter_mut() {
+        for l in 0..LANES {
+            v[l] = exp_f64(v[l] - m[l]);
+            sum[l] += v[l];
+        }
+    }
+    let mut mass = [1.0; LANES];
+    if bad {
+        softmax_fallback(w, &m, col, (&mut sum, &mut mass));
+    }
+    (sum, mass)
+}
+
+/// Copies the logits of the lanes with a non-finite maximum to `col[l·K..]` (rare: only a
+/// non-finite network output gets here).
+#[cold]
+fn save_lanes(w: &[Lanes], m: &Lanes, col: &mut [f64]) {
+    let k = w.len();
+    for l in (0..LANES).filter(|&l| !m[l].is_finite()) {
+        for (d, v) in col[l * k..(l + 1) * k].iter_mut().zip(w) {
+            *d = v[l];
         }
     }
 }
 
-/// Mixture mean `Σ_k softmax(logw)_k μ_k`.
-fn gm_mean(gm: &Gm, out: &mut [f64]) {
-    let mut w = vec![0.0; gm.logw.len()];
-    gm_mean_into(&gm.means, &gm.logw, &mut w, out);
+/// [`softmax_lanes`] for the lanes [`save_lanes`] kept: [`softmax_in_place`] of their logits.
+#[cold]
+fn softmax_fallback(
+    w: &mut [Lanes],
+    m: &Lanes,
+    col: &mut [f64],
+    (sum, mass): (&mut Lanes, &mut Lanes),
+) {
+    let k = w.len();
+    for l in (0..LANES).filter(|&l| !m[l].is_finite()) {
+        let c = &mut col[l * k..(l + 1) * k];
+        softmax_in_place(c);
+        for (v, &d) in w.iter_mut().zip(c.iter()) {
+            v[l] = d;
+        }
+        sum[l] = 1.0;
+        mass[l] = c.iter().sum();
+    }
 }
 
-/// GM posterior mean (CONVENTIONS §7 `post_mean`): `E[x0 | x]` at σ from the x0-GM `(means [K, C],
-/// logw [K], logstd)` predicted at `(x_src, σ_src)` (LakonLab `gmflow_posterior_mean`);
-/// `(w [K], ν [C])` are scratch.
+/// Log-softmax in place, lane-wise ([`log_softmax_in_place`] of every lane, bitwise). A lane
+/// with a non-finite maximum is left as is.
 #[inline(always)]
-fn posterior_mean_into(
-    (means, logw, logstd): (&[f64], &[f64], f64),
-    x: &[f64],
-    x_src: &[f64],
+fn log_softmax_lanes(v: &mut [Lanes]) {
+    let lse = log_sum_exp_lanes(v);
+    for v in v.iter_mut() {
+        for l in 0..LANES {
+            v[l] -= lse[l];
+        }
+    }
+}
+
+/// The log-sum-exp over k of every lane, as [`log_softmax_in_place`] subtracts it (the same
+/// maximum, exponentials, sum order and `ln`); 0 for a lane with a non-finite maximum.
+#[inline(always)]
+fn log_sum_exp_lanes(v: &[Lanes]) -> Lanes {
+    let m = max_lanes(v);
+    let mut sum = [0.0; LANES];
+    for v in v.iter() {
+        for l in 0..LANES {
+            sum[l] += exp_f64(v[l] - m[l]);
+        }
+    }
+    let mut lse = [0.0; LANES];
+    for l in 0..LANES {
+        // Not finite: subtract 0 (and keep the lane as is).
+        lse[l] = if m[l].is_finite() {
+            m[l] + sum[l].ln()
+        } else {
+            0.0
+        };
+    }
+    lse
+}
+
+/// Mixture means `Σ_k softmax(logw)_k μ_k` of a lane group, with `(w [K], col)` as scratch.
+#[inline(always)]
+fn mean_lanes(gm: &LaneGm, (w, col): (&mut [Lanes], &mut [f64]), out: &mut [Lanes]) {
+    w.copy_from_slice(&gm.logw);
+    let (sum, _) = softmax_lanes(w, col);
+    weighted_sum(w, &gm.means, out, |_, acc| {
+        std::array::from_fn(|l| acc[l] / sum[l])
+    });
+}
+
+/// `out_c = fin(c, Σ_k w_k μ_kc)` lane-wise (`means` `[K·C]`, the sum in order of k).
+///
+/// Loop shapes (here and in the other lane kernels): a loop over `c` whose body is a lane-wise
+/// operation and nothing else would be vectorized across `c` with gathers, so lane-wise
+/// elementwise work runs on the flattened `[C·LANES]` rows, and each sum over k keeps its
+/// accumulator in registers inside the loop over `c`.
+#[inline(always)]
+fn weighted_sum(
+    w: &[Lanes],
+    means: &[Lanes],
+    out: &mut [Lanes],
+    fin: impl Fn(usize, &Lanes) -> Lanes,
+) {
+    let c = out.len();
+    for (ci, o) in out.iter_mut().enumerate() {
+        let mut acc = [0.0; LANES];
+        for (wk, mu) in w.iter().zip(means[ci..].iter().step_by(c)) {
+            for l in 0..LANES {
+                acc[l] += wk[l] * mu[l];
+            }
+        }
+        *o = fin(ci, &acc);
+    }
+}
+
+/// GM posterior mean (CONVENTIONS §7 `post_mean`), lane-wise: `E[x0 | x]` at σ from the x0-GM
+/// `gm` predicted at `(x_src, σ_src)` (LakonLab `gmflow_posterior_mean`), with
+/// `(w [K], ν [C], col)` as scratch. With `w` the posterior weights and `d = max(var·ζ + 1, 1e-6)`,
+/// `Σ_k w_k (var ν + μ_k) / d` is computed as `(var ν Σ_k w_k + Σ_k w_k μ_k) / d`, with
+/// `Σ_k w_k = 1` taken as exact (`mass` of [`softmax_lanes`]).
+#[inline(always)]
+fn posterior_lanes(
+    gm: &LaneGm,
+    x: &[Lanes],
+    x_src: &[Lanes],
     (sigma, sigma_src): (f64, f64),
-    (w, nu): (&mut [f64], &mut [f64]),
-    out: &mut [f64],
+    (w, nu, col): (&mut [Lanes], &mut [Lanes], &mut [f64]),
+    out: &mut [Lanes],
 ) {
     let c = x.len();
     let s = sigma.max(EPS);
     let sb = sigma_src.max(EPS);
     let (r, rb) = ((1.0 - s) / s, (1.0 - sb) / sb);
     let zeta = r * r - rb * rb;
-    for ((n, xt), xs) in nu.iter_mut().zip(x).zip(x_src) {
+    let xs = x_src.as_flattened();
+    for ((n, xt), xs) in nu.as_flattened_mut().iter_mut().zip(x.as_flattened()).zip(xs) {
         *n = r * xt / s - rb * xs / sb;
     }
-    let var = (2.0 * logstd).exp();
-    let denom = (var * zeta + 1.0).max(EPS);
-    for ((l, lw), m) in w.iter_mut().zip(logw).zip(means.chunks_exact(c)) {
-        let mut d = 0.0;
+    let mut var = [0.0; LANES];
+    let mut inv = [0.0; LANES];
+    for l in 0..LANES {
+        var[l] = (2.0 * gm.logstd[l]).exp();
+        inv[l] = 1.0 / (var[l] * zeta + 1.0).max(EPS);
+    }
+    for ((wk, lw), m) in w.iter_mut().zip(&gm.logw).zip(gm.means.chunks_exact(c)) {
+        let mut d = [0.0; LANES];
         for (mu, nu) in m.iter().zip(nu.iter()) {
-            d += mu * (nu - 0.5 * zeta * mu);
+            for l in 0..LANES {
+                d[l] += mu[l] * (nu[l] - 0.5 * zeta * mu[l]);
+            }
         }
-        *l = lw + d / denom;
-    }
-    softmax_self(w);
-    out.fill(0.0);
-    for (wk, m) in w.iter().zip(means.chunks_exact(c)) {
-        for ((o, mu), nu) in out.iter_mut().zip(m).zip(nu.iter()) {
-            *o += wk * (var * nu + mu) / denom;
+        for l in 0..LANES {
+            wk[l] = lw[l] + d[l] * inv[l];
         }
     }
+    let (sum, mass) = softmax_lanes(w, col);
+    let nu = &*nu;
+    weighted_sum(w, &gm.means, out, |ci, acc| {
+        std::array::from_fn(|l| (var[l] * nu[ci][l] * mass[l] + acc[l] / sum[l]) * inv[l])
+    });
 }
 
-/// Softmax in place. A non-finite maximum (all −∞, or a +∞) takes the general path
-/// ([`softmax_in_place`]); a NaN anywhere makes every weight NaN.
+/// Order-2 scalars for [`second_order_lanes`]: `(t, prev_t, h, prev_h, ca)` (network times).
+type Order2Times = (f64, f64, f64, f64, f64);
+
+/// The order-2 buffers: the corrected GM (output), `w [K]`, then `[C]` buffers for the bias, the
+/// mixture mean and the previous GM's posterior mean, and the fallback scratch.
+type Order2Scratch<'a> = (
+    &'a mut LaneGm,
+    &'a mut [Lanes],
+    &'a mut [Lanes],
+    &'a mut [Lanes],
+    &'a mut [Lanes],
+    &'a mut [f64],
+);
+
+/// GMFlow `gm_2nd_order` without guidance, lane-wise: corrects the x0-GM `gm` predicted at
+/// `x_t` with the previous step's `prev` into `out`: `gm_to_iso_gaussian`, the bias against the
+/// previous GM's posterior mean at `x_t`, `iso_gaussian_div`, then `gm_mul_iso_gaussian`.
 #[inline(always)]
-fn softmax_self(w: &mut [f64]) {
-    let mut m = f64::NEG_INFINITY;
-    for &v in w.iter() {
-        m = if v > m { v } else { m };
-    }
-    if !m.is_finite() {
-        softmax_in_place(w);
-        return;
-    }
-    for v in w.iter_mut() {
-        *v = exp_f64(*v - m);
-    }
-    let mut sum = 0.0;
-    for &v in w.iter() {
-        sum += v;
-    }
-    for v in w.iter_mut() {
-        *v /= sum;
-    }
-}
-
-/// [`posterior_mean_into`] with its own scratch.
-fn posterior_mean(gm: &Gm, x: &[f64], x_src: &[f64], sigma: f64, sigma_src: f64, out: &mut [f64]) {
-    let mut w = vec![0.0; gm.logw.len()];
-    let mut nu = vec![0.0; x.len()];
-    posterior_mean_into(
-        (&gm.means, &gm.logw, gm.logstd),
-        x,
-        x_src,
-        (sigma, sigma_src),
-        (&mut w, &mut nu),
-        out,
-    );
-}
-
-/// `gm_to_iso_gaussian`: mixture mean and the isotropic variance
-/// `Σ_k w_k mean_c (μ_kc − m_c)² + exp(2 logstd)`.
-fn gm_to_iso_gaussian(gm: &Gm, mean: &mut [f64]) -> f64 {
-    let c = mean.len();
-    gm_mean(gm, mean);
-    let mut w = gm.logw.clone();
-    softmax_in_place(&mut w);
-    let mut var = 0.0;
-    for (wk, m) in w.iter().zip(gm.means.chunks_exact(c)) {
-        let d: f64 = m
-            .iter()
-            .zip(mean.iter())
-            .map(|(a, b)| (a - b) * (a - b))
-            .sum();
-        var += wk * d / c as f64;
-    }
-    var + (2.0 * gm.logstd).exp()
-}
-
-/// GMFlow `gm_2nd_order` without guidance for one item; returns the corrected x0-GM.
-/// `t`, `h`, `prev_t`, `prev_h` are network times (0..1000).
-#[allow(clippy::too_many_arguments)]
-fn second_order(
-    gm: &Gm,
-    prev_gm: &Gm,
-    x_t: &[f64],
-    prev_x: &[f64],
-    t: f64,
-    prev_t: f64,
-    h: f64,
-    prev_h: f64,
-    ca: f64,
-) -> Gm {
+fn second_order_lanes(
+    gm: &LaneGm,
+    prev: &PrevGroup,
+    x_t: &[Lanes],
+    (t, prev_t, h, prev_h, ca): Order2Times,
+    (out, w, bias, mean, mean_prev, col): Order2Scratch,
+) {
     let c = x_t.len();
-    let mut mean = vec![0.0; c];
-    let var = gm_to_iso_gaussian(gm, &mut mean);
-    let avg_var = var;
-    let mut mean_prev = vec![0.0; c];
-    posterior_mean(
-        prev_gm,
-        x_t,
-        prev_x,
-        t / T_SCALE,
-        prev_t / T_SCALE,
-        &mut mean_prev,
-    );
-    let k = 0.5 * h / prev_h;
-    let prev_h_norm = prev_h / T_SCALE;
-    let err_power = avg_var * ca;
-    let fac = (1.0 - err_power / (prev_h_norm * prev_h_norm))
-        .max(0.0)
-        .sqrt()
-        * k;
-    let mut bias: Vec<f64> = mean
-        .iter()
-        .zip(&mean_prev)
-        .map(|(m, mp)| (m - mp) * fac)
-        .collect();
-    let bias_power = bias.iter().map(|b| b * b).sum::<f64>() / c as f64;
-    let scale = (avg_var / bias_power.max(1e-6)).min(1.0).sqrt();
-    for b in bias.iter_mut() {
-        *b *= scale;
-    }
-    let new_mean: Vec<f64> = mean.iter().zip(&bias).map(|(m, b)| m + b).collect();
-    let new_var = var * (1.0 - bias_power / avg_var.max(1e-6)).max(1e-6);
-    // iso_gaussian_div(new, old): the Gaussian that multiplied onto `old` gives `new`.
-    let nf = (var - new_var).max(EPS);
-    let r_var = var * new_var / nf;
-    let r_mean: Vec<f64> = new_mean
-        .iter()
-        .zip(&mean)
-        .map(|(m1, m2)| (var * m1 - new_var * m2) / nf)
-        .collect();
-    gm_mul_iso_gaussian(gm, &r_mean, r_var)
-}
-
-/// `gm_mul_iso_gaussian(gm, g, 1, 1)`: the (renormalized) product of a GM and an isotropic Gaussian.
-fn gm_mul_iso_gaussian(gm: &Gm, g_mean: &[f64], g_var: f64) -> Gm {
-    let c = g_mean.len();
-    let gm_var = (2.0 * gm.logstd).exp();
-    let nf = (g_var + gm_var).max(EPS);
-    let mut means = Vec::with_capacity(gm.means.len());
-    let mut logw: Vec<f64> = Vec::with_capacity(gm.logw.len());
-    for (lw, m) in gm.logw.iter().zip(gm.means.chunks_exact(c)) {
-        let mut d2 = 0.0;
-        for (mu, g) in m.iter().zip(g_mean) {
-            means.push((g_var * mu + gm_var * g) / nf);
-            d2 += (mu - g) * (mu - g);
+    let cf = c as f64;
+    // gm_to_iso_gaussian: mixture mean and `Σ_k w_k mean_c (μ_kc − m_c)² + exp(2 logstd)`.
+    w.copy_from_slice(&gm.logw);
+    let (sum, _) = softmax_lanes(w, col);
+    weighted_sum(w, &gm.means, mean, |_, acc| {
+        std::array::from_fn(|l| acc[l] / sum[l])
+    });
+    let mut var = [0.0; LANES];
+    for (wk, m) in w.iter().zip(gm.means.chunks_exact(c)) {
+        let mut d = [0.0; LANES];
+        for (mu, mc) in m.iter().zip(mean.iter()) {
+            for l in 0..LANES {
+                d[l] += (mu[l] - mc[l]) * (mu[l] - mc[l]);
+            }
         }
-        logw.push(lw - 0.5 / nf * d2);
+        for l in 0..LANES {
+            var[l] += wk[l] / sum[l] * d[l] / cf;
+        }
     }
-    log_softmax_in_place(&mut logw);
-    Gm {
-        means,
-        logw,
-        logstd: gm.logstd + 0.5 * g_var.ln() - 0.5 * nf.ln(),
+    for l in 0..LANES {
+        var[l] += (2.0 * gm.logstd[l]).exp();
+    }
+    posterior_lanes(
+        &prev.gm,
+        x_t,
+        &prev.x,
+        (t / T_SCALE, prev_t / T_SCALE),
+        (w, bias, col),
+        mean_prev,
+    );
+    let kh = 0.5 * h / prev_h;
+    let prev_h_norm = prev_h / T_SCALE;
+    let mut fac = [0.0; LANES];
+    for l in 0..LANES {
+        let err_power = var[l] * ca;
+        fac[l] = (1.0 - err_power / (prev_h_norm * prev_h_norm))
+            .max(0.0)
+            .sqrt()
+            * kh;
+    }
+    let mut bias_power = [0.0; LANES];
+    for ((b, m), mp) in bias.iter_mut().zip(mean.iter()).zip(mean_prev.iter()) {
+        for l in 0..LANES {
+            b[l] = (m[l] - mp[l]) * fac[l];
+            bias_power[l] += b[l] * b[l];
+        }
+    }
+    let mut new_var = [0.0; LANES];
+    let mut nf = [0.0; LANES];
+    let mut r_var = [0.0; LANES];
+    for l in 0..LANES {
+        bias_power[l] /= cf;
+        new_var[l] = var[l] * (1.0 - bias_power[l] / var[l].max(1e-6)).max(1e-6);
+        nf[l] = (var[l] - new_var[l]).max(EPS);
+        r_var[l] = var[l] * new_var[l] / nf[l];
+    }
+    // iso_gaussian_div(new, old): the Gaussian that multiplied onto `old` gives `new`; its mean
+    // goes to `mean_prev`.
+    for ((b, m), g) in bias.iter().zip(mean.iter()).zip(mean_prev.iter_mut()) {
+        for l in 0..LANES {
+            let scale = (var[l] / bias_power[l].max(1e-6)).min(1.0).sqrt();
+            let new_mean = m[l] + b[l] * scale;
+            g[l] = (var[l] * new_mean - new_var[l] * m[l]) / nf[l];
+        }
+    }
+    // gm_mul_iso_gaussian(gm, g, 1, 1): the renormalized product of the GM and the Gaussian.
+    let mut gm_var = [0.0; LANES];
+    let mut nf2 = [0.0; LANES];
+    for l in 0..LANES {
+        gm_var[l] = (2.0 * gm.logstd[l]).exp();
+        nf2[l] = (r_var[l] + gm_var[l]).max(EPS);
+    }
+    for (((lo, lw), om), m) in out
+        .logw
+        .iter_mut()
+        .zip(&gm.logw)
+        .zip(out.means.chunks_exact_mut(c))
+        .zip(gm.means.chunks_exact(c))
+    {
+        let mut d2 = [0.0; LANES];
+        for ((o, mu), g) in om.iter_mut().zip(m).zip(mean_prev.iter()) {
+            for l in 0..LANES {
+                o[l] = (r_var[l] * mu[l] + gm_var[l] * g[l]) / nf2[l];
+                d2[l] += (mu[l] - g[l]) * (mu[l] - g[l]);
+            }
+        }
+        for l in 0..LANES {
+            lo[l] = lw[l] - 0.5 / nf2[l] * d2[l];
+        }
+    }
+    log_softmax_lanes(&mut out.logw);
+    for l in 0..LANES {
+        out.logstd[l] = gm.logstd[l] + 0.5 * r_var[l].ln() - 0.5 * nf2[l].ln();
     }
 }
 
@@ -795,6 +1046,69 @@ mod tests {
     //! `conformance/sampler_golden.json` (written by `conformance/sampler_golden.py`).
     use super::*;
     use crate::rng::seeded;
+
+    /// One item's x0-GM (the oracle's and the golden file's form).
+    #[derive(Clone, Debug)]
+    struct Gm {
+        means: Vec<f64>,
+        logw: Vec<f64>,
+        logstd: f64,
+    }
+
+    /// The item in every lane.
+    fn lanes_of(v: &[f64]) -> Vec<Lanes> {
+        v.iter().map(|&v| [v; LANES]).collect()
+    }
+
+    fn lane_gm(gm: &Gm) -> LaneGm {
+        LaneGm {
+            means: lanes_of(&gm.means),
+            logw: lanes_of(&gm.logw),
+            logstd: [gm.logstd; LANES],
+        }
+    }
+
+    /// Lane `l` of every value, checking that all lanes agree bitwise (they hold the same item).
+    fn one_lane(v: &[Lanes]) -> Vec<f64> {
+        v.iter()
+            .map(|l| {
+                assert!(l.iter().all(|x| x.to_bits() == l[0].to_bits()), "{l:?}");
+                l[0]
+            })
+            .collect()
+    }
+
+    /// Mixture mean `Σ_k softmax(logw)_k μ_k` ([`mean_lanes`]).
+    fn gm_mean(gm: &Gm, out: &mut [f64]) {
+        let k = gm.logw.len();
+        let (mut w, mut col) = (vec![[0.0; LANES]; k], vec![0.0; LANES * k]);
+        let mut o = vec![[0.0; LANES]; out.len()];
+        mean_lanes(&lane_gm(gm), (&mut w, &mut col), &mut o);
+        out.copy_from_slice(&one_lane(&o));
+    }
+
+    /// [`posterior_lanes`] of one item.
+    fn posterior_mean(
+        gm: &Gm,
+        x: &[f64],
+        x_src: &[f64],
+        sigma: f64,
+        sigma_src: f64,
+        out: &mut [f64],
+    ) {
+        let k = gm.logw.len();
+        let (mut w, mut col) = (vec![[0.0; LANES]; k], vec![0.0; LANES * k]);
+        let (mut nu, mut o) = (vec![[0.0; LANES]; x.len()], vec![[0.0; LANES]; x.len()]);
+        posterior_lanes(
+            &lane_gm(gm),
+            &lanes_of(x),
+            &lanes_of(x_src),
+            (sigma, sigma_src),
+            (&mut w, &mut nu, &mut col),
+            &mut o,
+        );
+        out.copy_from_slice(&one_lane(&o));
+    }
 
     /// Data distribution = GM with shared isotropic std `s0`, so `p(x0 | x_t)` is exactly a GM.
     struct GmData {
@@ -1082,6 +1396,103 @@ mod tests {
         let z0 = ((-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos()) as f32;
         let z1 = ((-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).sin()) as f32;
         assert_eq!(standard_normals(&mut seeded(11), 2), vec![z0, z1]);
+    }
+
+    fn in_pool<T: Send>(threads: usize, f: impl FnOnce() -> T + Send) -> T {
+        rayon::ThreadPoolBuilder::new()
+            .num_threads(threads)
+            .build()
+            .unwrap()
+            .install(f)
+    }
+
+    #[test]
+    fn batch_lanes_and_threads_do_not_change_results() {
+        // 150 items: three rayon blocks of 64, the last with a partial lane group of 6.
+        let data = GmData::random(5, 6, 0.3, 12);
+        let items = 150;
+        let z = standard_normals(&mut seeded(13), items * 6);
+        let head = |x: &[f32], t: f64| data.net_u(x, t);
+        for cfg in [SamplerConfig::paper(), SamplerConfig::order2()] {
+            let run = |z: &[f32]| sample(&head, z, 6, &cfg, true).unwrap();
+            let one = in_pool(1, || run(&z));
+            for threads in [2, 3] {
+                assert_eq!(in_pool(threads, || run(&z)), one, "{threads} threads");
+            }
+            assert!(one.x.iter().all(|v| v.is_finite()));
+            // Each item alone (its lanes all hold it) gives the same bits as in the batch.
+            for b in [0, 7, 8, 63, 64, 149] {
+                let alone = run(&z[b * 6..(b + 1) * 6]);
+                assert_eq!(alone.x, one.x[b * 6..(b + 1) * 6], "item {b} order {}", cfg.order);
+                let states = one.trajectory.as_ref().unwrap().states.iter();
+                for (s, a) in states.zip(&alone.trajectory.as_ref().unwrap().states) {
+                    assert_eq!(a[..], s[b * 6..(b + 1) * 6]);
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn non_finite_logits_follow_the_scalar_softmax() {
+        // Item 0: all log-weights −∞ (every weight 0, so each substep's x0 is 0: 1 → 0.5 → 0);
+        // item 1: a +∞ log-weight (non-finite result); item 2: finite, as if alone.
+        let (k, c) = (3, 2);
+        let base = GmOutput {
+            batch: 3,
+            components: k,
+            channels: c,
+            means: (0..3 * k * c).map(|i| 0.1 * i as f32 - 0.5).collect(),
+            logw: vec![-1.0, -0.5, -2.0].repeat(3),
+            logstd: vec![-1.0; 3],
+        };
+        let mut gm = base.clone();
+        gm.logw[..k].fill(f32::NEG_INFINITY);
+        gm.logw[k + 1] = f32::INFINITY;
+        let x = [0.5f32, -0.25, 1.0, 2.0, -1.0, 0.75];
+        let cfg = SamplerConfig {
+            num_steps: 1,
+            ..SamplerConfig::default()
+        };
+        let out = sample(&|_: &[f32], _: f64| Ok(gm.clone()), &x, c, &cfg, false).unwrap();
+        assert_eq!(out.x[..2], [0.0, 0.0]);
+        assert!(out.x[2..4].iter().all(|v| !v.is_finite()), "{:?}", out.x);
+        let alone = GmOutput {
+            batch: 1,
+            means: base.means[2 * k * c..].to_vec(),
+            logw: base.logw[2 * k..].to_vec(),
+            logstd: vec![-1.0],
+            ..base.clone()
+        };
+        let one = sample(&|_: &[f32], _: f64| Ok(alone.clone()), &x[4..], c, &cfg, false);
+        assert_eq!(one.unwrap().x, out.x[4..]);
+    }
+
+    #[test]
+    fn from_raw_is_each_rows_log_softmax() {
+        // 19 rows (two full lane groups and a partial one), 5 components, 2 channels; row 3 has
+        // a +∞ logit (left as is), row 11 a NaN (all NaN).
+        let (b, k, c) = (19, 5, 2);
+        let w = k * c + k;
+        let mut raw = standard_normals(&mut seeded(14), b * w);
+        for (i, v) in raw.iter_mut().enumerate() {
+            *v *= 1.0 + (i % 7) as f32;
+        }
+        raw[3 * w + k * c + 1] = f32::INFINITY;
+        raw[11 * w + k * c + 4] = f32::NAN;
+        let ls: Vec<f32> = (0..b).map(|i| -(i as f32) / 8.0).collect();
+        let gm = GmOutput::from_raw(&raw, &ls, b, k, c).unwrap();
+        assert_eq!(gm.logstd, ls);
+        for (i, row) in raw.chunks(w).enumerate() {
+            assert_eq!(gm.means[i * k * c..(i + 1) * k * c], row[..k * c]);
+            let mut want: Vec<f64> = row[k * c..].iter().map(|&v| f64::from(v)).collect();
+            log_softmax_in_place(&mut want);
+            for (g, w) in gm.logw[i * k..(i + 1) * k].iter().zip(&want) {
+                let w = *w as f32;
+                assert!(g.to_bits() == w.to_bits() || g.is_nan() && w.is_nan(), "row {i}");
+            }
+        }
+        assert!(gm.logw[3 * k + 1] == f32::INFINITY && gm.logw[11 * k].is_nan());
+        assert!(GmOutput::from_raw(&[], &[], 0, 0, 2).is_err());
     }
 
     // ------------------------------------------------------------ golden replay
