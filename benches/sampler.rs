@@ -22,7 +22,10 @@ const C: usize = 6;
 /// A fixed raw head output `[B, K·C + K]` (standard normals) and its log-std `[B]`.
 fn fixed_raw() -> (Vec<f32>, Vec<f32>) {
     let mut rng = seeded(1);
-    (standard_normals(&mut rng, B * (K * C + K)), vec![-1.0f32; B])
+    (
+        standard_normals(&mut rng, B * (K * C + K)),
+        vec![-1.0f32; B],
+    )
 }
 
 fn fixed_gm() -> GmOutput {
