@@ -962,8 +962,8 @@ fn second_order_lanes(
             var[l] += wk[l] / sum[l] * d[l] / cf;
         }
     }
-    for l in 0..LANES {
-        var[l] += (2.0 * gm.logstd[l]).exp();
+    for (v, ls) in var.iter_mut().zip(&gm.logstd) {
+        *v += (2.0 * ls).exp();
     }
     posterior_lanes(
         &prev.gm,
@@ -1442,7 +1442,7 @@ mod tests {
             components: k,
             channels: c,
             means: (0..3 * k * c).map(|i| 0.1 * i as f32 - 0.5).collect(),
-            logw: vec![-1.0, -0.5, -2.0].repeat(3),
+            logw: [-1.0, -0.5, -2.0].repeat(3),
             logstd: vec![-1.0; 3],
         };
         let mut gm = base.clone();
