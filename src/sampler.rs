@@ -178,6 +178,7 @@ impl GmOutput {
         raw.par_chunks(per * width)
             .zip(means.par_chunks_mut(per * kc))
             .zip(logw.par_chunks_mut(per * components))
+            .with_min_len(MIN_TASKS_PER_JOB)
             .for_each_init(
                 || vec![[0.0; LANES]; components],
                 |buf, ((raw, means), logw)| {
@@ -293,6 +294,9 @@ type Lanes = [f64; LANES];
 /// thread count.
 const ITEMS_PER_TASK: usize = 64;
 const _: () = assert!(ITEMS_PER_TASK.is_multiple_of(LANES));
+/// Tasks a rayon job runs at least (each job allocates its scratch once; the split does not
+/// change the result).
+const MIN_TASKS_PER_JOB: usize = 4;
 
 /// Order-2 scalars of one step: `(h, previous (t, h), ca)`.
 type Order2Step = (f64, Option<(f64, f64)>, f64);
@@ -347,11 +351,12 @@ struct Scratch {
 }
 
 impl Scratch {
-    fn new(k: usize, c: usize) -> Self {
+    /// The order-2 buffers only with `order2`.
+    fn new(k: usize, c: usize, order2: bool) -> Self {
         let v = |n| vec![[0.0; LANES]; n];
         Scratch {
             gm: LaneGm::new(k, c),
-            corr: LaneGm::new(k, c),
+            corr: LaneGm::new(if order2 { k } else { 0 }, c),
             w: v(k),
             xb: v(c),
             x: v(c),
@@ -434,9 +439,10 @@ pub fn sample<H: GmHead + ?Sized>(
         xs.par_chunks_mut(per * channels)
             .zip(subs.par_chunks_mut(per * sc))
             .zip(prev.par_chunks_mut(per / LANES))
+            .with_min_len(MIN_TASKS_PER_JOB)
             .enumerate()
             .for_each_init(
-                || Scratch::new(k, channels),
+                || Scratch::new(k, channels, order2.is_some()),
                 |scr, (blk, ((xb, rec), pv))| {
                     let b0 = blk * per;
                     let b1 = b0 + xb.len() / channels;
