@@ -9,6 +9,10 @@
 //!   the pair columns once per pair, [`NocsHead::time_part`] the φ(t) columns once per step, and
 //!   [`NocsHead::forward_split`] adds the x_t columns per evaluation — the same function as
 //!   [`NocsHead::forward`].
+//!   At one shared t the whole evaluation runs fused over blocks of rows, one task each
+//!   (`fused_eval`): every Linear is the same kernel call with the same epilogue as the
+//!   layer-by-layer path, so the result is bitwise that path's, while a block's activations stay
+//!   in the core's cache instead of streaming `[T, 512]` tensors through memory between layers.
 //! - Time embedding `φ(t) = [cos(t f_i) …, sin(t f_i) …]`, `f_i = exp(−ln(10000)·i/(h − 1))`,
 //!   `h` = half the width (256), cos first.
 
@@ -16,8 +20,9 @@ use candle_core::{Device, Module, Result, Tensor};
 use candle_nn::VarBuilder;
 
 use super::config::ModelConfig;
+use super::kernels;
 use super::ops::{self, Act, Kernels, LinearWeight};
-use super::reslayer::{Lin, ResLayer, forward_chain, res_chain};
+use super::reslayer::{FusedChain, FusedLin, Lin, ResLayer, forward_chain, res_chain};
 
 /// The sinusoidal time embedding of network times `t` (`t = 1000 σ`): `[T, width]`, cos first.
 /// Computed in f64 and rounded to f32 (in f32 the argument `t·f_i`, t up to 1000, would already be
@@ -256,6 +261,9 @@ pub struct NocsPairPart {
     pub skip: Tensor,
 }
 
+/// Rows per task of the NOCS head's fused evaluation (at most; evened out over the threads).
+const NOCS_ROW_BLOCK: usize = 192;
+
 /// The φ(t) columns of the NOCS head's first layer: `[1, 512]` for a shared t or `[T, 512]`.
 #[derive(Clone, Debug)]
 pub struct NocsTimePart {
@@ -357,6 +365,21 @@ impl NocsHead {
         time: &NocsTimePart,
         x_t: &Tensor,
     ) -> Result<NocsOutput> {
+        if time.h1.dim(0)? == 1
+            && let Some(out) = self.fused_eval(pair, time, x_t)?
+        {
+            return Ok(out);
+        }
+        self.forward_split_layers(pair, time, x_t)
+    }
+
+    /// [`NocsHead::forward_split`] layer by layer, on tensors.
+    fn forward_split_layers(
+        &self,
+        pair: &NocsPairPart,
+        time: &NocsTimePart,
+        x_t: &Tensor,
+    ) -> Result<NocsOutput> {
         if time.h1.dim(0)? == 1 {
             // One shared t: the φ(t) part is a bias, so each first-layer half is one fused pass
             // `act(pair + (x_t·Wₓᵀ + φ-part))` (ReLU fused for fc1, whose output is only used
@@ -378,6 +401,100 @@ impl NocsHead {
                 .add(&ops::linear(x_t, &self.fc0.x, None)?)?;
         let h = self.mlp[0].finish(&h1, &skip)?;
         self.tail(&h)
+    }
+
+    /// [`NocsHead::forward_split`] at one shared t, fused over blocks of rows (module docs);
+    /// `None` when a weight is not held packed or an input is not an f32 CPU tensor of the
+    /// expected shape (the caller then runs the layer-by-layer path).
+    fn fused_eval(
+        &self,
+        pair: &NocsPairPart,
+        time: &NocsTimePart,
+        x_t: &Tensor,
+    ) -> Result<Option<NocsOutput>> {
+        use candle_core::DType;
+        let last = self.mlp.len() - 1;
+        let f32_cpu = |t: &Tensor| t.dtype() == DType::F32 && t.device().is_cpu();
+        if ![&pair.h1, &pair.skip, &time.h1, &time.skip, x_t]
+            .into_iter()
+            .all(f32_cpu)
+            || x_t.rank() != 2
+        {
+            return Ok(None);
+        }
+        let (m, c) = x_t.dims2()?;
+        let width = self.mlp[0].d_out;
+        if c != self.fc1.x.dims().1
+            || pair.h1.dims() != [m, width]
+            || pair.skip.dims() != [m, width]
+            || self.mlp[0].fc1.weight.dims().0 != width
+        {
+            return Ok(None);
+        }
+        let vec = |t: &Tensor| t.flatten_all()?.to_vec1::<f32>();
+        let (Some(fc1x), Some(fc0x), Some(fc2), Some(logstd)) = (
+            FusedLin::with_bias(&self.fc1.x, Some(vec(&time.h1)?)),
+            FusedLin::with_bias(&self.fc0.x, Some(vec(&time.skip)?)),
+            FusedLin::with_bias(&self.mlp[0].fc2.weight, Some(vec(&self.mlp[0].fc2.bias)?)),
+            FusedLin::with_bias(&self.logstd.weight, Some(vec(&self.logstd.bias)?)),
+        ) else {
+            return Ok(None);
+        };
+        let (Some(mid), Some(tail)) = (
+            FusedChain::new(&self.mlp[1..last])?,
+            FusedChain::new(&self.mlp[last..])?,
+        ) else {
+            return Ok(None);
+        };
+        if last < 2 {
+            return Ok(None);
+        }
+        let d_mid = self.mlp[last].d_in;
+        let out_w = tail.width_out;
+        let (x_t, h1, skip) = (x_t.contiguous()?, pair.h1.contiguous()?, pair.skip.contiguous()?);
+        let mut raw = vec![0f32; m * out_w];
+        let mut ls = vec![0f32; m];
+        kernels::with_slice(&x_t, |xs| {
+            kernels::with_slice(&h1, |h1| {
+                kernels::with_slice(&skip, |sk| {
+                    use rayon::prelude::*;
+                    let threads = rayon::current_num_threads().max(1);
+                    // Blocks of whole AMX row groups (32) and f32 microkernel rows (12).
+                    let per_thread = m.div_ceil(threads * NOCS_ROW_BLOCK);
+                    let block = m.div_ceil(threads * per_thread).div_ceil(96) * 96;
+                    let wmax = width.max(mid.width_max).max(tail.width_max).max(d_mid);
+                    raw.par_chunks_mut(block * out_w)
+                        .zip(ls.par_chunks_mut(block))
+                        .enumerate()
+                        .for_each(|(bi, (raw, ls))| {
+                            // The chain's four buffers, then a1, skip, h and the middle layers'
+                            // output.
+                            kernels::with_buffers(block * wmax, |chain| {
+                                kernels::with_buffers(block * wmax, |own| {
+                                    let [a1, skb, h, hm] = own;
+                                    let rows = ls.len();
+                                    let r0 = bi * block;
+                                    let xs = &xs[r0 * c..(r0 + rows) * c];
+                                    let (n, nm) = (rows * width, rows * d_mid);
+                                    let span = r0 * width..r0 * width + n;
+                                    fc1x.run(xs, rows, Some(&h1[span.clone()]), Act::Relu, a1);
+                                    fc0x.run(xs, rows, Some(&sk[span]), Act::None, skb);
+                                    fc2.run(&a1[..n], rows, Some(&skb[..n]), Act::None, h);
+                                    let hm = &mut hm[..nm];
+                                    mid.run_layers(chain, rows, width, Some(&h[..n]), Some(hm));
+                                    logstd.run(hm, rows, None, Act::None, ls);
+                                    tail.run_layers(chain, rows, d_mid, Some(hm), Some(raw));
+                                })
+                            })
+                        });
+                })
+            })
+        })???;
+        let dev = x_t.device();
+        Ok(Some(NocsOutput {
+            raw: Tensor::from_vec(raw, (m, out_w), dev)?,
+            logstd: Tensor::from_vec(ls, (m, 1), dev)?,
+        }))
     }
 
     fn tail(&self, h0: &Tensor) -> Result<NocsOutput> {
@@ -429,6 +546,47 @@ mod tests {
             assert!(d < 1e-5, "split differs by {d}");
         }
         assert_eq!(plain.raw.dims(), &[t, cfg.gm_output_dim()]);
+    }
+
+    /// The fused evaluation at a shared t is the layer-by-layer one bitwise, in f32 and in the
+    /// bf16 tier, on 1 and 3 threads, with a row count that leaves partial blocks.
+    #[test]
+    fn fused_evaluation_is_the_layer_path_bitwise() {
+        use crate::model::golden_init::golden_network_with;
+        use crate::model::{KernelConfig, Precision};
+        let cfg = ModelConfig::small();
+        let dev = Device::Cpu;
+        let t = 461;
+        let pair = Tensor::randn(0f32, 1.0, (t, cfg.pair_dim), &dev).unwrap();
+        let x_t = Tensor::randn(0f32, 1.0, (t, 6), &dev).unwrap();
+        for precision in [Precision::F32, Precision::Bf16] {
+            let k = Kernels::new(&KernelConfig::default(), precision);
+            let net = golden_network_with(&cfg, 11, &k).unwrap();
+            let head = &net.nocs_head;
+            let pp = head.pair_part(&pair).unwrap();
+            let tp = head.time_part(&[437.5], &dev).unwrap();
+            let layers = head.forward_split_layers(&pp, &tp, &x_t).unwrap();
+            for threads in [1, 3] {
+                let pool = rayon::ThreadPoolBuilder::new()
+                    .num_threads(threads)
+                    .build()
+                    .unwrap();
+                let fused = pool
+                    .install(|| head.fused_eval(&pp, &tp, &x_t))
+                    .unwrap()
+                    .expect("packed weights take the fused evaluation");
+                for (a, b) in [(&layers.raw, &fused.raw), (&layers.logstd, &fused.logstd)] {
+                    assert_eq!(a.dims(), b.dims());
+                    let (a, b) = (
+                        a.flatten_all().unwrap().to_vec1::<f32>().unwrap(),
+                        b.flatten_all().unwrap().to_vec1::<f32>().unwrap(),
+                    );
+                    if let Some(i) = (0..a.len()).find(|&i| a[i].to_bits() != b[i].to_bits()) {
+                        panic!("{precision:?} {threads} threads: element {i}: {} vs {}", a[i], b[i]);
+                    }
+                }
+            }
+        }
     }
 
     #[test]

@@ -155,6 +155,16 @@ pub fn packed_f32(w: &LinearWeight) -> Option<&PackedMatrix> {
     }
 }
 
+/// The bf16 form of a weight and the path its kernels chose, for callers that run the bf16
+/// kernel on their own slices (the fused ResLayer chains): `Some` only when the weight is held
+/// in bf16.
+pub fn packed_bf16(w: &LinearWeight) -> Option<(&PackedBf16, MatmulPath)> {
+    match &*w.repr {
+        WeightRepr::Bf16(p) => Some((p, w.kernels.matmul())),
+        _ => None,
+    }
+}
+
 /// `act(residual + (x · wᵀ + b))`, each part optional (one fused pass in the fast path).
 pub fn linear_fused(
     x: &Tensor,

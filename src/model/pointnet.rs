@@ -128,11 +128,10 @@ impl FusedChain<'_> {
         if n == 0 || k == 0 || c == 0 {
             return out;
         }
-        let buf =
-            || -> [Vec<f32>; 4] { std::array::from_fn(|_| vec![0f32; rows_max * self.width_max]) };
         out.par_chunks_mut(per_chunk * c)
             .enumerate()
-            .for_each_init(buf, |bufs, (ci, o)| {
+            .for_each(|(ci, o)| {
+                super::kernels::with_buffers(rows_max * self.width_max, |bufs| {
                 let p0 = ci * per_chunk;
                 let np = o.len() / c;
                 let rows = np * k;
@@ -160,6 +159,7 @@ impl FusedChain<'_> {
                         }
                     }
                 }
+                })
             });
         out
     }
@@ -336,10 +336,11 @@ mod tests {
         assert_eq!(&local[0..6], &[0.0, 0.0, 0.0, 0.5, 0.0, 0.0]);
     }
 
-    /// The fused per-radius chain gives the tensor path's numbers bitwise (f32, on the best ISA
-    /// and on scalar code), and a chain with a bf16-held weight leaves it for the tensor path.
+    /// The fused per-radius chain gives the tensor path's numbers bitwise: f32 on the best ISA
+    /// and on scalar code, and the bf16 tier (its bf16-held layers on AMX / AVX512-BF16 where
+    /// this CPU has them, on one and on three threads).
     #[test]
-    fn fused_chain_is_the_tensor_path_bitwise_and_bf16_layers_leave_it() {
+    fn fused_chain_is_the_tensor_path_bitwise_in_both_precisions() {
         use crate::model::golden_init::golden_network_with;
         use crate::model::{IsaCap, KernelConfig, MatmulPath, ModelConfig, Precision};
         let cfg = ModelConfig::small();
@@ -354,12 +355,20 @@ mod tests {
             })
             .collect();
         let dev = candle_core::Device::Cpu;
-        for isa in [IsaCap::Auto, IsaCap::Scalar] {
+        let runs = [
+            (IsaCap::Auto, Precision::F32, 2),
+            (IsaCap::Scalar, Precision::F32, 2),
+            (IsaCap::Auto, Precision::Bf16, 1),
+            (IsaCap::Auto, Precision::Bf16, 3),
+        ];
+        let mut bf16_layers = 0;
+        for (isa, precision, threads) in runs {
             let kc = KernelConfig {
                 isa,
                 ..KernelConfig::default()
             };
-            let net = golden_network_with(&cfg, 11, &Kernels::new(&kc, Precision::F32)).unwrap();
+            let kern = Kernels::new(&kc, precision);
+            let net = golden_network_with(&cfg, 11, &kern).unwrap();
             let pn = &net.pointnet;
             let balls: Vec<(f32, usize)> = pn
                 .cfg
@@ -370,32 +379,32 @@ mod tests {
                 .collect();
             let all = ball_query_multi(&pts, &balls);
             for (layers, (&(r, k), idx)) in pn.radii.iter().zip(balls.iter().zip(&all)) {
+                bf16_layers += layers
+                    .iter()
+                    .flat_map(|l| [Some(&l.fc1), Some(&l.fc2), l.fc0.as_ref()])
+                    .flatten()
+                    .filter(|f| f.weight.path() != MatmulPath::F32)
+                    .count();
                 let chain = FusedChain::new(layers)
                     .unwrap()
-                    .expect("f32 packed weights take the fused chain");
-                let fused = chain.forward_max(&pts, idx, k, r);
+                    .expect("packed weights take the fused chain");
+                let pool = rayon::ThreadPoolBuilder::new()
+                    .num_threads(threads)
+                    .build()
+                    .unwrap();
+                let fused = pool.install(|| chain.forward_max(&pts, idx, k, r));
                 let tensor = radius_chain_tensor(layers, &pts, idx, k, r, &dev)
                     .unwrap()
                     .flatten_all()
                     .unwrap()
                     .to_vec1::<f32>()
                     .unwrap();
-                assert_eq!(fused, tensor, "{isa:?}, radius {r}");
+                assert_eq!(fused, tensor, "{isa:?} {precision:?}, radius {r}");
             }
         }
-        let k = Kernels::new(&KernelConfig::default(), Precision::Bf16);
-        let net = golden_network_with(&cfg, 11, &k).unwrap();
-        for layers in &net.pointnet.radii {
-            let bf16_held = layers.iter().any(|l| {
-                [Some(&l.fc1), Some(&l.fc2), l.fc0.as_ref()]
-                    .into_iter()
-                    .flatten()
-                    .any(|f| f.weight.path() != MatmulPath::F32)
-            });
-            assert_eq!(FusedChain::new(layers).unwrap().is_none(), bf16_held);
-            if k.matmul() == MatmulPath::F32 {
-                assert!(!bf16_held, "no bf16 path on this CPU: every weight f32");
-            }
+        let bf16_tier = Kernels::new(&KernelConfig::default(), Precision::Bf16);
+        if bf16_tier.matmul() != MatmulPath::F32 {
+            assert!(bf16_layers > 0, "the bf16 tier holds some PointNet layers in bf16");
         }
     }
 }

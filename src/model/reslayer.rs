@@ -4,9 +4,10 @@
 use candle_core::{Module, Result, Tensor};
 use candle_nn::VarBuilder;
 
-use super::kernels::{self, Isa};
+use super::kernels::bf16::{self, PackedBf16};
 use super::kernels::packed::{self, Epilogue, PackedMatrix};
-use super::ops::{self, Act, Kernels, LinearWeight};
+use super::kernels::{self, Isa};
+use super::ops::{self, Act, Kernels, LinearWeight, MatmulPath};
 
 /// Rows per task of [`FusedChain::forward_rows`] (at most; the blocks are evened out over the
 /// threads): a block's four activation buffers stay in the core's L2 cache.
@@ -128,8 +129,8 @@ pub fn res_chain(
     Ok(layers)
 }
 
-/// Applies a chain of layers in order. With packed f32 weights of at most
-/// [`FUSED_WEIGHT_BYTES`] and a 2-D f32 input the chain runs fused over blocks of rows
+/// Applies a chain of layers in order. With packed weights (f32, or bf16 in the bf16 tier) of
+/// at most [`FUSED_WEIGHT_BYTES`] and a 2-D f32 input the chain runs fused over blocks of rows
 /// ([`FusedChain::forward_rows`], bitwise the same).
 pub fn forward_chain(layers: &[ResLayer], x: &Tensor) -> Result<Tensor> {
     if let (Some(first), Some(last)) = (layers.first(), layers.last())
@@ -138,7 +139,7 @@ pub fn forward_chain(layers: &[ResLayer], x: &Tensor) -> Result<Tensor> {
         && x.rank() == 2
         && x.dim(1)? == first.d_in
         && let Some(chain) = FusedChain::new(layers)?
-        && chain.weight_len() * 4 <= FUSED_WEIGHT_BYTES
+        && chain.weight_bytes() <= FUSED_WEIGHT_BYTES
     {
         let m = x.dim(0)?;
         let x = x.contiguous()?;
@@ -152,9 +153,17 @@ pub fn forward_chain(layers: &[ResLayer], x: &Tensor) -> Result<Tensor> {
     Ok(h)
 }
 
+/// The weight of a [`FusedLin`]: packed f32, or bf16 with the path it runs on.
+enum FusedWeight<'a> {
+    F32(&'a PackedMatrix),
+    Bf16(&'a PackedBf16, MatmulPath),
+}
+
 /// One Linear of a [`FusedChain`]: the packed weight and its bias.
 pub(crate) struct FusedLin<'a> {
-    w: &'a PackedMatrix,
+    w: FusedWeight<'a>,
+    /// `(n, k)`.
+    dims: (usize, usize),
     bias: Vec<f32>,
     /// The instruction set the layer's [`Kernels`] chose.
     isa: Isa,
@@ -162,30 +171,66 @@ pub(crate) struct FusedLin<'a> {
 
 impl<'a> FusedLin<'a> {
     fn new(l: &'a Lin) -> Result<Option<Self>> {
-        let Some(w) = ops::packed_f32(&l.weight) else {
-            return Ok(None);
-        };
         if l.bias.dtype() != candle_core::DType::F32 {
             return Ok(None);
         }
-        Ok(Some(FusedLin {
-            w,
-            bias: l.bias.to_vec1::<f32>()?,
-            isa: l.weight.kernels().isa(),
-        }))
+        Ok(Self::with_bias(&l.weight, Some(l.bias.to_vec1::<f32>()?)))
     }
 
-    /// `out = act(residual + (x · Wᵀ + b))` on `rows` rows (the packed kernel's fused epilogue, as
+    /// `weight` with `bias` (`[n]` values, or none); `None` when the weight is not held packed.
+    pub(crate) fn with_bias(weight: &'a LinearWeight, bias: Option<Vec<f32>>) -> Option<Self> {
+        let w = match (ops::packed_f32(weight), ops::packed_bf16(weight)) {
+            (Some(w), _) => FusedWeight::F32(w),
+            (None, Some((w, path))) => FusedWeight::Bf16(w, path),
+            (None, None) => return None,
+        };
+        Some(FusedLin {
+            w,
+            dims: weight.dims(),
+            bias: bias.unwrap_or_default(),
+            isa: weight.kernels().isa(),
+        })
+    }
+
+    /// Output width.
+    pub(crate) fn n(&self) -> usize {
+        self.dims.0
+    }
+
+    /// The weight's bytes as held.
+    fn bytes(&self) -> usize {
+        let (n, k) = self.dims;
+        match self.w {
+            FusedWeight::F32(_) => 4 * n * k,
+            FusedWeight::Bf16(..) => 2 * n * k,
+        }
+    }
+
+    /// `out = act(residual + (x · Wᵀ + b))` on `rows` rows (the kernel's fused epilogue, as
     /// [`ops::linear_fused`] runs it), on the calling thread.
-    fn run(&self, x: &[f32], rows: usize, residual: Option<&[f32]>, act: Act, out: &mut [f32]) {
+    pub(crate) fn run(
+        &self,
+        x: &[f32],
+        rows: usize,
+        residual: Option<&[f32]>,
+        act: Act,
+        out: &mut [f32],
+    ) {
         let ep = Epilogue {
             accumulate: false,
-            bias: Some(&self.bias),
+            bias: (!self.bias.is_empty()).then_some(&self.bias[..]),
             residual,
             act,
         };
-        let out = &mut out[..rows * self.w.n()];
-        packed::matmul_fused_on((self.isa, false), (x, rows), self.w, out, &ep);
+        let out = &mut out[..rows * self.n()];
+        match self.w {
+            FusedWeight::F32(w) => {
+                packed::matmul_fused_on((self.isa, false), (x, rows), w, out, &ep)
+            }
+            FusedWeight::Bf16(w, path) => {
+                bf16::matmul_bf16_on((path, self.isa, false), (x, rows), w, out, &ep)
+            }
+        }
     }
 }
 
@@ -193,9 +238,9 @@ impl<'a> FusedLin<'a> {
 /// runs on four buffers the task reuses, so the intermediate activations stay in the core's cache
 /// and nothing but the block's result leaves the task ([`FusedChain::forward_rows`]; the
 /// PointNet's per-radius chain also gathers its neighbourhoods and max-pools inside the task).
-/// Each Linear is the same kernel call with the same epilogue as [`ResLayer`]'s tensor path, whose
-/// every output is one FMA chain independent of the blocking, so the result is bitwise that
-/// path's (and independent of the thread count).
+/// Each Linear is the same kernel call with the same epilogue as [`ResLayer`]'s tensor path (f32
+/// or bf16, as the weight is held), whose every output is one sum in a fixed order independent
+/// of the blocking, so the result is bitwise that path's (and independent of the thread count).
 pub(crate) struct FusedChain<'a> {
     /// Per layer: `(fc0, fc1, fc2)`, `fc0` only when the widths differ.
     layers: Vec<(Option<FusedLin<'a>>, FusedLin<'a>, FusedLin<'a>)>,
@@ -230,12 +275,11 @@ impl<'a> FusedChain<'a> {
         }))
     }
 
-    /// The number of weight values in the chain.
-    pub(crate) fn weight_len(&self) -> usize {
-        let len = |f: &FusedLin| f.w.n() * f.w.k();
+    /// The bytes of the chain's weights as held.
+    pub(crate) fn weight_bytes(&self) -> usize {
         self.layers
             .iter()
-            .map(|(fc0, fc1, fc2)| fc0.as_ref().map_or(0, len) + len(fc1) + len(fc2))
+            .map(|(fc0, fc1, fc2)| fc0.as_ref().map_or(0, FusedLin::bytes) + fc1.bytes() + fc2.bytes())
             .sum()
     }
 
@@ -259,7 +303,7 @@ impl<'a> FusedChain<'a> {
                 _ => &cur[..rows * d],
             };
             fc1.run(x, rows, None, Act::Relu, a1);
-            let w = fc1.w.n();
+            let w = fc1.n();
             let residual: &[f32] = match fc0 {
                 Some(f) => {
                     f.run(x, rows, None, Act::None, skip);
@@ -293,12 +337,13 @@ impl<'a> FusedChain<'a> {
         let per_thread = m.div_ceil(threads * ROW_BLOCK);
         let block = m.div_ceil(threads * per_thread).div_ceil(12) * 12;
         let width = self.width_max.max(d_in);
-        let buf = || -> [Vec<f32>; 4] { std::array::from_fn(|_| vec![0f32; block * width]) };
         out.par_chunks_mut(block * c)
             .zip(x.par_chunks(block * d_in))
-            .for_each_init(buf, |bufs, (o, xs)| {
+            .for_each(|(o, xs)| {
                 let rows = o.len() / c;
-                self.run_layers(bufs, rows, d_in, Some(xs), Some(o));
+                kernels::with_buffers(block * width, |bufs| {
+                    self.run_layers(bufs, rows, d_in, Some(xs), Some(o))
+                });
             });
         out
     }

@@ -187,20 +187,100 @@ fn convert_body(src: &[f32], dst: &mut [u16]) {
 
 multiversion!(fn convert_slice(src: &[f32], dst: &mut [u16]) => convert_body);
 
-/// `x` `[m, k]` → bf16 `[mp, kp]` (rows padded to a multiple of [`RB`], zeros past `k` and `m`).
-fn convert_rows(isa: Isa, x: &[f32], m: usize, k: usize, kp: usize) -> Aligned {
-    let mp = m.div_ceil(RB) * RB;
-    let mut xb = Aligned::zeros(mp * kp);
-    let rows_per_task = (super::rows::ELEMS_PER_TASK / kp.max(1)).max(1);
-    xb.as_mut_slice()[..m * kp]
-        .par_chunks_mut(rows_per_task * kp)
-        .zip(x.par_chunks(rows_per_task * k.max(1)))
-        .for_each(|(dst, src)| {
-            for (d, s) in dst.chunks_exact_mut(kp).zip(src.chunks(k.max(1))) {
-                convert_slice(isa, &s[..k], &mut d[..k]);
+/// Row `i` (of 16) of a group in A-tile order: `src` (`k` values) into `dst` (the group's
+/// `kp/32` tiles of 16 × 32), zeros past `k`.
+#[inline(always)]
+fn convert_row_tiled_body(src: &[f32], dst: &mut [u16], i: usize) {
+    for (t, tile) in dst.chunks_exact_mut(16 * KB).enumerate() {
+        let d = &mut tile[i * KB..(i + 1) * KB];
+        let c0 = (t * KB).min(src.len());
+        let c1 = ((t + 1) * KB).min(src.len());
+        for (d, s) in d.iter_mut().zip(&src[c0..c1]) {
+            *d = f32_to_bf16(*s);
+        }
+        d[c1 - c0..].fill(0);
+    }
+}
+
+multiversion!(fn convert_row_tiled(src: &[f32], dst: &mut [u16], i: usize) => convert_row_tiled_body);
+
+/// `x` `[m, k]` → bf16 `dst` (`mp·kp` values: rows padded to a multiple of [`RB`], zeros past
+/// `k` and `m`); every element of `dst` is written. On rayon's pool when `parallel`.
+///
+/// Row-major `[mp, kp]`, or with `tiles` in AMX A-tile order: for each group of 16 rows, its
+/// `kp/32` tiles one after the other, each 16 rows × 32 values contiguous (1 KB), so an A tile
+/// is one contiguous load and a block's A operands are two sequential streams.
+fn convert_rows(
+    isa: Isa,
+    x: &[f32],
+    (m, k, kp): (usize, usize, usize),
+    dst: &mut [u16],
+    (parallel, tiles): (bool, bool),
+) {
+    let (rows, pad) = dst.split_at_mut(m.div_ceil(16) * 16 * kp);
+    pad.fill(0);
+    if tiles {
+        // Groups of 16 rows: dst group g = rows 16g..16g+16.
+        let convert = |(g, dst): (usize, &mut [u16])| {
+            for i in 0..16 {
+                let r = 16 * g + i;
+                let src = if r < m { &x[r * k..(r + 1) * k] } else { &[][..] };
+                convert_row_tiled(isa, src, dst, i);
             }
-        });
-    xb
+        };
+        if parallel {
+            rows.par_chunks_mut(16 * kp).enumerate().for_each(convert);
+        } else {
+            rows.chunks_mut(16 * kp).enumerate().for_each(convert);
+        }
+        return;
+    }
+    let convert = |(dst, src): (&mut [u16], &[f32])| {
+        for (d, s) in dst.chunks_exact_mut(kp).zip(src.chunks(k.max(1))) {
+            convert_slice(isa, &s[..k], &mut d[..k]);
+            d[k..].fill(0);
+        }
+    };
+    let (rows, pad) = rows.split_at_mut(m * kp);
+    pad.fill(0);
+    if parallel {
+        let rows_per_task = (super::rows::ELEMS_PER_TASK / kp.max(1)).max(1);
+        rows.par_chunks_mut(rows_per_task * kp)
+            .zip(x.par_chunks(rows_per_task * k.max(1)))
+            .for_each(convert);
+    } else {
+        convert((rows, x));
+    }
+}
+
+std::thread_local! {
+    /// Each thread's buffer for the converted activations (grown as needed, never shrunk), so
+    /// a product does not allocate and zero a fresh one.
+    static SCRATCH: std::cell::RefCell<Vec<u16>> = const { std::cell::RefCell::new(Vec::new()) };
+}
+
+/// Runs `f` on a 64-byte aligned `len`-element buffer (contents unspecified): this thread's
+/// scratch, or a fresh buffer while the scratch is in use (a product started from inside another
+/// one's parallel section on the same thread).
+fn with_scratch<R>(len: usize, f: impl FnOnce(&mut [u16]) -> R) -> R {
+    fn aligned(v: &mut Vec<u16>, len: usize) -> &mut [u16] {
+        if v.len() < len + 32 {
+            v.resize(len + 32, 0);
+        }
+        let off = v.as_ptr().align_offset(64).min(32);
+        &mut v[off..off + len]
+    }
+    let mut f = Some(f);
+    let done = SCRATCH.with(|cell| {
+        let mut v = cell.try_borrow_mut().ok()?;
+        let f = f.take()?;
+        Some(f(aligned(&mut v, len)))
+    });
+    match (done, f) {
+        (Some(r), _) => r,
+        (None, Some(f)) => f(aligned(&mut Vec::new(), len)),
+        (None, None) => unreachable!("the scratch closure ran but returned nothing"),
+    }
 }
 
 /// `out = act(residual + (bf16(x) · bf16(W)ᵀ + bias))` as the [`Epilogue`] says (sums in f32),
@@ -215,6 +295,22 @@ pub fn matmul_bf16(
     isa: Isa,
     x: &[f32],
     m: usize,
+    w: &PackedBf16,
+    out: &mut [f32],
+    ep: &Epilogue,
+) {
+    matmul_bf16_on((path, isa, true), (x, m), w, out, ep)
+}
+
+/// [`matmul_bf16`], on rayon's pool when `parallel`, else on the calling thread alone (for
+/// callers that already run one task per block of rows). The same result either way: each
+/// output is summed by one task in a fixed order.
+///
+/// # Panics
+/// As [`matmul_bf16`].
+pub fn matmul_bf16_on(
+    (path, isa, parallel): (MatmulPath, Isa, bool),
+    (x, m): (&[f32], usize),
     w: &PackedBf16,
     out: &mut [f32],
     ep: &Epilogue,
@@ -248,31 +344,35 @@ pub fn matmul_bf16(
     } else {
         MatmulPath::F32
     };
-    let xb = convert_rows(isa, x, m, k, w.kp);
-    let blocks = w.panels / 2;
-    let threads = rayon::current_num_threads().max(1);
-    let (pt, rt) = if m * n * k.max(1) < PAR_MIN_FLOPS || threads == 1 {
-        (1, 1)
-    } else {
-        split(threads, blocks, m.div_ceil(RB))
-    };
-    let out_ptr = SendPtr(out.as_mut_ptr());
-    let xs = xb.as_slice();
-    let run = |t: usize| {
-        let (bi, ri) = (t % pt, t / pt);
-        let (b0, b1) = (blocks * bi / pt, blocks * (bi + 1) / pt);
-        let rblocks = m.div_ceil(RB);
-        let r0 = (rblocks * ri / rt) * RB;
-        let r1 = ((rblocks * (ri + 1) / rt) * RB).min(m);
-        // SAFETY: task t writes only rows r0..r1 × columns of blocks b0..b1 of `out`, disjoint
-        // from every other task's region, and `out` outlives the parallel loop.
-        unsafe { task(path, isa, xs, w, out_ptr, (r0, r1), (b0, b1), ep) }
-    };
-    if pt * rt == 1 {
-        run(0);
-    } else {
-        (0..pt * rt).into_par_iter().for_each(run);
-    }
+    let mp = m.div_ceil(RB) * RB;
+    with_scratch(mp * w.kp, |xs| {
+        let parallel = parallel && rayon::current_num_threads() > 1;
+        convert_rows(isa, x, (m, k, w.kp), xs, (parallel, path == MatmulPath::Amx));
+        let xs = &*xs;
+        let blocks = w.panels / 2;
+        let threads = rayon::current_num_threads().max(1);
+        let (pt, rt) = if m * n * k.max(1) < PAR_MIN_FLOPS || !parallel {
+            (1, 1)
+        } else {
+            split(threads, blocks, m.div_ceil(RB))
+        };
+        let out_ptr = SendPtr(out.as_mut_ptr());
+        let run = |t: usize| {
+            let (bi, ri) = (t % pt, t / pt);
+            let (b0, b1) = (blocks * bi / pt, blocks * (bi + 1) / pt);
+            let rblocks = m.div_ceil(RB);
+            let r0 = (rblocks * ri / rt) * RB;
+            let r1 = ((rblocks * (ri + 1) / rt) * RB).min(m);
+            // SAFETY: task t writes only rows r0..r1 × columns of blocks b0..b1 of `out`,
+            // disjoint from every other task's region, and `out` outlives the parallel loop.
+            unsafe { task(path, isa, xs, w, out_ptr, (r0, r1), (b0, b1), ep) }
+        };
+        if pt * rt == 1 {
+            run(0);
+        } else {
+            (0..pt * rt).into_par_iter().for_each(run);
+        }
+    })
 }
 
 /// One task: rows `r0..r1` (`r0` a multiple of [`RB`]), column blocks `b0..b1`.
@@ -292,6 +392,12 @@ unsafe fn task(
 ) {
     let (n, kp) = (w.n, w.kp);
     let (col0, col1) = ((b0 * CB).min(n), (b1 * CB).min(n));
+    #[cfg(target_arch = "x86_64")]
+    let _tiles = (path == MatmulPath::Amx).then(|| {
+        // SAFETY: AMX is supported (checked by the caller); the guard releases the tiles when
+        // the task ends (also on unwinding).
+        unsafe { x86::Tiles::configure() }
+    });
     for c0 in (r0..r1).step_by(MC) {
         let c1 = (c0 + MC).min(r1);
         for b in b0..b1 {
@@ -305,16 +411,29 @@ unsafe fn task(
                 MatmulPath::Amx => {
                     let mut tile = [0f32; RB * CB];
                     for r in (c0..c1).step_by(RB) {
-                        // SAFETY: AMX is supported (checked by the caller); rows r..r+32 of
-                        // `xb` exist (padded to a multiple of 32), both panels hold kp/2 pairs,
-                        // `tile` is 32 × 32.
+                        if cols == CB && r + RB <= c1 {
+                            // SAFETY: AMX is supported and the tiles are configured (above);
+                            // rows r..r+32 of `xb` exist, both panels hold kp/2 pairs, and rows
+                            // r..r+32 × columns b·32..b·32+32 of `out` are this task's.
+                            unsafe {
+                                x86::amx_block(
+                                    xb[r * kp..].as_ptr(),
+                                    kp / KB,
+                                    (p0.as_ptr(), p1.as_ptr()),
+                                    out.0.add(r * n + b * CB),
+                                    n,
+                                )
+                            };
+                            continue;
+                        }
+                        // SAFETY: as above, into the 32 × 32 `tile`.
                         unsafe {
                             x86::amx_block(
                                 xb[r * kp..].as_ptr(),
-                                kp,
-                                p0.as_ptr(),
-                                p1.as_ptr(),
+                                kp / KB,
+                                (p0.as_ptr(), p1.as_ptr()),
                                 tile.as_mut_ptr(),
+                                CB,
                             )
                         };
                         for rr in r..(r + RB).min(c1) {
@@ -405,65 +524,85 @@ mod x86 {
         rows: [16, 16, 16, 16, 16, 16, 16, 16, 0, 0, 0, 0, 0, 0, 0, 0],
     };
 
-    /// A 32 × 32 f32 block `c` (row stride 32) = rows `a[0..32]` (bf16, row stride `kp`) times
-    /// panels `b0`, `b1` (`kp/2` pairs × 16 columns × 2 each): tmm0..3 accumulate the four
-    /// 16 × 16 quarters, tmm4/5 hold the two A tiles, tmm6/7 the two B tiles of each 32-deep step.
-    /// The tile state is configured on entry and released on exit.
+    /// The tile configuration of this thread while a task runs ([`amx_block`] needs it): loaded
+    /// by [`Tiles::configure`], released (`tilerelease`) on drop.
+    pub(super) struct Tiles(());
+
+    impl Tiles {
+        /// Loads [`CONFIG`] into this thread's tile state.
+        ///
+        /// # Safety
+        /// AMX-TILE is usable (CPU and OS permission).
+        pub(super) unsafe fn configure() -> Tiles {
+            let cfg = &CONFIG;
+            // SAFETY: the caller's contract; `cfg` is a valid 64-byte palette-1 configuration.
+            unsafe { asm!("ldtilecfg [{cfg}]", cfg = in(reg) cfg, options(nostack)) };
+            Tiles(())
+        }
+    }
+
+    impl Drop for Tiles {
+        fn drop(&mut self) {
+            // SAFETY: a `Tiles` exists only after a successful `ldtilecfg` on a CPU with AMX.
+            unsafe { asm!("tilerelease", options(nostack, nomem)) };
+        }
+    }
+
+    /// A 32 × 32 f32 block at `c` (row stride `ldc` floats) = 32 rows of A (bf16 in A-tile
+    /// order: two groups of 16 rows, each `steps` contiguous 16 × 32 tiles) times panels `b0`,
+    /// `b1` (`16·steps` pairs × 16 columns × 2 each): tmm0..3 accumulate the four 16 × 16
+    /// quarters, tmm4/5 hold the two A tiles, tmm6/7 the two B tiles of each 32-deep step. Needs
+    /// the tiles configured ([`Tiles`]) on this thread.
     ///
     /// # Safety
-    /// AMX-TILE and AMX-BF16 are usable (CPU and OS permission); `a` addresses 32 rows of `kp`
-    /// values (`kp` a positive multiple of 32), `b0`/`b1` `kp·16` values each, `c` 32 × 32.
+    /// AMX-TILE and AMX-BF16 are usable and configured; `a` addresses `2·steps` tiles (512
+    /// values each), `b0`/`b1` `512·steps` values each, `steps > 0`, `c` 32 rows of 32 floats at
+    /// stride `ldc`.
     pub(super) unsafe fn amx_block(
         a: *const u16,
-        kp: usize,
-        b0: *const u16,
-        b1: *const u16,
+        steps: usize,
+        (b0, b1): (*const u16, *const u16),
         c: *mut f32,
+        ldc: usize,
     ) {
-        let cfg = &CONFIG;
-        let lda = kp * 2;
         // SAFETY: the caller's contract; every load stays within the rows and panels above and
         // the stores write exactly the 32 × 32 block.
         unsafe {
             asm!(
-                "ldtilecfg [{cfg}]",
                 "tilezero tmm0",
                 "tilezero tmm1",
                 "tilezero tmm2",
                 "tilezero tmm3",
+                // Each load comes right before the first product that reads it, so it waits
+                // only for the previous step's last reader of its tile (tiles are not renamed).
                 "2:",
-                "tileloadd tmm4, [{a0} + {lda}*1]",
-                "tileloadd tmm5, [{a1} + {lda}*1]",
+                "tileloadd tmm4, [{a0} + {s}*1]",
                 "tileloadd tmm6, [{b0} + {s}*1]",
-                "tileloadd tmm7, [{b1} + {s}*1]",
                 "tdpbf16ps tmm0, tmm4, tmm6",
+                "tileloadd tmm7, [{b1} + {s}*1]",
                 "tdpbf16ps tmm1, tmm4, tmm7",
+                "tileloadd tmm5, [{a1} + {s}*1]",
                 "tdpbf16ps tmm2, tmm5, tmm6",
                 "tdpbf16ps tmm3, tmm5, tmm7",
-                "add {a0}, 64",
-                "add {a1}, 64",
+                "add {a0}, 1024",
+                "add {a1}, 1024",
                 "add {b0}, 1024",
                 "add {b1}, 1024",
                 "dec {steps}",
                 "jnz 2b",
-                "mov {s}, 128",
-                "tilestored [{c} + {s}*1], tmm0",
-                "add {c}, 64",
-                "tilestored [{c} + {s}*1], tmm1",
-                "add {c}, 1984",
-                "tilestored [{c} + {s}*1], tmm2",
-                "add {c}, 64",
-                "tilestored [{c} + {s}*1], tmm3",
-                "tilerelease",
-                cfg = in(reg) cfg,
+                "tilestored [{c} + {ldc}*1], tmm0",
+                "tilestored [{c} + {ldc}*1 + 64], tmm1",
+                "tilestored [{c2} + {ldc}*1], tmm2",
+                "tilestored [{c2} + {ldc}*1 + 64], tmm3",
                 a0 = inout(reg) a => _,
-                a1 = inout(reg) a.add(16 * kp) => _,
+                a1 = inout(reg) a.add(512 * steps) => _,
                 b0 = inout(reg) b0 => _,
                 b1 = inout(reg) b1 => _,
-                lda = in(reg) lda,
+                ldc = in(reg) ldc * 4,
                 s = inout(reg) 64usize => _,
-                steps = inout(reg) kp / 32 => _,
-                c = inout(reg) c => _,
+                steps = inout(reg) steps => _,
+                c = in(reg) c,
+                c2 = in(reg) c.add(16 * ldc),
                 options(nostack),
             );
         }

@@ -66,6 +66,29 @@ fn gemm_par() -> Parallelism {
     }
 }
 
+std::thread_local! {
+    /// Each thread's spare f32 buffers for [`with_buffers`].
+    static BUFFERS: std::cell::RefCell<Vec<Vec<f32>>> = const { std::cell::RefCell::new(Vec::new()) };
+}
+
+/// Runs `f` on `N` buffers of at least `len` elements each, taken from this thread's pool and
+/// put back after, so a task that runs a chain of layers on its own block of rows does not
+/// allocate and zero its activation buffers on every call. The contents are unspecified (a
+/// previous task's values): callers write every element they read. Re-entrant (a nested call
+/// takes other buffers).
+pub(crate) fn with_buffers<const N: usize, R>(len: usize, f: impl FnOnce(&mut [Vec<f32>; N]) -> R) -> R {
+    let mut bufs: [Vec<f32>; N] =
+        std::array::from_fn(|_| BUFFERS.with(|p| p.borrow_mut().pop()).unwrap_or_default());
+    for b in &mut bufs {
+        if b.len() < len {
+            b.resize(len, 0.0);
+        }
+    }
+    let r = f(&mut bufs);
+    BUFFERS.with(|p| p.borrow_mut().extend(bufs));
+    r
+}
+
 /// A raw output pointer shared by rayon tasks that write disjoint parts of one buffer.
 #[derive(Clone, Copy)]
 struct SendPtr(*mut f32);
@@ -630,7 +653,14 @@ fn fused_linear(
     let x = x.contiguous()?;
     let bias = bias.map(|b| b.contiguous()).transpose()?;
     let residual = residual.map(|r| r.contiguous()).transpose()?;
-    let mut out = vec![0f32; m * n];
+    // The product writes every output before it reads any (`accumulate: false`), so the buffer
+    // is not zeroed first: zeroing a 4 MB output costs about as much as the bf16 product that
+    // fills it. The elements are viewed as `f32` only to be written; the length is set after.
+    let mut buf: Vec<f32> = Vec::with_capacity(m * n);
+    // SAFETY: the spare capacity holds m·n elements; every one is written by `product` below
+    // before anything reads it (the kernels' contract with `accumulate: false`).
+    let out =
+        unsafe { std::slice::from_raw_parts_mut(buf.spare_capacity_mut().as_mut_ptr().cast::<f32>(), m * n) };
     // Bias, residual and activation are applied inside the product's cache-resident blocks.
     let run = |xs: &[f32], b: Option<&[f32]>, r: Option<&[f32]>, out: &mut [f32]| {
         let ep = packed::Epilogue {
@@ -643,16 +673,18 @@ fn fused_linear(
     };
     with_slice(&x, |xs| match (&bias, &residual) {
         (Some(b), Some(r)) => with_slice(b, |bv| {
-            with_slice(r, |rv| run(xs, Some(bv), Some(rv), &mut out))
+            with_slice(r, |rv| run(xs, Some(bv), Some(rv), out))
         })?,
-        (Some(b), None) => with_slice(b, |bv| run(xs, Some(bv), None, &mut out)),
-        (None, Some(r)) => with_slice(r, |rv| run(xs, None, Some(rv), &mut out)),
+        (Some(b), None) => with_slice(b, |bv| run(xs, Some(bv), None, out)),
+        (None, Some(r)) => with_slice(r, |rv| run(xs, None, Some(rv), out)),
         (None, None) => {
-            run(xs, None, None, &mut out);
+            run(xs, None, None, out);
             Ok(())
         }
     })??;
-    Tensor::from_vec(out, out_dims, &Device::Cpu)
+    // SAFETY: the product above wrote all m·n elements (it returns only after every task ran).
+    unsafe { buf.set_len(m * n) };
+    Tensor::from_vec(buf, out_dims, &Device::Cpu)
 }
 
 #[cfg(test)]

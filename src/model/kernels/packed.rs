@@ -366,20 +366,10 @@ pub(super) unsafe fn finish_rows(
             let span = r * n + col0..r * n + col1;
             match (ep.residual, ep.bias) {
                 (Some(res), Some(b)) => {
-                    for ((o, x), y) in o.iter_mut().zip(&res[span]).zip(&b[col0..col1]) {
-                        *o = x + (*o + y);
-                    }
+                    super::rows::residual_bias_inplace(isa, o, &res[span], &b[col0..col1])
                 }
-                (Some(res), None) => {
-                    for (o, x) in o.iter_mut().zip(&res[span]) {
-                        *o += x;
-                    }
-                }
-                (None, Some(b)) => {
-                    for (o, y) in o.iter_mut().zip(&b[col0..col1]) {
-                        *o += y;
-                    }
-                }
+                (Some(res), None) => super::rows::add_inplace(isa, o, &res[span]),
+                (None, Some(b)) => super::rows::add_inplace(isa, o, &b[col0..col1]),
                 (None, None) => {}
             }
         }

@@ -160,3 +160,27 @@ multiversion!(
     /// `x = max(x, 0)` elementwise, in place; NaN stays NaN.
     pub(crate) fn relu_inplace(x: &mut [f32]) => relu_inplace_body
 );
+
+#[inline(always)]
+fn residual_bias_body(o: &mut [f32], res: &[f32], b: &[f32]) {
+    for ((o, x), y) in o.iter_mut().zip(res).zip(b) {
+        *o = x + (*o + y);
+    }
+}
+
+multiversion!(
+    /// `o = res + (o + b)` elementwise (a Linear's epilogue, torch's order).
+    pub(crate) fn residual_bias_inplace(o: &mut [f32], res: &[f32], b: &[f32]) => residual_bias_body
+);
+
+#[inline(always)]
+fn add_body(o: &mut [f32], x: &[f32]) {
+    for (o, x) in o.iter_mut().zip(x) {
+        *o += x;
+    }
+}
+
+multiversion!(
+    /// `o += x` elementwise.
+    pub(crate) fn add_inplace(o: &mut [f32], x: &[f32]) => add_body
+);

@@ -266,10 +266,12 @@ pub fn avx512_bf16_supported() -> bool {
 pub fn amx_supported() -> bool {
     #[cfg(all(target_arch = "x86_64", target_os = "linux"))]
     {
-        static GRANTED: std::sync::OnceLock<bool> = std::sync::OnceLock::new();
-        avx512_bf16_supported()
-            && cpu_has_amx_bf16()
-            && *GRANTED.get_or_init(request_amx_permission)
+        // Asked once: CPUID is a trap to the hypervisor in a virtual machine, and this is asked
+        // on every bf16 product.
+        static USABLE: std::sync::OnceLock<bool> = std::sync::OnceLock::new();
+        *USABLE.get_or_init(|| {
+            avx512_bf16_supported() && cpu_has_amx_bf16() && request_amx_permission()
+        })
     }
     #[cfg(not(all(target_arch = "x86_64", target_os = "linux")))]
     {

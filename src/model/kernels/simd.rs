@@ -25,6 +25,7 @@ pub enum Isa {
 
 impl Isa {
     /// Whether this CPU can run the variant.
+    #[inline]
     pub fn supported(self) -> bool {
         match self {
             Isa::Scalar => true,
