@@ -1,6 +1,7 @@
 //! Developer timing of single network stages on golden weights (the DINOv2 backbone at 224 px
-//! and the box head at T = 2048), median of `REPEATS` runs, in a local pool of `THREADS` threads:
-//! `cargo run --release --example stage_times -- THREADS REPEATS [f32|bf16] [dinov2,box_head]`.
+//! , the box head at T = 2048 and the PointNet at N = 1024), median of `REPEATS` runs, in a local pool of `THREADS` threads:
+//! `cargo run --release --features tools --example stage_times -- THREADS REPEATS [f32|bf16]
+//! [dinov2,box_head,pointnet]`.
 use std::time::Instant;
 
 use candle_core::{Device, Module, Tensor};
@@ -39,6 +40,8 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let dev = Device::Cpu;
     let crop = Tensor::randn(0f32, 1.0, (1, 3, 224, 224), &dev)?;
     let pf = Tensor::randn(0f32, 1.0, (2048, cfg.pair_dim), &dev)?;
+    // 1024 points in a 20 cm cube 0.6 m in front of the camera.
+    let pts = ((Tensor::rand(0f32, 1.0, (1024, 3), &dev)? * 0.2)? + 0.5)?;
     let mut out = Vec::new();
     pool.install(|| {
         for s in stages.split(',') {
@@ -54,6 +57,12 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                         std::hint::black_box(net.box_head.forward(&pf).unwrap());
                     },
                     repeats * 4,
+                ),
+                "pointnet" => median(
+                    || {
+                        std::hint::black_box(net.pointnet.forward_stages(&pts).unwrap());
+                    },
+                    repeats,
                 ),
                 _ => continue,
             };

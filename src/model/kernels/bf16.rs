@@ -187,22 +187,28 @@ fn convert_body(src: &[f32], dst: &mut [u16]) {
 
 multiversion!(fn convert_slice(src: &[f32], dst: &mut [u16]) => convert_body);
 
-/// Row `i` (of 16) of a group in A-tile order: `src` (`k` values) into `dst` (the group's
-/// `kp/32` tiles of 16 × 32), zeros past `k`.
+/// One group of 16 rows in A-tile order: `src` (`rows ≤ 16` rows of `k` values) into `dst` (the
+/// group's `kp/32` tiles of 16 × 32); zeros past `k` and past `rows`.
 #[inline(always)]
-fn convert_row_tiled_body(src: &[f32], dst: &mut [u16], i: usize) {
+fn convert_group_tiled_body(src: &[f32], k: usize, dst: &mut [u16]) {
+    let rows = src.len() / k.max(1);
     for (t, tile) in dst.chunks_exact_mut(16 * KB).enumerate() {
-        let d = &mut tile[i * KB..(i + 1) * KB];
-        let c0 = (t * KB).min(src.len());
-        let c1 = ((t + 1) * KB).min(src.len());
-        for (d, s) in d.iter_mut().zip(&src[c0..c1]) {
-            *d = f32_to_bf16(*s);
+        let c0 = (t * KB).min(k);
+        let c1 = ((t + 1) * KB).min(k);
+        for (i, d) in tile.chunks_exact_mut(KB).enumerate() {
+            if i < rows {
+                for (d, s) in d.iter_mut().zip(&src[i * k + c0..i * k + c1]) {
+                    *d = f32_to_bf16(*s);
+                }
+                d[c1 - c0..].fill(0);
+            } else {
+                d.fill(0);
+            }
         }
-        d[c1 - c0..].fill(0);
     }
 }
 
-multiversion!(fn convert_row_tiled(src: &[f32], dst: &mut [u16], i: usize) => convert_row_tiled_body);
+multiversion!(fn convert_group_tiled(src: &[f32], k: usize, dst: &mut [u16]) => convert_group_tiled_body);
 
 /// `x` `[m, k]` → bf16 `dst` (`mp·kp` values: rows padded to a multiple of [`RB`], zeros past
 /// `k` and `m`); every element of `dst` is written. On rayon's pool when `parallel`.
@@ -222,11 +228,15 @@ fn convert_rows(
     if tiles {
         // Groups of 16 rows: dst group g = rows 16g..16g+16.
         let convert = |(g, dst): (usize, &mut [u16])| {
-            for i in 0..16 {
-                let r = 16 * g + i;
-                let src = if r < m { &x[r * k..(r + 1) * k] } else { &[][..] };
-                convert_row_tiled(isa, src, dst, i);
+            let (r0, r1) = ((16 * g).min(m), (16 * g + 16).min(m));
+            let src = &x[r0 * k..r1 * k];
+            #[cfg(target_arch = "x86_64")]
+            if super::select::avx512_bf16_supported() {
+                // SAFETY: AVX512-BF16 (with AVX-512 F/BW) is supported, checked just above.
+                unsafe { x86::convert_group_tiled(src, k, dst) };
+                return;
             }
+            convert_group_tiled(isa, src, k, dst);
         };
         if parallel {
             rows.par_chunks_mut(16 * kp).enumerate().for_each(convert);
@@ -605,6 +615,44 @@ mod x86 {
                 c2 = in(reg) c.add(16 * ldc),
                 options(nostack),
             );
+        }
+    }
+
+    /// [`super::convert_group_tiled`] with `vcvtne2ps2bf16` (32 values per instruction,
+    /// round to nearest even, NaN stays NaN; denormal inputs become zero, as the tile unit reads
+    /// bf16 denormals anyway).
+    ///
+    /// # Safety
+    /// The CPU supports AVX512-BF16 and AVX-512F/BW; `dst` holds whole 16 × 32 tiles and `src`
+    /// at most 16 rows of `k` values, `k ≤ 32 ·` the tiles.
+    #[target_feature(enable = "avx512f,avx512bw,avx512vl,avx512bf16")]
+    pub(super) unsafe fn convert_group_tiled(src: &[f32], k: usize, dst: &mut [u16]) {
+        let rows = src.len() / k.max(1);
+        for (t, tile) in dst.chunks_exact_mut(16 * 32).enumerate() {
+            let c0 = (t * 32).min(k);
+            let len = ((t + 1) * 32).min(k) - c0;
+            let (m_lo, m_hi): (__mmask16, __mmask16) = if len >= 32 {
+                (0xffff, 0xffff)
+            } else if len > 16 {
+                (0xffff, ((1u32 << (len - 16)) - 1) as u16)
+            } else {
+                (((1u32 << len) - 1) as u16, 0)
+            };
+            for (i, d) in tile.chunks_exact_mut(32).enumerate() {
+                // SAFETY: masked loads read only `len` values of row i from column c0 (inside
+                // `src`); the store writes the 64 bytes of `d`.
+                unsafe {
+                    let v = if i < rows {
+                        let p = src.as_ptr().add(i * k + c0);
+                        let lo = _mm512_maskz_loadu_ps(m_lo, p);
+                        let hi = _mm512_maskz_loadu_ps(m_hi, p.wrapping_add(16));
+                        std::mem::transmute::<__m512bh, __m512i>(_mm512_cvtne2ps_pbh(hi, lo))
+                    } else {
+                        _mm512_setzero_si512()
+                    };
+                    _mm512_storeu_si512(d.as_mut_ptr().cast(), v);
+                }
+            }
         }
     }
 

@@ -357,32 +357,19 @@ pub(super) unsafe fn finish_rows(
     (col0, col1): (usize, usize),
     ep: &Epilogue,
 ) {
-    // SAFETY (every `row` below): row r, columns col0..col1 belong to the caller.
-    let row =
-        |r: usize| unsafe { std::slice::from_raw_parts_mut(out.0.add(r * n + col0), col1 - col0) };
-    if ep.bias.is_some() || ep.residual.is_some() {
-        for r in c0..c1 {
-            let o = row(r);
-            let span = r * n + col0..r * n + col1;
-            match (ep.residual, ep.bias) {
-                (Some(res), Some(b)) => {
-                    super::rows::residual_bias_inplace(isa, o, &res[span], &b[col0..col1])
-                }
-                (Some(res), None) => super::rows::add_inplace(isa, o, &res[span]),
-                (None, Some(b)) => super::rows::add_inplace(isa, o, &b[col0..col1]),
-                (None, None) => {}
-            }
-        }
+    if ep.bias.is_none() && ep.residual.is_none() && ep.act == Act::None {
+        return;
     }
-    if ep.act != Act::None {
-        for r in c0..c1 {
-            match ep.act {
-                Act::Relu => super::rows::relu_inplace(isa, row(r)),
-                Act::Gelu => super::rows::gelu_inplace(isa, row(r)),
-                Act::None => {}
-            }
-        }
-    }
+    // SAFETY: rows c0..c1, columns col0..col1 of `out` belong to the caller (its contract).
+    let mut rows = unsafe { super::rows::BlockRows::new(out.0, n) };
+    super::rows::finish_block(
+        isa,
+        &mut rows,
+        (c0, c1),
+        (col0, col1),
+        (ep.residual, ep.bias),
+        ep.act,
+    );
 }
 
 /// Portable tile: `rows × cols` outputs, each a sequential FMA chain over `kc`.

@@ -161,6 +161,7 @@ multiversion!(
     pub(crate) fn relu_inplace(x: &mut [f32]) => relu_inplace_body
 );
 
+/// `o = res + (o + b)` elementwise (a Linear's epilogue, torch's order).
 #[inline(always)]
 fn residual_bias_body(o: &mut [f32], res: &[f32], b: &[f32]) {
     for ((o, x), y) in o.iter_mut().zip(res).zip(b) {
@@ -168,11 +169,7 @@ fn residual_bias_body(o: &mut [f32], res: &[f32], b: &[f32]) {
     }
 }
 
-multiversion!(
-    /// `o = res + (o + b)` elementwise (a Linear's epilogue, torch's order).
-    pub(crate) fn residual_bias_inplace(o: &mut [f32], res: &[f32], b: &[f32]) => residual_bias_body
-);
-
+/// `o += x` elementwise.
 #[inline(always)]
 fn add_body(o: &mut [f32], x: &[f32]) {
     for (o, x) in o.iter_mut().zip(x) {
@@ -180,7 +177,63 @@ fn add_body(o: &mut [f32], x: &[f32]) {
     }
 }
 
+/// A block of an output matrix that one task owns: rows of stride `n` starting at `ptr`.
+pub(crate) struct BlockRows {
+    ptr: *mut f32,
+    n: usize,
+}
+
+impl BlockRows {
+    /// # Safety
+    /// For every `(r, c0, c1)` later passed to [`BlockRows::row`], `ptr + r·n + c0 .. c1` must be
+    /// valid, written by nobody else while this value lives.
+    pub(crate) unsafe fn new(ptr: *mut f32, n: usize) -> Self {
+        BlockRows { ptr, n }
+    }
+
+    #[inline(always)]
+    fn row(&mut self, r: usize, (c0, c1): (usize, usize)) -> &mut [f32] {
+        // SAFETY: the constructor's contract.
+        unsafe { std::slice::from_raw_parts_mut(self.ptr.add(r * self.n + c0), c1 - c0) }
+    }
+}
+
+/// A Linear's epilogue on rows `r0..r1`, columns `c0..c1` of `out`: `residual + (o + bias)`
+/// (each part optional), then the activation, one pass per row; the same operations per element
+/// as [`relu_inplace`] and [`gelu_inplace`] for the activation.
+#[inline(always)]
+fn finish_block_body(
+    out: &mut BlockRows,
+    (r0, r1): (usize, usize),
+    (c0, c1): (usize, usize),
+    (residual, bias): (Option<&[f32]>, Option<&[f32]>),
+    act: super::Act,
+) {
+    let n = out.n;
+    for r in r0..r1 {
+        let o = out.row(r, (c0, c1));
+        let span = r * n + c0..r * n + c1;
+        match (residual, bias) {
+            (Some(res), Some(b)) => residual_bias_body(o, &res[span], &b[c0..c1]),
+            (Some(res), None) => add_body(o, &res[span]),
+            (None, Some(b)) => add_body(o, &b[c0..c1]),
+            (None, None) => {}
+        }
+        match act {
+            super::Act::Relu => relu_inplace_body(o),
+            super::Act::Gelu => gelu_inplace_body(o),
+            super::Act::None => {}
+        }
+    }
+}
+
 multiversion!(
-    /// `o += x` elementwise.
-    pub(crate) fn add_inplace(o: &mut [f32], x: &[f32]) => add_body
+    /// [`finish_block_body`] compiled for each instruction set (one dispatch per block).
+    pub(crate) fn finish_block(
+        out: &mut BlockRows,
+        rows: (usize, usize),
+        cols: (usize, usize),
+        parts: (Option<&[f32]>, Option<&[f32]>),
+        act: super::Act,
+    ) => finish_block_body
 );

@@ -23,6 +23,22 @@ pub enum Isa {
     Avx512,
 }
 
+/// `(AVX2 + FMA, AVX-512 F/VL/DQ/BW + AVX2)` on this CPU, detected once (every multiversioned
+/// call asks).
+#[cfg(target_arch = "x86_64")]
+fn detected() -> (bool, bool) {
+    static DETECTED: std::sync::OnceLock<(bool, bool)> = std::sync::OnceLock::new();
+    *DETECTED.get_or_init(|| {
+        let avx2 = is_x86_feature_detected!("avx2") && is_x86_feature_detected!("fma");
+        let avx512 = avx2
+            && is_x86_feature_detected!("avx512f")
+            && is_x86_feature_detected!("avx512vl")
+            && is_x86_feature_detected!("avx512dq")
+            && is_x86_feature_detected!("avx512bw");
+        (avx2, avx512)
+    })
+}
+
 impl Isa {
     /// Whether this CPU can run the variant.
     #[inline]
@@ -30,15 +46,9 @@ impl Isa {
         match self {
             Isa::Scalar => true,
             #[cfg(target_arch = "x86_64")]
-            Isa::Avx2 => is_x86_feature_detected!("avx2") && is_x86_feature_detected!("fma"),
+            Isa::Avx2 => detected().0,
             #[cfg(target_arch = "x86_64")]
-            Isa::Avx512 => {
-                Isa::Avx2.supported()
-                    && is_x86_feature_detected!("avx512f")
-                    && is_x86_feature_detected!("avx512vl")
-                    && is_x86_feature_detected!("avx512dq")
-                    && is_x86_feature_detected!("avx512bw")
-            }
+            Isa::Avx512 => detected().1,
             #[cfg(not(target_arch = "x86_64"))]
             _ => false,
         }
