@@ -17,6 +17,11 @@ const ROW_BLOCK: usize = 192;
 /// (the box head's 1.4 MB) and loses to the per-layer split (each thread a share of the panels)
 /// when they do not (the NOCS head's 2 MB 512 → 512 layer).
 const FUSED_WEIGHT_BYTES: usize = 3 << 19;
+/// [`FUSED_WEIGHT_BYTES`] for a chain held all in bf16 on the AMX / AVX512-BF16 kernel: its
+/// blocks are fast enough that streaming the weights from L3 once per block costs less than
+/// streaming the activations through memory between layers (the pair encoder's four 512 → 512
+/// ResLayers, 4 MB).
+const FUSED_WEIGHT_BYTES_BF16: usize = 6 << 20;
 
 /// A linear layer in PyTorch layout (`weight` `[out, in]`, `bias` `[out]`), applied with
 /// [`ops::linear`]. The weight is held once, packed for the Linear kernel ([`LinearWeight`]).
@@ -139,7 +144,7 @@ pub fn forward_chain(layers: &[ResLayer], x: &Tensor) -> Result<Tensor> {
         && x.rank() == 2
         && x.dim(1)? == first.d_in
         && let Some(chain) = FusedChain::new(layers)?
-        && chain.weight_bytes() <= FUSED_WEIGHT_BYTES
+        && chain.weight_bytes() <= chain.fuse_limit()
     {
         let m = x.dim(0)?;
         let x = x.contiguous()?;
@@ -273,6 +278,18 @@ impl<'a> FusedChain<'a> {
             width_max,
             width_out,
         }))
+    }
+
+    /// The largest chain that [`forward_chain`] runs fused: [`FUSED_WEIGHT_BYTES`] when any
+    /// weight is f32, [`FUSED_WEIGHT_BYTES_BF16`] when all are bf16.
+    pub(crate) fn fuse_limit(&self) -> usize {
+        let all_bf16 = self.layers.iter().all(|(fc0, fc1, fc2)| {
+            [fc0.as_ref(), Some(fc1), Some(fc2)]
+                .into_iter()
+                .flatten()
+                .all(|f| matches!(f.w, FusedWeight::Bf16(..)))
+        });
+        if all_bf16 { FUSED_WEIGHT_BYTES_BF16 } else { FUSED_WEIGHT_BYTES }
     }
 
     /// The bytes of the chain's weights as held.
@@ -409,7 +426,14 @@ mod tests {
     /// count, on shapes with row tails and a projection and an identity skip.
     #[test]
     fn fused_chain_is_bitwise_the_layer_by_layer_path() {
-        let dims = [24usize, 24, 3];
+        use crate::model::{KernelConfig, Precision};
+        // f32, and the bf16 tier with layers wide enough to be held in bf16.
+        for (precision, dims) in [(Precision::F32, [24usize, 24, 3]), (Precision::Bf16, [48, 48, 32])] {
+            check_fused_chain(Kernels::new(&KernelConfig::default(), precision), &dims);
+        }
+    }
+
+    fn check_fused_chain(kernels: Kernels, dims: &[usize]) {
         let d_in = 40;
         let mut m = HashMap::new();
         let mut a = d_in;
@@ -434,8 +458,13 @@ mod tests {
             a = b;
         }
         let vb = VarBuilder::from_tensors(m, DType::F32, &Device::Cpu);
-        let layers = res_chain(vb, d_in, &dims, &Kernels::default()).unwrap();
+        let layers = res_chain(vb, d_in, dims, &kernels).unwrap();
         assert!(FusedChain::new(&layers).unwrap().is_some());
+        if kernels.precision() == crate::model::Precision::Bf16
+            && kernels.matmul() != MatmulPath::F32
+        {
+            assert!(layers.iter().all(|l| l.fc2.weight.path() != MatmulPath::F32));
+        }
         let rows = 413;
         let x = t(&rand(rows * d_in), &[rows, d_in]);
         let mut want = x.clone();
@@ -449,9 +478,9 @@ mod tests {
                 .build()
                 .unwrap();
             let got = pool.install(|| forward_chain(&layers, &x)).unwrap();
-            assert_eq!(got.dims(), &[rows, 3]);
+            assert_eq!(got.dims(), &[rows, dims[dims.len() - 1]]);
             let got: Vec<f32> = got.flatten_all().unwrap().to_vec1().unwrap();
-            assert_eq!(got, want, "{threads} threads");
+            assert_eq!(got, want, "{:?}, {threads} threads", kernels.precision());
         }
     }
 }
