@@ -10,9 +10,13 @@
 //! `vdpbf16ps`.
 //!
 //! At each call the activations `x` are converted to bf16 once (rows padded to a multiple of 32,
-//! columns to the padded `k`, zeros), then:
-//! - **AMX** ([`MatmulPath::Amx`]): 32 × 32 output blocks in four `tmm` accumulators
-//!   (`tdpbf16ps`, 16 × 16 × 32 each), A tiles from the converted rows, B tiles from the panels;
+//! columns to the padded `k`, zeros) into this thread's reusable buffer, then:
+//! - **AMX** ([`MatmulPath::Amx`]): the activations in A-tile order (each 16 × 32 tile 1 KB
+//!   contiguous, converted with `vcvtne2ps2bf16`); 32 × 32 output blocks in four `tmm`
+//!   accumulators (`tdpbf16ps`, 16 × 16 × 32 each), A tiles from the converted rows, B tiles
+//!   from the panels; the tile configuration is loaded once per task and released when it ends,
+//!   and each tile load comes right before the first product that reads it (tiles are not
+//!   renamed, so a load waits for the last reader of its register);
 //! - **AVX512-BF16** ([`MatmulPath::Avx512Bf16`]): 12 rows × 32 columns in 24 `zmm`
 //!   accumulators, one `vdpbf16ps` per pair of inputs;
 //! - anything else: a portable reference loop (bf16 products, f32 sums; tests and CPUs without
