@@ -274,27 +274,22 @@ std::thread_local! {
 }
 
 /// Runs `f` on a 64-byte aligned `len`-element buffer (contents unspecified): this thread's
-/// scratch, or a fresh buffer while the scratch is in use (a product started from inside another
-/// one's parallel section on the same thread).
+/// scratch, taken out for the call and put back after, so a product started from inside another
+/// one's parallel section on the same thread finds it empty and uses a fresh one.
 fn with_scratch<R>(len: usize, f: impl FnOnce(&mut [u16]) -> R) -> R {
-    fn aligned(v: &mut Vec<u16>, len: usize) -> &mut [u16] {
-        if v.len() < len + 32 {
-            v.resize(len + 32, 0);
+    let mut v = SCRATCH.with(|cell| std::mem::take(&mut *cell.borrow_mut()));
+    if v.len() < len + 32 {
+        v.resize(len + 32, 0);
+    }
+    let off = v.as_ptr().align_offset(64).min(32);
+    let r = f(&mut v[off..off + len]);
+    SCRATCH.with(|cell| {
+        let mut kept = cell.borrow_mut();
+        if kept.len() < v.len() {
+            *kept = v;
         }
-        let off = v.as_ptr().align_offset(64).min(32);
-        &mut v[off..off + len]
-    }
-    let mut f = Some(f);
-    let done = SCRATCH.with(|cell| {
-        let mut v = cell.try_borrow_mut().ok()?;
-        let f = f.take()?;
-        Some(f(aligned(&mut v, len)))
     });
-    match (done, f) {
-        (Some(r), _) => r,
-        (None, Some(f)) => f(aligned(&mut Vec::new(), len)),
-        (None, None) => unreachable!("the scratch closure ran but returned nothing"),
-    }
+    r
 }
 
 /// `out = act(residual + (bf16(x) · bf16(W)ᵀ + bias))` as the [`Epilogue`] says (sums in f32),
