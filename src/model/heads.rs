@@ -414,6 +414,9 @@ impl NocsHead {
     ) -> Result<Option<NocsOutput>> {
         use candle_core::DType;
         let last = self.mlp.len() - 1;
+        if last < 2 {
+            return Ok(None);
+        }
         let f32_cpu = |t: &Tensor| t.dtype() == DType::F32 && t.device().is_cpu();
         if ![&pair.h1, &pair.skip, &time.h1, &time.skip, x_t]
             .into_iter()
@@ -427,16 +430,15 @@ impl NocsHead {
         if c != self.fc1.x.dims().1
             || pair.h1.dims() != [m, width]
             || pair.skip.dims() != [m, width]
-            || self.mlp[0].fc1.weight.dims().0 != width
         {
             return Ok(None);
         }
         let vec = |t: &Tensor| t.flatten_all()?.to_vec1::<f32>();
         let (Some(fc1x), Some(fc0x), Some(fc2), Some(logstd)) = (
-            FusedLin::with_bias(&self.fc1.x, Some(vec(&time.h1)?)),
-            FusedLin::with_bias(&self.fc0.x, Some(vec(&time.skip)?)),
-            FusedLin::with_bias(&self.mlp[0].fc2.weight, Some(vec(&self.mlp[0].fc2.bias)?)),
-            FusedLin::with_bias(&self.logstd.weight, Some(vec(&self.logstd.bias)?)),
+            FusedLin::with_bias(&self.fc1.x, vec(&time.h1)?),
+            FusedLin::with_bias(&self.fc0.x, vec(&time.skip)?),
+            FusedLin::with_bias(&self.mlp[0].fc2.weight, vec(&self.mlp[0].fc2.bias)?),
+            FusedLin::with_bias(&self.logstd.weight, vec(&self.logstd.bias)?),
         ) else {
             return Ok(None);
         };
@@ -446,9 +448,6 @@ impl NocsHead {
         ) else {
             return Ok(None);
         };
-        if last < 2 {
-            return Ok(None);
-        }
         let d_mid = self.mlp[last].d_in;
         let out_w = tail.width_out;
         let (x_t, h1, skip) = (x_t.contiguous()?, pair.h1.contiguous()?, pair.skip.contiguous()?);

@@ -134,8 +134,8 @@ pub fn res_chain(
     Ok(layers)
 }
 
-/// Applies a chain of layers in order. With packed weights (f32, or bf16 in the bf16 tier) of
-/// at most [`FUSED_WEIGHT_BYTES`] and a 2-D f32 input the chain runs fused over blocks of rows
+/// Applies a chain of layers in order. With packed weights (f32, or bf16 in the bf16 tier) within
+/// [`FusedChain::fuse_limit`] and a 2-D f32 input the chain runs fused over blocks of rows
 /// ([`FusedChain::forward_rows`], bitwise the same).
 pub fn forward_chain(layers: &[ResLayer], x: &Tensor) -> Result<Tensor> {
     if let (Some(first), Some(last)) = (layers.first(), layers.last())
@@ -179,11 +179,11 @@ impl<'a> FusedLin<'a> {
         if l.bias.dtype() != candle_core::DType::F32 {
             return Ok(None);
         }
-        Ok(Self::with_bias(&l.weight, Some(l.bias.to_vec1::<f32>()?)))
+        Ok(Self::with_bias(&l.weight, l.bias.to_vec1::<f32>()?))
     }
 
-    /// `weight` with `bias` (`[n]` values, or none); `None` when the weight is not held packed.
-    pub(crate) fn with_bias(weight: &'a LinearWeight, bias: Option<Vec<f32>>) -> Option<Self> {
+    /// `weight` with `bias` (`[n]` values); `None` when the weight is not held packed.
+    pub(crate) fn with_bias(weight: &'a LinearWeight, bias: Vec<f32>) -> Option<Self> {
         let w = match (ops::packed_f32(weight), ops::packed_bf16(weight)) {
             (Some(w), _) => FusedWeight::F32(w),
             (None, Some((w, path))) => FusedWeight::Bf16(w, path),
@@ -192,7 +192,7 @@ impl<'a> FusedLin<'a> {
         Some(FusedLin {
             w,
             dims: weight.dims(),
-            bias: bias.unwrap_or_default(),
+            bias,
             isa: weight.kernels().isa(),
         })
     }
@@ -223,7 +223,7 @@ impl<'a> FusedLin<'a> {
     ) {
         let ep = Epilogue {
             accumulate: false,
-            bias: (!self.bias.is_empty()).then_some(&self.bias[..]),
+            bias: Some(&self.bias),
             residual,
             act,
         };

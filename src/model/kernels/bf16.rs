@@ -191,35 +191,12 @@ fn convert_body(src: &[f32], dst: &mut [u16]) {
 
 multiversion!(fn convert_slice(src: &[f32], dst: &mut [u16]) => convert_body);
 
-/// One group of 16 rows in A-tile order: `src` (`rows ≤ 16` rows of `k` values) into `dst` (the
-/// group's `kp/32` tiles of 16 × 32); zeros past `k` and past `rows`.
-#[inline(always)]
-fn convert_group_tiled_body(src: &[f32], k: usize, dst: &mut [u16]) {
-    let rows = src.len() / k.max(1);
-    for (t, tile) in dst.chunks_exact_mut(16 * KB).enumerate() {
-        let c0 = (t * KB).min(k);
-        let c1 = ((t + 1) * KB).min(k);
-        for (i, d) in tile.chunks_exact_mut(KB).enumerate() {
-            if i < rows {
-                for (d, s) in d.iter_mut().zip(&src[i * k + c0..i * k + c1]) {
-                    *d = f32_to_bf16(*s);
-                }
-                d[c1 - c0..].fill(0);
-            } else {
-                d.fill(0);
-            }
-        }
-    }
-}
-
-multiversion!(fn convert_group_tiled(src: &[f32], k: usize, dst: &mut [u16]) => convert_group_tiled_body);
-
 /// `x` `[m, k]` → bf16 `dst` (`mp·kp` values: rows padded to a multiple of [`RB`], zeros past
 /// `k` and `m`); every element of `dst` is written. On rayon's pool when `parallel`.
 ///
-/// Row-major `[mp, kp]`, or with `tiles` in AMX A-tile order: for each group of 16 rows, its
-/// `kp/32` tiles one after the other, each 16 rows × 32 values contiguous (1 KB), so an A tile
-/// is one contiguous load and a block's A operands are two sequential streams.
+/// Row-major `[mp, kp]`, or with `tiles` (the AMX path only) in A-tile order: for each group of
+/// 16 rows, its `kp/32` tiles one after the other, each 16 rows × 32 values contiguous (1 KB), so
+/// an A tile is one contiguous load and a block's A operands are two sequential streams.
 fn convert_rows(
     isa: Isa,
     x: &[f32],
@@ -227,20 +204,20 @@ fn convert_rows(
     dst: &mut [u16],
     (parallel, tiles): (bool, bool),
 ) {
-    let (rows, pad) = dst.split_at_mut(m.div_ceil(16) * 16 * kp);
+    // Only the AMX path asks for tile order, and it exists only on x86-64.
+    #[cfg(not(target_arch = "x86_64"))]
+    let tiles = tiles && false;
+    let used = if tiles { m.div_ceil(16) * 16 } else { m } * kp;
+    let (rows, pad) = dst.split_at_mut(used);
     pad.fill(0);
+    #[cfg(target_arch = "x86_64")]
     if tiles {
         // Groups of 16 rows: dst group g = rows 16g..16g+16.
         let convert = |(g, dst): (usize, &mut [u16])| {
             let (r0, r1) = ((16 * g).min(m), (16 * g + 16).min(m));
-            let src = &x[r0 * k..r1 * k];
-            #[cfg(target_arch = "x86_64")]
-            if super::select::avx512_bf16_supported() {
-                // SAFETY: AVX512-BF16 (with AVX-512 F/BW) is supported, checked just above.
-                unsafe { x86::convert_group_tiled(src, k, dst) };
-                return;
-            }
-            convert_group_tiled(isa, src, k, dst);
+            // SAFETY: tile order is asked only by the AMX path, which needs AVX512-BF16 (with
+            // AVX-512 F/BW; `select::amx_supported`).
+            unsafe { x86::convert_group_tiled(&x[r0 * k..r1 * k], k, dst) };
         };
         if parallel {
             rows.par_chunks_mut(16 * kp).enumerate().for_each(convert);
@@ -255,8 +232,6 @@ fn convert_rows(
             d[k..].fill(0);
         }
     };
-    let (rows, pad) = rows.split_at_mut(m * kp);
-    pad.fill(0);
     if parallel {
         let rows_per_task = (super::rows::ELEMS_PER_TASK / kp.max(1)).max(1);
         rows.par_chunks_mut(rows_per_task * kp)
@@ -617,9 +592,10 @@ mod x86 {
         }
     }
 
-    /// [`super::convert_group_tiled`] with `vcvtne2ps2bf16` (32 values per instruction,
-    /// round to nearest even, NaN stays NaN; denormal inputs become zero, as the tile unit reads
-    /// bf16 denormals anyway).
+    /// One group of 16 rows in A-tile order: `src` (at most 16 rows of `k` values) into `dst`
+    /// (the group's `kp/32` tiles of 16 × 32), zeros past `k` and past the rows, with
+    /// `vcvtne2ps2bf16` (32 values per instruction, round to nearest even, NaN stays NaN;
+    /// denormal inputs become zero, as the tile unit reads bf16 denormals anyway).
     ///
     /// # Safety
     /// The CPU supports AVX512-BF16 and AVX-512F/BW; `dst` holds whole 16 × 32 tiles and `src`

@@ -654,8 +654,8 @@ fn fused_linear(
     let bias = bias.map(|b| b.contiguous()).transpose()?;
     let residual = residual.map(|r| r.contiguous()).transpose()?;
     // The product writes every output before it reads any (`accumulate: false`), so the buffer
-    // is not zeroed first: zeroing a 4 MB output costs about as much as the bf16 product that
-    // fills it. The elements are viewed as `f32` only to be written; the length is set after.
+    // is not zeroed first (zeroing the outputs was 8 % of a bf16 network profile). The elements
+    // are viewed as `f32` only to be written; the length is set after.
     let mut buf: Vec<f32> = Vec::with_capacity(m * n);
     // SAFETY: the spare capacity holds m·n elements; every one is written by `product` below
     // before anything reads it (the kernels' contract with `accumulate: false`).
