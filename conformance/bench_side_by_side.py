@@ -13,7 +13,10 @@ of the engine's pose recovery, and not a network stage.
         --engine ../target/release/unipose9d [--threads 1,2] [--repeats 5] [--out ../docs/PERFORMANCE.md]
 
 Run it on a quiet machine (nothing else using the cores); ratios are engine / torch time, < 1
-means the engine is faster.
+means the engine is faster. On a shared host whose speed drifts from minute to minute, pass
+`--rounds R`: the whole sequence above (every thread count, all four measurements) runs R times
+back to back and each cell is the median of its R round medians, so a slow spell of the host falls
+on every column instead of on one.
 """
 from __future__ import annotations
 
@@ -168,6 +171,12 @@ def write_markdown(path: str, runs: list, meta: dict):
         "",
         f"- Run: {meta['date']}, {meta['machine']}; torch {meta['torch']} "
         f"(CPU capability {meta['cpu_capability']}); engine {meta['engine']}, ISA {meta['isa']}.",
+        f"- CPU: {meta.get('cpu_model', '?')}; bf16 instructions: {meta.get('cpu_bf16', '?')}. "
+        f"Engine bf16 matrix products ran on: {meta.get('bf16_matmul', '?')}"
+        + (" (the bf16 tier's f32 fallback: this CPU has no bf16 instructions, so the engine's "
+           "bf16 columns time the f32 kernels)." if meta.get("bf16_matmul") == "f32" else "."),
+        f"- Rounds: {meta.get('rounds', 1)} (each cell is the median over rounds of each round's "
+        "median; rounds interleave every column, see the script's docstring).",
         "- Times are medians in ms. Torch bf16 = `torch.autocast(\"cpu\", torch.bfloat16)` over "
         "the same calls (network + sampler). GFLOP counts 2 per multiply-add from the shapes; "
         "*floor* is that GFLOP at the engine's measured f32 FMA peak of the same threads "
@@ -201,6 +210,18 @@ def write_markdown(path: str, runs: list, meta: dict):
             lines.append(
                 f"| {label} | {fmt(g, 2)} | {fmt(ef.get(key))} | {fmt(eb.get(key))} | {fmt(t32)} | "
                 f"{fmt(t16)} | {fmt(floor)} | {fmt(ratio(ef.get(key), t32), 2)} | {th} |")
+        best_e = min(((v, p) for v, p in ((ef.get("network_sampler"), "f32"),
+                                            (eb.get("network_sampler"), "bf16")) if v), default=None)
+        t_ns = [(x.get("network_sampler", {}).get("ms_median"), p) for x, p in ((tf, "f32"), (tb, "bf16"))]
+        best_t = min(((v, p) for v, p in t_ns if v), default=None)
+        if best_e and best_t:
+            lines += [
+                "",
+                f"Network + sampler, 1 object, each at its best on this CPU: engine {best_e[1]} "
+                f"{fmt(best_e[0])} ms, torch {best_t[1]} {fmt(best_t[0])} ms: the engine takes "
+                f"{fmt(ratio(best_e[0], best_t[0]), 2)}× torch's time "
+                f"({fmt(ratio(best_t[0], best_e[0]), 2)}× faster).",
+            ]
         lines += [
             "",
             f"Reference numpy RANSAC (calibration + 3 hops × 512 + Kabsch, f64), not a peer: "
@@ -218,6 +239,22 @@ def write_markdown(path: str, runs: list, meta: dict):
             lines.append(
                 f"| {e['objects']} | {fmt(e['ms_per_object'])} | {fmt(ratio(e['ms_per_object'], e1), 2)} | "
                 f"{fmt(b['ms_per_object'] if b else None)} | {fmt(e['peak_rss_mb'], 0)} |")
+        lines += [
+            "",
+            "Where one engine call's time goes, per object (the estimator's own timings; with "
+            "several objects in flight they overlap):",
+            "",
+            "| precision | objects | preprocess | encode (network to pair features) | "
+            "sampler (pair columns + GM-ODE) | pose (calibration + RANSAC) | ms / object |",
+            "| --- | ---: | ---: | ---: | ---: | ---: | ---: |",
+        ]
+        for prec in ("f32", "bf16"):
+            for e in run[f"engine_{prec}"].get("end_to_end", []):
+                ph = e.get("phases_ms_per_object")
+                if ph:
+                    lines.append(
+                        f"| {prec} | {e['objects']} | {fmt(ph['preprocess'])} | {fmt(ph['encode'])} | "
+                        f"{fmt(ph['sampler'])} | {fmt(ph['pose'])} | {fmt(e['ms_per_object'])} |")
         for prec in ("f32", "bf16"):
             err = run[f"engine_{prec}"].get("error")
             if err:
@@ -233,6 +270,8 @@ def main():
     ap.add_argument("--threads", default="1,2")
     ap.add_argument("--repeats", type=int, default=5)
     ap.add_argument("--objects", default="1,4,16")
+    ap.add_argument("--rounds", type=int, default=1,
+                    help="repeat the whole interleaved sequence this many times; cells are medians over rounds")
     ap.add_argument("--out", default="../docs/PERFORMANCE.md")
     ap.add_argument("--json-out", default=None, help="also write every raw number here")
     ap.add_argument("--from-json", default=None, help="only rewrite --out from a --json-out file "
@@ -250,32 +289,99 @@ def main():
                         sys.exit(f"engine {prec} runs now: measure again instead of re-rendering")
         write_markdown(args.out, saved["runs"], saved["meta"])
         return
-    runs = []
+    threads = [int(x) for x in args.threads.split(",")]
+    rounds = {th: [] for th in threads}
     meta = {}
-    for th in [int(x) for x in args.threads.split(",")]:
-        print(f"[{th} threads] torch f32", file=sys.stderr)
-        tf = torch_stages(th, args.repeats, bf16=False)
-        print(f"[{th} threads] torch bf16 autocast", file=sys.stderr)
-        tb = torch_stages(th, args.repeats, bf16=True)
-        print(f"[{th} threads] engine f32", file=sys.stderr)
-        ef = engine_bench(args.engine, th, args.repeats, "f32", args.objects)
-        print(f"[{th} threads] engine bf16", file=sys.stderr)
-        eb = engine_bench(args.engine, th, args.repeats, "bf16", args.objects)
-        runs.append({"threads": th, "torch_f32": tf, "torch_bf16": tb, "engine_f32": ef, "engine_bf16": eb})
-        meta = {
-            "date": datetime.datetime.now(datetime.timezone.utc).strftime("%Y-%m-%d %H:%M UTC"),
-            "machine": f"{platform.machine()}, {os.cpu_count()} logical CPUs",
-            "torch": torch.__version__,
-            "cpu_capability": torch.backends.cpu.get_cpu_capability(),
-            "engine": ef.get("engine", "?"),
-            "isa": ef.get("isa", "?"),
-        }
-        ratios(th, tf, tb, ef, eb)
+    for rnd in range(max(1, args.rounds)):
+        for th in threads:
+            tag = f"[round {rnd + 1}/{args.rounds}, {th} threads]"
+            print(f"{tag} torch f32", file=sys.stderr)
+            tf = torch_stages(th, args.repeats, bf16=False)
+            print(f"{tag} torch bf16 autocast", file=sys.stderr)
+            tb = torch_stages(th, args.repeats, bf16=True)
+            print(f"{tag} engine f32", file=sys.stderr)
+            ef = engine_bench(args.engine, th, args.repeats, "f32", args.objects)
+            print(f"{tag} engine bf16", file=sys.stderr)
+            eb = engine_bench(args.engine, th, args.repeats, "bf16", args.objects)
+            rounds[th].append({"torch_f32": tf, "torch_bf16": tb, "engine_f32": ef, "engine_bf16": eb})
+            meta = {
+                "date": datetime.datetime.now(datetime.timezone.utc).strftime("%Y-%m-%d %H:%M UTC"),
+                "machine": f"{platform.machine()}, {os.cpu_count()} logical CPUs",
+                "torch": torch.__version__,
+                "cpu_capability": torch.backends.cpu.get_cpu_capability(),
+                "engine": ef.get("engine", "?"),
+                "isa": ef.get("isa", "?"),
+                "bf16_matmul": eb.get("matmul", "?"),
+                "rounds": max(1, args.rounds),
+                **cpu_info(),
+            }
+    runs = []
+    for th in threads:
+        rs = rounds[th]
+        run = {"threads": th,
+               "torch_f32": merge_torch([r["torch_f32"] for r in rs]),
+               "torch_bf16": merge_torch([r["torch_bf16"] for r in rs]),
+               "engine_f32": merge_engine([r["engine_f32"] for r in rs]),
+               "engine_bf16": merge_engine([r["engine_bf16"] for r in rs]),
+               "rounds": rs if len(rs) > 1 else None}
+        runs.append(run)
+        ratios(th, run["torch_f32"], run["torch_bf16"], run["engine_f32"], run["engine_bf16"])
     if args.json_out:
         with open(args.json_out, "w") as f:
             json.dump({"meta": meta, "runs": runs}, f, indent=2)
     write_markdown(args.out, runs, meta)
     print(f"wrote {args.out}", file=sys.stderr)
+
+
+def merge_torch(rs: list) -> dict:
+    """Per stage, the median over rounds of each round's median (and the best minimum)."""
+    if len(rs) == 1:
+        return rs[0]
+    return {k: {"ms_median": statistics.median(r[k]["ms_median"] for r in rs),
+                "ms_min": min(r[k]["ms_min"] for r in rs)} for k in rs[0]}
+
+
+def merge_engine(rs: list) -> dict:
+    """One `bench --json` report whose times are medians over rounds (the first round's report
+    otherwise: shapes, FLOP counts and the peak are the same in every round; the peak is the
+    median too, the RSS the largest)."""
+    ok = [r for r in rs if "error" not in r]
+    if len(rs) == 1 or not ok:
+        return rs[0]
+    med = statistics.median
+    out = json.loads(json.dumps(ok[0]))
+    out["peak_gflops"] = med(r["peak_gflops"] for r in ok)
+    for i, st in enumerate(out["stages"]):
+        st["ms_median"] = med(r["stages"][i]["ms_median"] for r in ok)
+        st["ms_min"] = min(r["stages"][i]["ms_min"] for r in ok)
+        st["gflops"] = st["gflop"] / (st["ms_median"] * 1e-3)
+    for i, e in enumerate(out["end_to_end"]):
+        es = sorted((r["end_to_end"][i] for r in ok), key=lambda x: x["ms_per_frame_median"])
+        mid = es[len(es) // 2]
+        for k in ("ms_per_frame_median", "ms_per_object", "phases_ms_per_object"):
+            if k in mid:
+                e[k] = mid[k]
+        e["ms_per_frame_min"] = min(x["ms_per_frame_min"] for x in es)
+        rss = [x["peak_rss_mb"] for x in es if x.get("peak_rss_mb") is not None]
+        e["peak_rss_mb"] = max(rss) if rss else None
+    return out
+
+
+def cpu_info() -> dict:
+    """The CPU's model name and its bf16 instruction sets, from /proc/cpuinfo (Linux)."""
+    model, flags = "?", set()
+    try:
+        with open("/proc/cpuinfo") as f:
+            for ln in f:
+                key, _, val = ln.partition(":")
+                if key.strip() == "model name" and model == "?":
+                    model = val.strip()
+                elif key.strip() == "flags" and not flags:
+                    flags = set(val.split())
+    except OSError:
+        pass
+    bf16 = [n for f, n in (("avx512_bf16", "AVX512-BF16"), ("amx_bf16", "AMX-BF16")) if f in flags]
+    return {"cpu_model": model, "cpu_bf16": ", ".join(bf16) or "none"}
 
 
 def ratios(th, tf, tb, ef, eb):

@@ -29,6 +29,8 @@ fn bench_json_reports_every_stage_and_object_count() {
     let r: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
     assert_eq!(r["precision"], "f32");
     assert_eq!(r["threads"], 2);
+    // f32 precision always runs the f32 kernels.
+    assert_eq!(r["matmul"], "f32");
     assert!(r["peak_gflops"].as_f64().unwrap() > 0.0);
     let stages = r["stages"].as_array().unwrap();
     let keys: Vec<&str> = stages.iter().map(|s| s["key"].as_str().unwrap()).collect();
@@ -75,6 +77,19 @@ fn bench_json_reports_every_stage_and_object_count() {
         // Paper config: about 116 GFLOP per object.
         let g = e["gflop"].as_f64().unwrap() / n;
         assert!((100.0..130.0).contains(&g), "{g} GFLOP per object");
+        // The per-object phases are the estimator's timings: each positive, and together no
+        // more than the call's wall time (objects in flight overlap, never the other way).
+        let p = &e["phases_ms_per_object"];
+        let phases: Vec<f64> = ["preprocess", "encode", "sampler", "pose"]
+            .iter()
+            .map(|k| p[k].as_f64().unwrap())
+            .collect();
+        assert!(phases.iter().all(|&v| v > 0.0), "{p}");
+        let per_object: f64 = phases.iter().sum();
+        assert!(
+            per_object <= frame * (1.0 + 1e-6),
+            "{per_object} ms > {frame} ms"
+        );
         if cfg!(target_os = "linux") {
             let rss = e["peak_rss_mb"].as_f64().unwrap();
             assert!(rss > 50.0 && rss < 4000.0, "{rss} MB");

@@ -81,6 +81,22 @@ pub struct EndToEnd {
     pub gflop: f64,
     /// Peak resident set of the process during these calls (MB = 10⁶ bytes); `None` off Linux.
     pub peak_rss_mb: Option<f64>,
+    /// Where the median call's time went, per object (the estimator's own per-object timings,
+    /// averaged over the objects; with several objects in flight they overlap in wall time).
+    pub phases_ms_per_object: Phases,
+}
+
+/// Mean per-object phase times of one `estimate` call (ms), from [`unipose9d::estimator::StageTimings`].
+#[derive(Debug, Default, Clone, Copy, Serialize)]
+pub struct Phases {
+    /// Mask → points, pair and noise draws.
+    pub preprocess: f64,
+    /// The network up to pair features and box sizes.
+    pub encode: f64,
+    /// The NOCS head's pair columns and the GM-ODE sampler.
+    pub sampler: f64,
+    /// Calibration, N-hop RANSAC and the confidence signals.
+    pub pose: f64,
 }
 
 /// The whole report (`--json`).
@@ -90,6 +106,9 @@ pub struct BenchReport {
     pub precision: String,
     pub threads: usize,
     pub isa: String,
+    /// What the large matrix products ran on: `f32`, `avx512-bf16` or `amx` (`f32` is also the
+    /// bf16 tier's fallback on a CPU without bf16 instructions).
+    pub matmul: String,
     /// Measured f32 FMA peak of the pool's threads (GFLOP/s).
     pub peak_gflops: f64,
     pub config: String,
@@ -283,13 +302,29 @@ fn bench(args: &BenchArgs, pool: std::sync::Arc<rayon::ThreadPool>) -> anyhow::R
     for &n in &args.objects {
         let objs: Vec<Mask> = (0..n).map(|i| masks[i % masks.len()].clone()).collect();
         reset_peak_rss();
+        // Every timed call's wall time (ms) and its mean per-object phases.
+        let mut calls: Vec<(f64, Phases)> = Vec::new();
         let (med, min) = time_ms(w, r, || {
+            let t0 = Instant::now();
             let out = est.estimate(&frame, &objs);
-            match out.into_iter().find_map(Result::err) {
-                Some(e) => Err(anyhow::Error::from(e).context("estimate failed")),
-                None => Ok(()),
+            let wall = t0.elapsed().as_secs_f64() * 1e3;
+            let mut ph = Phases::default();
+            for e in out {
+                let t = e.context("estimate failed")?.timings;
+                ph.preprocess += t.preprocess_s * 1e3 / n as f64;
+                ph.encode += t.encode_s * 1e3 / n as f64;
+                ph.sampler += t.sampler_s * 1e3 / n as f64;
+                ph.pose += t.pose_s * 1e3 / n as f64;
             }
+            calls.push((wall, ph));
+            Ok(())
         })?;
+        // The phases of the median call (warm-up calls come first and are skipped).
+        let timed = &mut calls[w..];
+        timed.sort_by(|a, b| a.0.total_cmp(&b.0));
+        let phases = timed
+            .get(timed.len() / 2)
+            .map_or(Phases::default(), |c| c.1);
         end_to_end.push(EndToEnd {
             objects: n,
             ms_per_frame_median: med,
@@ -297,6 +332,7 @@ fn bench(args: &BenchArgs, pool: std::sync::Arc<rayon::ThreadPool>) -> anyhow::R
             ms_per_object: med / n as f64,
             gflop: per_object * n as f64,
             peak_rss_mb: peak_rss_mb(),
+            phases_ms_per_object: phases,
         });
     }
     Ok(BenchReport {
@@ -304,6 +340,7 @@ fn bench(args: &BenchArgs, pool: std::sync::Arc<rayon::ThreadPool>) -> anyhow::R
         precision: args.precision.to_string(),
         threads: rayon::current_num_threads(),
         isa: format!("{:?}", unipose9d::model::kernels::best_isa()),
+        matmul: est.kernels().matmul().name().to_string(),
         peak_gflops: peak,
         config: format!(
             "ViT-S/14 {} px, N = {}, T = {}, GM-ODE {} × {}, {} hops × {}",
@@ -527,9 +564,10 @@ fn peak_rss_mb() -> Option<f64> {
 
 fn print_table(r: &BenchReport) -> anyhow::Result<()> {
     outln!(
-        "{} · {} · {} threads · {} · peak {:.0} GFLOP/s",
+        "{} · {} (matrix products on {}) · {} threads · {} · peak {:.0} GFLOP/s",
         r.engine,
         r.precision,
+        r.matmul,
         r.threads,
         r.isa,
         r.peak_gflops
@@ -556,21 +594,30 @@ fn print_table(r: &BenchReport) -> anyhow::Result<()> {
         );
     }
     outln!(
-        "{:<10} {:>12} {:>12} {:>10} {:>12}",
+        "{:<10} {:>12} {:>12} {:>10} {:>12}   per object: {:>10} {:>8} {:>8} {:>8}",
         "objects",
         "ms / frame",
         "ms / object",
         "GFLOP/s",
-        "peak RSS MB"
+        "peak RSS MB",
+        "preprocess",
+        "encode",
+        "sampler",
+        "pose"
     );
     for e in &r.end_to_end {
+        let p = &e.phases_ms_per_object;
         outln!(
-            "{:<10} {:>12.1} {:>12.1} {:>10.1} {:>12}",
+            "{:<10} {:>12.1} {:>12.1} {:>10.1} {:>12}               {:>10.1} {:>8.1} {:>8.1} {:>8.1}",
             e.objects,
             e.ms_per_frame_median,
             e.ms_per_object,
             e.gflop / (e.ms_per_frame_median * 1e-3),
-            e.peak_rss_mb.map_or("-".into(), |m| format!("{m:.0}"))
+            e.peak_rss_mb.map_or("-".into(), |m| format!("{m:.0}")),
+            p.preprocess,
+            p.encode,
+            p.sampler,
+            p.pose
         );
     }
     Ok(())
