@@ -157,9 +157,45 @@ fn relu_inplace_body(x: &mut [f32]) {
 }
 
 multiversion!(
-    /// `x = max(x, 0)` elementwise, in place; NaN stays NaN.
-    pub(crate) fn relu_inplace(x: &mut [f32]) => relu_inplace_body
+    /// [`relu_inplace_body`] compiled for each instruction set.
+    fn relu_inplace_mv(x: &mut [f32]) => relu_inplace_body
 );
+
+/// `x = max(x, 0)` elementwise, in place; NaN stays NaN, −0.0 stays −0.0. AVX2 runs
+/// [`relu_avx2`] (full stores), every other ISA the portable select.
+pub(crate) fn relu_inplace(isa: super::simd::Isa, x: &mut [f32]) {
+    #[cfg(target_arch = "x86_64")]
+    if isa == super::simd::Isa::Avx2 && isa.supported() {
+        // SAFETY: the CPU supports AVX2 + FMA (checked just above).
+        return unsafe { relu_avx2(x) };
+    }
+    relu_inplace_mv(isa, x)
+}
+
+/// ReLU with explicit `vmaxps(0, x)`: it returns `x` unless `0 > x`, the same select as
+/// [`relu_inplace_body`] (NaN and −0.0 kept), bitwise. The portable select is a store of zero
+/// where `x < 0`, which LLVM emits for AVX2 as `vmaskmovps` masked stores; those are microcoded
+/// on AMD Zen: on a Zen 3 core the portable loop took 0.51 ns per element and this one 0.09
+/// (rows of 32, in L1), and the masked stores were 42 % of the Linear epilogue's profile.
+/// (AVX-512 masks its stores with `k` registers, which are not slow; it keeps the portable code.)
+///
+/// # Safety
+/// The CPU supports AVX2 + FMA.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+unsafe fn relu_avx2(x: &mut [f32]) {
+    use std::arch::x86_64::{_mm256_loadu_ps, _mm256_max_ps, _mm256_setzero_ps, _mm256_storeu_ps};
+    let zero = _mm256_setzero_ps();
+    let mut chunks = x.chunks_exact_mut(8);
+    for c in &mut chunks {
+        // SAFETY: `c` is 8 contiguous f32 (unaligned loads and stores).
+        unsafe {
+            let v = _mm256_loadu_ps(c.as_ptr());
+            _mm256_storeu_ps(c.as_mut_ptr(), _mm256_max_ps(zero, v));
+        }
+    }
+    relu_inplace_body(chunks.into_remainder());
+}
 
 /// `o = res + (o + b)` elementwise (a Linear's epilogue, torch's order).
 #[inline(always)]
@@ -204,10 +240,23 @@ impl BlockRows {
 #[inline(always)]
 fn finish_block_body(
     out: &mut BlockRows,
+    rows: (usize, usize),
+    cols: (usize, usize),
+    parts: (Option<&[f32]>, Option<&[f32]>),
+    act: super::Act,
+) {
+    finish_block_with(out, rows, cols, parts, act, relu_inplace_body)
+}
+
+/// [`finish_block_body`] with the ReLU given (the AVX2 build passes [`relu_avx2`]).
+#[inline(always)]
+fn finish_block_with(
+    out: &mut BlockRows,
     (r0, r1): (usize, usize),
     (c0, c1): (usize, usize),
     (residual, bias): (Option<&[f32]>, Option<&[f32]>),
     act: super::Act,
+    relu: impl Fn(&mut [f32]),
 ) {
     let n = out.n;
     for r in r0..r1 {
@@ -220,7 +269,7 @@ fn finish_block_body(
             (None, None) => {}
         }
         match act {
-            super::Act::Relu => relu_inplace_body(o),
+            super::Act::Relu => relu(o),
             super::Act::Gelu => gelu_inplace_body(o),
             super::Act::None => {}
         }
@@ -229,7 +278,7 @@ fn finish_block_body(
 
 multiversion!(
     /// [`finish_block_body`] compiled for each instruction set (one dispatch per block).
-    pub(crate) fn finish_block(
+    fn finish_block_mv(
         out: &mut BlockRows,
         rows: (usize, usize),
         cols: (usize, usize),
@@ -237,3 +286,38 @@ multiversion!(
         act: super::Act,
     ) => finish_block_body
 );
+
+/// A Linear's epilogue on a block ([`finish_block_body`]), for `isa`; on AVX2 its ReLU is
+/// [`relu_avx2`].
+pub(crate) fn finish_block(
+    isa: super::simd::Isa,
+    out: &mut BlockRows,
+    rows: (usize, usize),
+    cols: (usize, usize),
+    parts: (Option<&[f32]>, Option<&[f32]>),
+    act: super::Act,
+) {
+    #[cfg(target_arch = "x86_64")]
+    if isa == super::simd::Isa::Avx2 && isa.supported() {
+        // SAFETY: the CPU supports AVX2 + FMA (checked just above).
+        return unsafe { finish_block_avx2(out, rows, cols, parts, act) };
+    }
+    finish_block_mv(isa, out, rows, cols, parts, act)
+}
+
+/// [`finish_block_body`] compiled for AVX2 + FMA with [`relu_avx2`].
+///
+/// # Safety
+/// The CPU supports AVX2 + FMA.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+unsafe fn finish_block_avx2(
+    out: &mut BlockRows,
+    rows: (usize, usize),
+    cols: (usize, usize),
+    parts: (Option<&[f32]>, Option<&[f32]>),
+    act: super::Act,
+) {
+    // SAFETY: this function's own features (AVX2 + FMA) are the ones `relu_avx2` needs.
+    finish_block_with(out, rows, cols, parts, act, |o| unsafe { relu_avx2(o) })
+}

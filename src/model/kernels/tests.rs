@@ -514,3 +514,63 @@ fn kernels_run_on_an_emulated_avx2_only_cpu() {
         "emulated Haswell run failed:\n{stdout}\n{stderr}"
     );
 }
+
+// ------------------------------------------------------------------------------ ReLU stores
+
+/// The AVX2 ReLU (explicit `vmaxps`, full stores) and the AVX2 epilogue that uses it return,
+/// bit for bit, what the portable select returns: NaN kept, −0.0 kept, +0.0 for negatives, on
+/// lengths that are not a multiple of the vector width.
+#[test]
+fn relu_variants_are_bitwise_the_portable_select() {
+    let mut rng = Rng(41);
+    let special = [f32::NAN, -0.0, 0.0, -1e-40, 1e-40, f32::NEG_INFINITY, f32::INFINITY, -3.5];
+    for len in [0usize, 1, 7, 8, 9, 31, 32, 33, 100] {
+        let mut x = rng.vec(len, -2.0, 2.0);
+        for (i, v) in special.iter().enumerate() {
+            if i < len {
+                x[(i * 5) % len] = *v;
+            }
+        }
+        let want: Vec<u32> = x
+            .iter()
+            .map(|&v| if v < 0.0 { 0.0f32 } else { v }.to_bits())
+            .collect();
+        for isa in Isa::all_supported() {
+            let mut y = x.clone();
+            rows::relu_inplace(isa, &mut y);
+            let got: Vec<u32> = y.iter().map(|v| v.to_bits()).collect();
+            assert_eq!(got, want, "relu {isa:?}, len {len}");
+        }
+    }
+    // The epilogue: residual + (o + bias), then ReLU, on a block inside a wider matrix.
+    let (m, n, (r0, r1), (c0, c1)) = (5usize, 45usize, (1usize, 4usize), (3usize, 42usize));
+    let o = rng.vec(m * n, -2.0, 2.0);
+    let res = rng.vec(m * n, -1.0, 1.0);
+    let bias = rng.vec(n, -1.0, 1.0);
+    let mut want = o.clone();
+    for r in r0..r1 {
+        for c in c0..c1 {
+            let v = res[r * n + c] + (o[r * n + c] + bias[c]);
+            want[r * n + c] = if v < 0.0 { 0.0 } else { v };
+        }
+    }
+    for isa in Isa::all_supported() {
+        for parts in [(Some(&res[..]), Some(&bias[..])), (None, None)] {
+            let mut got = o.clone();
+            // SAFETY: `got` is m × n, rows r0..r1 < m, columns c0..c1 ≤ n; nothing else writes it.
+            let mut block = unsafe { rows::BlockRows::new(got.as_mut_ptr(), n) };
+            rows::finish_block(isa, &mut block, (r0, r1), (c0, c1), parts, Act::Relu);
+            let expect: Vec<u32> = if parts.0.is_some() {
+                want.iter().map(|v| v.to_bits()).collect()
+            } else {
+                let mut e = o.clone();
+                for r in r0..r1 {
+                    rows::relu_inplace(Isa::Scalar, &mut e[r * n + c0..r * n + c1]);
+                }
+                e.iter().map(|v| v.to_bits()).collect()
+            };
+            let got: Vec<u32> = got.iter().map(|v| v.to_bits()).collect();
+            assert_eq!(got, expect, "finish_block {isa:?}, residual+bias {}", parts.0.is_some());
+        }
+    }
+}
