@@ -172,7 +172,8 @@ def write_markdown(path: str, runs: list, meta: dict):
         "weights (timing depends only on the shapes).",
         "",
         f"- Run: {meta['date']}, {meta['machine']}; torch {meta['torch']} "
-        f"(CPU capability {meta['cpu_capability']}); engine {meta['engine']}, ISA {meta['isa']}.",
+        f"(CPU capability {meta['cpu_capability']}); engine {meta['engine']}"
+        + (f" at commit {meta['commit']}" if meta.get("commit") else "") + f", ISA {meta['isa']}.",
         f"- CPU: {meta.get('cpu_model', '?')}; bf16 instructions: {meta.get('cpu_bf16', '?')}. "
         f"Engine bf16 matrix products ran on: {meta.get('bf16_matmul', '?')}"
         + (" (the bf16 tier's f32 fallback: this CPU has no bf16 instructions, so the engine's "
@@ -313,6 +314,7 @@ def main():
                 "torch": torch.__version__,
                 "cpu_capability": torch.backends.cpu.get_cpu_capability(),
                 "engine": ef.get("engine", "?"),
+                "commit": git_commit(),
                 "isa": ef.get("isa", "?"),
                 "bf16_matmul": eb.get("matmul", "?"),
                 "rounds": max(1, args.rounds),
@@ -368,6 +370,19 @@ def merge_engine(rs: list) -> dict:
         rss = [x["peak_rss_mb"] for x in es if x.get("peak_rss_mb") is not None]
         e["peak_rss_mb"] = max(rss) if rss else None
     return out
+
+
+def git_commit():
+    """The checkout's commit (short hash, `+dirty` with uncommitted changes), or None outside git."""
+    root = os.path.dirname(os.path.abspath(__file__)) + "/.."
+    try:
+        head = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=root, capture_output=True,
+                              text=True, check=True).stdout.strip()
+        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], cwd=root,
+                               capture_output=True, text=True, check=True).stdout.strip()
+    except (OSError, subprocess.CalledProcessError):
+        return None
+    return head + ("+dirty" if dirty else "")
 
 
 def cpu_info() -> dict:
