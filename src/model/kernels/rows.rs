@@ -157,7 +157,8 @@ fn relu_inplace_body(x: &mut [f32]) {
 }
 
 multiversion!(
-    /// [`relu_inplace_body`] compiled for each instruction set.
+    /// [`relu_inplace_body`] compiled for each instruction set (its AVX2 build goes unused:
+    /// [`relu_inplace`] sends AVX2 to [`relu_avx2`]).
     fn relu_inplace_mv(x: &mut [f32]) => relu_inplace_body
 );
 
@@ -277,7 +278,8 @@ fn finish_block_with(
 }
 
 multiversion!(
-    /// [`finish_block_body`] compiled for each instruction set (one dispatch per block).
+    /// [`finish_block_body`] compiled for each instruction set (one dispatch per block; its AVX2
+    /// build goes unused: [`finish_block`] sends AVX2 to [`finish_block_avx2`]).
     fn finish_block_mv(
         out: &mut BlockRows,
         rows: (usize, usize),
