@@ -294,11 +294,12 @@ def main():
         write_markdown(args.out, saved["runs"], saved["meta"])
         return
     threads = [int(x) for x in args.threads.split(",")]
+    n_rounds = max(1, args.rounds)
     rounds = {th: [] for th in threads}
-    meta = {}
-    for rnd in range(max(1, args.rounds)):
+    commit = git_commit()  # the checkout as the run starts
+    for rnd in range(n_rounds):
         for th in threads:
-            tag = f"[round {rnd + 1}/{args.rounds}, {th} threads]"
+            tag = f"[round {rnd + 1}/{n_rounds}, {th} threads]"
             print(f"{tag} torch f32", file=sys.stderr)
             tf = torch_stages(th, args.repeats, bf16=False)
             print(f"{tag} torch bf16 autocast", file=sys.stderr)
@@ -308,18 +309,19 @@ def main():
             print(f"{tag} engine bf16", file=sys.stderr)
             eb = engine_bench(args.engine, th, args.repeats, "bf16", args.objects)
             rounds[th].append({"torch_f32": tf, "torch_bf16": tb, "engine_f32": ef, "engine_bf16": eb})
-            meta = {
-                "date": datetime.datetime.now(datetime.timezone.utc).strftime("%Y-%m-%d %H:%M UTC"),
-                "machine": f"{platform.machine()}, {os.cpu_count()} logical CPUs",
-                "torch": torch.__version__,
-                "cpu_capability": torch.backends.cpu.get_cpu_capability(),
-                "engine": ef.get("engine", "?"),
-                "commit": git_commit(),
-                "isa": ef.get("isa", "?"),
-                "bf16_matmul": eb.get("matmul", "?"),
-                "rounds": max(1, args.rounds),
-                **cpu_info(),
-            }
+    # The engine's name, ISA and bf16 kernel are the same in every report; the last one's.
+    meta = {
+        "date": datetime.datetime.now(datetime.timezone.utc).strftime("%Y-%m-%d %H:%M UTC"),
+        "machine": f"{platform.machine()}, {os.cpu_count()} logical CPUs",
+        "torch": torch.__version__,
+        "cpu_capability": torch.backends.cpu.get_cpu_capability(),
+        "engine": ef.get("engine", "?"),
+        "commit": commit,
+        "isa": ef.get("isa", "?"),
+        "bf16_matmul": eb.get("matmul", "?"),
+        "rounds": n_rounds,
+        **cpu_info(),
+    }
     runs = []
     for th in threads:
         rs = rounds[th]

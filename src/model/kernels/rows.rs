@@ -177,7 +177,8 @@ pub(crate) fn relu_inplace(isa: super::simd::Isa, x: &mut [f32]) {
 /// [`relu_inplace_body`] (NaN and −0.0 kept), bitwise. The portable select is a store of zero
 /// where `x < 0`, which LLVM emits for AVX2 as `vmaskmovps` masked stores; those are microcoded
 /// on AMD Zen: on a Zen 3 core the portable loop took 0.51 ns per element and this one 0.09
-/// (rows of 32, in L1), and the masked stores were 42 % of the Linear epilogue's profile.
+/// (rows of 32, in L1), and in a profile the masked stores held 32 % of the Linear epilogue's
+/// samples (42 % with the instruction after them, where their samples skid).
 /// (AVX-512 masks its stores with `k` registers, which are not slow; it keeps the portable code.)
 ///
 /// # Safety
