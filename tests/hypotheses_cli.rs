@@ -1,6 +1,7 @@
 //! Pose hypotheses through the CLI with the shipped weights on the committed sample frame
 //! (`samples/synth/000000`): the default (one hypothesis) reproduces, field for field and bit for
-//! bit, the estimates pinned before hypotheses existed (`tests/data/sample_estimate_m1.json`);
+//! bit, the estimates pinned before hypotheses existed (`tests/data/sample_estimate_m1.json`,
+//! re-recorded since when the weights or the arithmetic changed; its note says when);
 //! `--hypotheses 4` keeps those estimates as the top hypothesis and adds up to three more, in
 //! decreasing claimed inliers, with weights summing to 1, and the overlay draws them.
 

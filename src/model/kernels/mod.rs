@@ -14,7 +14,8 @@
 //! - [`layer_norm`]: torch's two-pass mean / biased variance, accumulated in **f64**; the affine
 //!   normalization `(x − mean)·rstd` in f64, the affine step in f32. Within ~1e-6 relative of
 //!   torch (closer to exact than torch when the mean is large).
-//! - [`gelu_erf`]: `0.5·x·(1+erf(x/√2))` with a rational erf accurate to ~2 ulp.
+//! - [`gelu_erf`]: `0.5·x·(1+erf(x/√2))` with `1 + erf` computed as `erfc(−x/√2) = e^(P)`: within
+//!   `1.1e-7·|x|` of exact (torch's erf: 1.5e-7), 2 ulp for `x > 0` ([`simd::gelu_erf_f32`]).
 //! - [`softmax_last_dim`]: max-subtracted, exp accurate to ~2 ulp, f32 sums in 16 lanes.
 //! - [`attention`], [`conv2d`], [`linear`]: f32 gemm (same summation as candle's matmul up to
 //!   blocking order).

@@ -198,8 +198,91 @@ pub fn erf_f32(x: f32) -> f32 {
     if ax <= 1.0 { small } else { large }
 }
 
-/// Exact-form GELU `0.5·x·(1 + erf(x/√2))`, evaluated in torch's order `(x·0.5)·(1 + erf(x·√½))`.
+/// Above this `|x|/√2` GELU's `1 + erf` is taken as exactly 2 (x > 0) or 0 (x < 0): `erfc(3.93)`
+/// is 2.6e-8, under half an ulp of 1, so `erf` rounds to ±1 in `f32` there (torch's GELU is also
+/// exactly 0 there, and NaN at −∞).
+const GELU_ERFC_CUT: f32 = 3.93;
+
+/// `ln erfc(a)` on `[0, 3.93]` as a polynomial of degree 9 in `a` (lowest coefficient first),
+/// fitted by iteratively reweighted least squares to minimise the absolute error of
+/// `erfc(a) = e^(P(a))` (weight `erfc(a)`): 2.2e-9 in exact arithmetic.
+const LN_ERFC: [f32; 10] = [
+    2.148_798_5e-9,
+    -1.128_379_5,
+    -0.636_615_3,
+    -0.102_803_03,
+    1.922_605_6e-2,
+    4.698_210_3e-5,
+    -1.567_618e-3,
+    5.838_668e-4,
+    -1.050_571_5e-4,
+    7.949_516e-6,
+];
+
+/// `e^r − 1 − r` on `|r| ≤ ln2 / 2` as `r²·Q(r)`, Q of degree 4 (the coefficients of `r²` to `r⁶`
+/// of a relative-error fit of `e^r` of degree 6: 2e-9 in exact arithmetic).
+const EXP_Q: [f32; 5] = [
+    0.499_999_9,
+    0.166_664_2,
+    4.166_822_5e-2,
+    8.374_816e-3,
+    1.383_683_6e-3,
+];
+
+/// Exact-form GELU `0.5·x·(1 + erf(x/√2))`, with `1 + erf(z)` computed as `erfc(−z)`: for
+/// `a = |z|`, `erfc(a) = e^(P(a))` (`LN_ERFC`), and GELU is `(x/2)·erfc(a)` for `z < 0` and
+/// `x − (x/2)·erfc(a)` otherwise, one fused step. One polynomial and one exponential per element,
+/// branch-free (`erf` itself needs two pieces, see [`erf_f32`]), both evaluated with short
+/// dependency chains (Estrin's scheme): a loop of GELUs is latency-bound, since the out-of-order
+/// window holds only a few iterations of it.
+///
+/// Accuracy (tested against f64 on `[-12, 12]`): within `1.1e-7·|x|` of GELU (the measure of
+/// torch's, whose `erf` is within 1.5e-7), within 2 ulp for `x > 0`, and for `−3 < x < 0` within
+/// 2e-6 relative, where `1 + erf` rounded in `f32` (torch's form) loses up to 1e-5. Exactly 0 for
+/// `x/√2 ≤ −3.93` and `x` for `x/√2 ≥ 3.93`; NaN in gives NaN out, GELU(∞) = ∞ and
+/// GELU(−∞) = NaN (∞·0), as torch.
 #[inline(always)]
 pub fn gelu_erf_f32(x: f32) -> f32 {
-    (x * 0.5) * (1.0 + erf_f32(x * std::f32::consts::FRAC_1_SQRT_2))
+    let z = x * std::f32::consts::FRAC_1_SQRT_2;
+    let a = f32::from_bits(z.to_bits() & 0x7fff_ffff);
+    // P(a) by Estrin's scheme.
+    let c = &LN_ERFC;
+    let a2 = a * a;
+    let a4 = a2 * a2;
+    let a8 = a4 * a4;
+    let q01 = c[1].mul_add(a, c[0]);
+    let q23 = c[3].mul_add(a, c[2]);
+    let q45 = c[5].mul_add(a, c[4]);
+    let q67 = c[7].mul_add(a, c[6]);
+    let q89 = c[9].mul_add(a, c[8]);
+    let q03 = q23.mul_add(a2, q01);
+    let q47 = q67.mul_add(a2, q45);
+    let p = q89.mul_add(a8, q47.mul_add(a4, q03));
+    // e^p for p ∈ [−17.5, 0]: p = n·ln2 + r with one-part ln2 (its error, n·1.4e-9, matters only
+    // where erfc is tiny), then 2^n·(1 + (r + r²·Q(r))) with one final rounding.
+    let t = p.mul_add(std::f32::consts::LOG2_E, MAGIC_ROUND);
+    let n = t - MAGIC_ROUND;
+    let r = n.mul_add(-std::f32::consts::LN_2, p);
+    let r2 = r * r;
+    let q = EXP_Q;
+    let q01 = q[1].mul_add(r, q[0]);
+    let q23 = q[3].mul_add(r, q[2]);
+    let q24 = q[4].mul_add(r2, q23);
+    let inner = q24.mul_add(r2, q01).mul_add(r2, r);
+    let scale = f32::from_bits(
+        t.to_bits()
+            .wrapping_sub(MAGIC_BITS)
+            .wrapping_add(127)
+            .wrapping_shl(23),
+    );
+    let e = inner.mul_add(scale, scale);
+    // GELU = h·(1 + erf(z)) with h = x/2 is h·erfc for z < 0 and x − h·erfc otherwise: one
+    // fused step s·erfc + u. Past the cut (and for NaN) p may leave the exponential's range, so
+    // both erfc and s are set to 0 there; u = x·0 for z < 0 keeps GELU(−∞) = NaN.
+    let h = x * 0.5;
+    let inside = a < GELU_ERFC_CUT;
+    let erfc = if inside { e } else { 0.0 };
+    let (s, u) = if z < 0.0 { (h, x * 0.0) } else { (-h, x) };
+    let s = if inside { s } else { 0.0 };
+    s.mul_add(erfc, u)
 }

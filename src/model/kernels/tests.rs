@@ -101,18 +101,38 @@ fn exp_matches_f64_exp_to_a_few_ulp() {
 
 #[test]
 fn gelu_matches_f64_formula() {
+    // 0.5·x·erfc(−x/√2) in f64 (libm's erfc keeps full relative accuracy in the tails).
+    let exact = |x: f32| {
+        let xd = x as f64;
+        0.5 * xd * libm::erfc(-xd / std::f64::consts::SQRT_2)
+    };
+    let (mut worst_scaled, mut worst_pos_ulp, mut worst_neg_rel) = (0f64, 0u32, 0f64);
     let mut x = -12.0f32;
     while x <= 12.0 {
-        let got = gelu_erf_f32(x) as f64;
-        let xd = x as f64;
-        let want = 0.5 * xd * (1.0 + libm::erf(xd / std::f64::consts::SQRT_2));
-        // erf is within ~2 ulp of 1; 1 + erf loses relative accuracy for x ≪ 0 exactly as torch's.
-        let tol = 1.5e-7 * xd.abs().max(1e-3);
-        assert!((got - want).abs() <= tol, "gelu({x}) = {got}, want {want}");
-        x += 0.00097;
+        let got = gelu_erf_f32(x);
+        let want = exact(x);
+        // Absolute error of 1 + erf, the measure torch's GELU is held to (its erf: 1.5e-7).
+        worst_scaled = worst_scaled.max((got as f64 - want).abs() / (x as f64).abs().max(1e-3));
+        if x > 0.0 {
+            worst_pos_ulp = worst_pos_ulp.max(ulp_distance(got, want as f32));
+        } else if x < 0.0 && x > -3.0 {
+            // No cancellation for x < 0 (1 + erf rounded in f32 loses up to 1e-5 by x = −3).
+            worst_neg_rel = worst_neg_rel.max(((got as f64 - want) / want).abs());
+        }
+        x += 0.000_97;
     }
+    assert!(worst_scaled <= 1.1e-7, "GELU error / |x| {worst_scaled:e}");
+    assert!(worst_pos_ulp <= 2, "GELU ulp error for x > 0: {worst_pos_ulp}");
+    assert!(worst_neg_rel <= 2e-6, "GELU relative error for −3 < x < 0: {worst_neg_rel:e}");
+    // The tails: exactly x (rounded 1 + erf = 2) and exactly zero (1 + erf = 0), as torch.
+    for x in [5.6f32, 7.0, 100.0, 3e38] {
+        assert_eq!(gelu_erf_f32(x), x);
+        assert_eq!(gelu_erf_f32(-x), 0.0, "GELU({})", -x);
+    }
+    assert_eq!(gelu_erf_f32(0.0), 0.0);
     assert!(gelu_erf_f32(f32::NAN).is_nan());
     assert_eq!(gelu_erf_f32(f32::INFINITY), f32::INFINITY);
+    assert!(gelu_erf_f32(f32::NEG_INFINITY).is_nan(), "∞·0, as torch");
 }
 
 // ------------------------------------------------------------------------------ ISA variants
@@ -576,3 +596,4 @@ fn relu_variants_are_bitwise_the_portable_select() {
         }
     }
 }
+
