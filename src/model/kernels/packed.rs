@@ -17,9 +17,15 @@
 //! check it), and the result does not depend on the thread count or the blocking.
 //!
 //! Work is split into at most one task per thread (column panels first, rows when there are too
-//! few panels); inside a task the loop order is 192-row block → k-block (256) → panel → 12-row
-//! tile, so the panel's k-block (32 KB) stays in L1 while the rows stream past it, and the
-//! block's epilogue runs while it is still in cache.
+//! few panels); inside a task the loop order is 192-row block → k-block → panel → row tile, so
+//! the panel's k-block stays in cache while the rows stream past it, and the block's epilogue
+//! runs while it is still in cache. AVX-512: k-blocks of 256 (a 32 KB panel slice, in L1), each
+//! 12-row tile over the panel's 32 columns. AVX2: k-blocks of 512, and each 16-column half of
+//! the panel passes every 6-row tile before the other half; on the Zen 3 machine of
+//! `docs/PERFORMANCE-avx2.md` that was 3 % faster at 1 thread and 5 % at 2 (sum over the
+//! network's shapes, interleaved in one process) than 256 with both halves per tile: longer
+//! unbroken streams over each row of `x`, half as many reloads of the output tile. Neither
+//! changes a bit: every output is the same chain whatever the blocking.
 
 use rayon::prelude::*;
 
@@ -28,8 +34,10 @@ use super::{Act, SendPtr};
 
 /// Output columns per packed panel.
 pub const NR: usize = 32;
-/// Depth of one k-block (the panel slice that stays in L1).
+/// Depth of one k-block for the AVX-512 and portable kernels (the panel slice that stays in L1).
 const KC: usize = 256;
+/// Depth of one k-block for the AVX2 kernel (module docs).
+const KC256: usize = 512;
 /// Rows per AVX-512 microkernel call.
 const MR512: usize = 12;
 /// Rows per AVX2 microkernel call.
@@ -305,32 +313,48 @@ unsafe fn task(
                 row(r).fill(0.0);
             }
         }
-        for kb in (0..k).step_by(KC) {
-            let kc = KC.min(k - kb);
+        let kc_max = if isa == Isa::Avx2 { KC256 } else { KC };
+        for kb in (0..k).step_by(kc_max) {
+            let kc = kc_max.min(k - kb);
             let load = ep.accumulate || kb > 0;
             for p in p0..p1 {
                 let cols = NR.min(n - p * NR);
                 let panel = &data[p * k * NR + kb * NR..p * k * NR + (kb + kc) * NR];
-                let mut r = c0;
-                while r < c1 {
-                    let rows = mrows.min(c1 - r);
-                    let a = &x[r * k + kb..];
-                    // SAFETY: rows r..r+rows, columns p·NR..p·NR+cols are inside `out` (see the
-                    // caller); `a` holds rows·k − kb ≥ (rows−1)·k + kc elements from its start and
-                    // `panel` kc·NR; the ISA was checked as supported by `matmul_fused`.
-                    unsafe {
-                        let c = out.0.add(r * n + p * NR);
-                        match isa {
-                            #[cfg(target_arch = "x86_64")]
-                            Isa::Avx512 => {
-                                x86::tile_avx512(rows, kc, a, k, panel, c, n, cols, load)
+                // AVX2 tiles are 16 columns wide: one half-panel after the other (module docs).
+                let halves = if isa == Isa::Avx2 { cols.div_ceil(16) } else { 1 };
+                for half in 0..halves {
+                    let mut r = c0;
+                    while r < c1 {
+                        let rows = mrows.min(c1 - r);
+                        let a = &x[r * k + kb..];
+                        // SAFETY: rows r..r+rows, columns p·NR..p·NR+cols are inside `out` (see
+                        // the caller); `a` holds rows·k − kb ≥ (rows−1)·k + kc elements from its
+                        // start and `panel` kc·NR; the ISA was checked as supported by
+                        // `matmul_fused`; `half < cols.div_ceil(16)`.
+                        unsafe {
+                            let c = out.0.add(r * n + p * NR);
+                            match isa {
+                                #[cfg(target_arch = "x86_64")]
+                                Isa::Avx512 => {
+                                    x86::tile_avx512(rows, kc, a, k, panel, c, n, cols, load)
+                                }
+                                #[cfg(target_arch = "x86_64")]
+                                Isa::Avx2 => x86::tile_avx2(
+                                    (rows, half),
+                                    kc,
+                                    a,
+                                    k,
+                                    panel,
+                                    c,
+                                    n,
+                                    cols,
+                                    load,
+                                ),
+                                _ => tile_scalar(rows, kc, a, k, panel, c, n, cols, load),
                             }
-                            #[cfg(target_arch = "x86_64")]
-                            Isa::Avx2 => x86::tile_avx2(rows, kc, a, k, panel, c, n, cols, load),
-                            _ => tile_scalar(rows, kc, a, k, panel, c, n, cols, load),
                         }
+                        r += rows;
                     }
-                    r += rows;
                 }
             }
         }
@@ -520,13 +544,14 @@ mod x86 {
         }
     }
 
-    /// AVX2 tile of up to 6 rows × 32 columns (two 16-column halves).
+    /// AVX2 tile of up to 6 rows × the 16 columns of one half-panel (`half` 0: columns 0–15 of
+    /// the panel, 1: 16–31; `cols` counts the panel's columns).
     ///
     /// # Safety
     /// The CPU supports AVX2 + FMA; as [`super::tile_scalar`] otherwise.
     #[allow(clippy::too_many_arguments)]
     pub(super) unsafe fn tile_avx2(
-        rows: usize,
+        (rows, half): (usize, usize),
         kc: usize,
         a: &[f32],
         lda: usize,
@@ -536,24 +561,22 @@ mod x86 {
         cols: usize,
         load: bool,
     ) {
-        for half in 0..2 {
-            let hc = cols.saturating_sub(16 * half).min(16);
-            if hc == 0 {
-                break;
+        let hc = cols.saturating_sub(16 * half).min(16);
+        if hc == 0 {
+            return;
+        }
+        // SAFETY: forwarded, shifted to the half's columns.
+        unsafe {
+            let (bp, cp) = (b.as_ptr().add(16 * half), c.add(16 * half));
+            macro_rules! go {
+                ($($r:literal),*) => {
+                    match rows {
+                        $($r => kernel256::<$r>(kc, a.as_ptr(), lda, bp, cp, ldc, hc, load),)*
+                        _ => unreachable!("tile rows {rows}"),
+                    }
+                };
             }
-            // SAFETY: forwarded, shifted to the half's columns.
-            unsafe {
-                let (bp, cp) = (b.as_ptr().add(16 * half), c.add(16 * half));
-                macro_rules! go {
-                    ($($r:literal),*) => {
-                        match rows {
-                            $($r => kernel256::<$r>(kc, a.as_ptr(), lda, bp, cp, ldc, hc, load),)*
-                            _ => unreachable!("tile rows {rows}"),
-                        }
-                    };
-                }
-                go!(1, 2, 3, 4, 5, 6)
-            }
+            go!(1, 2, 3, 4, 5, 6)
         }
     }
 
@@ -678,9 +701,11 @@ mod tests {
             (13, 33, 7),
             (25, 70, 300),
             (257, 64, 40),
-            // two row blocks (192 + 13), three k-blocks
+            // two row blocks (192 + 13), three k-blocks of 256 (two of 512 on AVX2)
             (205, 40, 520),
             (5, 32, 513),
+            // five k-blocks of 256, three of 512, partial second half-panel
+            (7, 57, 1100),
             (40, 100, 0),
             (0, 8, 8),
         ] {
