@@ -33,7 +33,7 @@ use candle_core::{CpuStorage, DType, Device, Storage, Tensor};
 use gemm::Parallelism;
 use rayon::prelude::*;
 
-pub use simd::{Isa, best_isa, erf_f32, exp_f32, gelu_erf_f32};
+pub use simd::{Isa, best_isa, exp_f32, gelu_erf_f32};
 
 type CResult<T> = candle_core::Result<T>;
 

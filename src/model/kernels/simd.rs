@@ -155,49 +155,6 @@ pub fn exp_f32(x: f32) -> f32 {
     if x < EXP_LO { 0.0 } else { y }
 }
 
-/// `erf(x)` for `f32`, within 2 ulp and 1.2e-7 absolute (tested against f64 `erf` on
-/// `[-10, 10]`; torch's vectorized erf is within 1.5e-7). Two branch-free pieces,
-/// both evaluated and one selected:
-/// - `|x| ≤ 1`: `x·P(x²)`, P of degree 6 (least-squares fit on Chebyshev nodes, relative error
-///   1.4e-9 in exact arithmetic);
-/// - `1 < |x|`: `±(1 − e^(−x²)·R(1/|x| − t₀))`, R of degree 7 fitted to `erfcx` weighted by
-///   `e^(−x²)` (absolute error 3e-10); `|x|` is clamped to 3.93, beyond which `erf` rounds to ±1,
-///   and `x²` is split exactly (`fma`) so that `e^(−x²)` keeps full accuracy.
-///
-/// NaN in gives NaN out; `erf(±∞) = ±1`.
-#[inline(always)]
-pub fn erf_f32(x: f32) -> f32 {
-    // Small |x|: odd polynomial.
-    let s = x * x;
-    let mut p = 7.898_21e-5_f32;
-    p = p.mul_add(s, -8.024_354e-4);
-    p = p.mul_add(s, 5.190_053_5e-3);
-    p = p.mul_add(s, -2.685_481e-2);
-    p = p.mul_add(s, 0.112_836_12);
-    p = p.mul_add(s, -0.376_126_3);
-    p = p.mul_add(s, std::f32::consts::FRAC_2_SQRT_PI); // fitted value = 2/√π in f32
-    let small = x * p;
-    // Large |x|: 1 − erfc, erfc = e^(−a²)·erfcx(a).
-    let a = if x < 0.0 { -x } else { x };
-    let a = if a < 1.0 { 1.0 } else { a };
-    let a = if a > 3.93 { 3.93 } else { a };
-    let t = 1.0 / a - 0.627_226_5;
-    let mut q = -1.830_911_8e-2_f32;
-    q = q.mul_add(t, 4.111_840_2e-2);
-    q = q.mul_add(t, -4.666_334_4e-2);
-    q = q.mul_add(t, 2.291_970_3e-2);
-    q = q.mul_add(t, 4.396_99e-2);
-    q = q.mul_add(t, -0.172_103_02);
-    q = q.mul_add(t, 0.381_516_8);
-    q = q.mul_add(t, 0.306_803_3);
-    let a2 = a * a;
-    let a2_err = a.mul_add(a, -a2); // a² = a2 + a2_err exactly
-    let erfc = q * (exp_f32(-a2) * (1.0 - a2_err));
-    let large = (1.0 - erfc).copysign(x);
-    let ax = if x < 0.0 { -x } else { x };
-    if ax <= 1.0 { small } else { large }
-}
-
 /// Above this `|x|/√2` GELU's `1 + erf` is taken as exactly 2 (x > 0) or 0 (x < 0): `erfc(3.93)`
 /// is 2.6e-8, under half an ulp of 1, so `erf` rounds to ±1 in `f32` there (torch's GELU is also
 /// exactly 0 there, and NaN at −∞).
@@ -232,7 +189,7 @@ const EXP_Q: [f32; 5] = [
 /// Exact-form GELU `0.5·x·(1 + erf(x/√2))`, with `1 + erf(z)` computed as `erfc(−z)`: for
 /// `a = |z|`, `erfc(a) = e^(P(a))` (`LN_ERFC`), and GELU is `(x/2)·erfc(a)` for `z < 0` and
 /// `x − (x/2)·erfc(a)` otherwise, one fused step. One polynomial and one exponential per element,
-/// branch-free (`erf` itself needs two pieces, see [`erf_f32`]), both evaluated with short
+/// branch-free (an accurate `erf` needs two pieces: a polynomial near 0 and `e^(−z²)`·erfcx), both evaluated with short
 /// dependency chains (Estrin's scheme): a loop of GELUs is latency-bound, since the out-of-order
 /// window holds only a few iterations of it.
 ///

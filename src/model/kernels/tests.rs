@@ -54,35 +54,6 @@ fn ulp_distance(a: f32, b: f32) -> u32 {
 // ------------------------------------------------------------------------------ scalar math
 
 #[test]
-fn erf_matches_f64_erf_to_a_few_ulp() {
-    let mut worst_ulp = 0u32;
-    let mut worst_abs = 0f64;
-    let mut x = -10.0f32;
-    while x <= 10.0 {
-        let got = erf_f32(x);
-        let want = libm::erf(x as f64);
-        worst_abs = worst_abs.max((got as f64 - want).abs());
-        // ulp is meaningful away from the tiny-result region.
-        worst_ulp = worst_ulp.max(ulp_distance(got, want as f32));
-        x += 1.0 / 1024.0 + 1e-6;
-    }
-    // Small arguments: relative accuracy.
-    for i in 1..2000 {
-        let x = i as f32 * 1e-6;
-        let got = erf_f32(x);
-        let want = libm::erf(x as f64) as f32;
-        worst_ulp = worst_ulp.max(ulp_distance(got, want));
-        assert_eq!(erf_f32(-x), -got, "erf is odd");
-    }
-    assert!(worst_abs < 1.2e-7, "erf max abs error {worst_abs:e}");
-    assert!(worst_ulp <= 2, "erf max ulp error {worst_ulp}");
-    assert_eq!(erf_f32(0.0), 0.0);
-    assert_eq!(erf_f32(f32::INFINITY), 1.0);
-    assert_eq!(erf_f32(f32::NEG_INFINITY), -1.0);
-    assert!(erf_f32(f32::NAN).is_nan());
-}
-
-#[test]
 fn exp_matches_f64_exp_to_a_few_ulp() {
     let mut worst = 0u32;
     let mut x = -87.0f32;
