@@ -23,9 +23,10 @@
 //! 12-row tile over the panel's 32 columns. AVX2: k-blocks of 512, and each 16-column half of
 //! the panel passes every 6-row tile before the other half; on the Zen 3 machine of
 //! `docs/PERFORMANCE-avx2.md` that was 3 % faster at 1 thread and 5 % at 2 (sum over the
-//! network's shapes, interleaved in one process) than 256 with both halves per tile: longer
-//! unbroken streams over each row of `x`, half as many reloads of the output tile. Neither
-//! changes a bit: every output is the same chain whatever the blocking.
+//! network's shapes, interleaved in one process) than 256 with both halves per tile (presumably
+//! the longer unbroken streams over each row of `x` and the fewer reloads of the output tile;
+//! not measured apart). Neither changes a bit: every output is the same chain whatever the
+//! blocking.
 
 use rayon::prelude::*;
 

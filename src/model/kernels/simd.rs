@@ -123,6 +123,18 @@ const MAGIC_BITS: u32 = 0x4B40_0000; // bit pattern of MAGIC_ROUND
 const EXP_HI: f32 = 88.0;
 const EXP_LO: f32 = -87.336_55; // ln(2^-126): below this the result is flushed to 0
 
+/// `2^n` for `t = n + MAGIC_ROUND` (`n` an integer in `[-126, 127]`, sitting in the low mantissa
+/// bits of `t`): the exponent field built directly.
+#[inline(always)]
+fn pow2_of_rounded(t: f32) -> f32 {
+    f32::from_bits(
+        t.to_bits()
+            .wrapping_sub(MAGIC_BITS)
+            .wrapping_add(127)
+            .wrapping_shl(23),
+    )
+}
+
 /// `e^x` for `f32`, within 2 ulp for `x ∈ [-87.3, 88]`; `0` below, `x > 88` is clamped to 88
 /// (the kernels only call it with `x ≤ 0`); NaN in gives NaN out. Branch-free.
 #[inline(always)]
@@ -144,25 +156,19 @@ pub fn exp_f32(x: f32) -> f32 {
     p = p.mul_add(r, 0.5);
     p = p.mul_add(r, 1.0);
     p = p.mul_add(r, 1.0);
-    // 2^n from the integer sitting in the low mantissa bits of t.
-    let scale = f32::from_bits(
-        t.to_bits()
-            .wrapping_sub(MAGIC_BITS)
-            .wrapping_add(127)
-            .wrapping_shl(23),
-    );
-    let y = p * scale;
+    let y = p * pow2_of_rounded(t);
     if x < EXP_LO { 0.0 } else { y }
 }
 
 /// Above this `|x|/√2` GELU's `1 + erf` is taken as exactly 2 (x > 0) or 0 (x < 0): `erfc(3.93)`
-/// is 2.6e-8, under half an ulp of 1, so `erf` rounds to ±1 in `f32` there (torch's GELU is also
+/// is 2.7e-8, under half an ulp of 1 (3.0e-8), so `erf` rounds to ±1 in `f32` there (torch's GELU is also
 /// exactly 0 there, and NaN at −∞).
 const GELU_ERFC_CUT: f32 = 3.93;
 
 /// `ln erfc(a)` on `[0, 3.93]` as a polynomial of degree 9 in `a` (lowest coefficient first),
 /// fitted by iteratively reweighted least squares to minimise the absolute error of
-/// `erfc(a) = e^(P(a))` (weight `erfc(a)`): 2.2e-9 in exact arithmetic.
+/// `erfc(a) = e^(P(a))` (weight `erfc(a)`): 2.2e-9 with the fit's f64 coefficients, 1.5e-8 with
+/// them rounded to these f32 values (both in exact arithmetic).
 const LN_ERFC: [f32; 10] = [
     2.148_798_5e-9,
     -1.128_379_5,
@@ -177,7 +183,8 @@ const LN_ERFC: [f32; 10] = [
 ];
 
 /// `e^r − 1 − r` on `|r| ≤ ln2 / 2` as `r²·Q(r)`, Q of degree 4 (the coefficients of `r²` to `r⁶`
-/// of a relative-error fit of `e^r` of degree 6: 2e-9 in exact arithmetic).
+/// of a relative-error fit of `e^r` of degree 6: 1.7e-8 relative in exact arithmetic with these
+/// f32 coefficients).
 const EXP_Q: [f32; 5] = [
     0.499_999_9,
     0.166_664_2,
@@ -189,9 +196,9 @@ const EXP_Q: [f32; 5] = [
 /// Exact-form GELU `0.5·x·(1 + erf(x/√2))`, with `1 + erf(z)` computed as `erfc(−z)`: for
 /// `a = |z|`, `erfc(a) = e^(P(a))` (`LN_ERFC`), and GELU is `(x/2)·erfc(a)` for `z < 0` and
 /// `x − (x/2)·erfc(a)` otherwise, one fused step. One polynomial and one exponential per element,
-/// branch-free (an accurate `erf` needs two pieces: a polynomial near 0 and `e^(−z²)`·erfcx), both evaluated with short
-/// dependency chains (Estrin's scheme): a loop of GELUs is latency-bound, since the out-of-order
-/// window holds only a few iterations of it.
+/// branch-free (an accurate `erf` needs two pieces: a polynomial near 0 and `e^(−z²)·erfcx`),
+/// both evaluated with short dependency chains (Estrin's scheme): a loop of GELUs is
+/// latency-bound, since the out-of-order window holds only a few iterations of it.
 ///
 /// Accuracy (tested against f64 on `[-12, 12]`): within `1.1e-7·|x|` of GELU (the measure of
 /// torch's, whose `erf` is within 1.5e-7), within 2 ulp for `x > 0`, and for `−3 < x < 0` within
@@ -215,7 +222,7 @@ pub fn gelu_erf_f32(x: f32) -> f32 {
     let q03 = q23.mul_add(a2, q01);
     let q47 = q67.mul_add(a2, q45);
     let p = q89.mul_add(a8, q47.mul_add(a4, q03));
-    // e^p for p ∈ [−17.5, 0]: p = n·ln2 + r with one-part ln2 (its error, n·1.4e-9, matters only
+    // e^p for p ∈ [−17.4, 2.2e-9]: p = n·ln2 + r with one-part ln2 (its error, n·1.4e-9, matters only
     // where erfc is tiny), then 2^n·(1 + (r + r²·Q(r))) with one final rounding.
     let t = p.mul_add(std::f32::consts::LOG2_E, MAGIC_ROUND);
     let n = t - MAGIC_ROUND;
@@ -226,12 +233,7 @@ pub fn gelu_erf_f32(x: f32) -> f32 {
     let q23 = q[3].mul_add(r, q[2]);
     let q24 = q[4].mul_add(r2, q23);
     let inner = q24.mul_add(r2, q01).mul_add(r2, r);
-    let scale = f32::from_bits(
-        t.to_bits()
-            .wrapping_sub(MAGIC_BITS)
-            .wrapping_add(127)
-            .wrapping_shl(23),
-    );
+    let scale = pow2_of_rounded(t);
     let e = inner.mul_add(scale, scale);
     // GELU = h·(1 + erf(z)) with h = x/2 is h·erfc for z < 0 and x − h·erfc otherwise: one
     // fused step s·erfc + u. Past the cut (and for NaN) p may leave the exponential's range, so

@@ -567,4 +567,3 @@ fn relu_variants_are_bitwise_the_portable_select() {
         }
     }
 }
-
