@@ -1,7 +1,9 @@
 //! Developer per-op timing of one DINOv2-S/14 block at 224 px (257 tokens) on golden weights:
 //! LayerNorm, qkv, attention, proj (+ residual), fc1 (+ GELU), fc2 (+ residual), the patch
-//! embedding, the position-embedding interpolation, the 12 blocks alone and the whole backbone;
-//! median of `REPEATS` runs in a local pool of `THREADS`:
+//! embedding, the position-embedding interpolation, the visual branch's tail (W_v on 1024 points,
+//! the refine conv, sampling then W_v against `VisualBranch::project`, the sampling alone), the
+//! 12 blocks alone and the whole backbone;
+//! median (and minimum) of `REPEATS` runs in a local pool of `THREADS`:
 //! `cargo run --release --features tools --example vit_ops -- THREADS REPEATS [OP]`.
 use std::time::Instant;
 
@@ -11,8 +13,8 @@ use unipose9d::model::kernels::select::{KernelConfig, Kernels};
 use unipose9d::model::ops::{self, Act};
 use unipose9d::model::{ModelConfig, Precision};
 
-/// Median wall time in ms of `repeats` calls of `f`, after one warm-up call.
-fn median(mut f: impl FnMut(), repeats: usize) -> f64 {
+/// Median and minimum wall time in ms of `repeats` calls of `f`, after one warm-up call.
+fn median(mut f: impl FnMut(), repeats: usize) -> (f64, f64) {
     f();
     let mut ts = Vec::with_capacity(repeats);
     for _ in 0..repeats.max(1) {
@@ -21,7 +23,7 @@ fn median(mut f: impl FnMut(), repeats: usize) -> f64 {
         ts.push(1e3 * start.elapsed().as_secs_f64());
     }
     ts.sort_by(f64::total_cmp);
-    ts[ts.len() / 2]
+    (ts[ts.len() / 2], ts[0])
 }
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
@@ -44,7 +46,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let qkv = ops::linear(&h, &blk.attn.qkv.weight, Some(&blk.attn.qkv.bias))?;
     let a = ops::attention(&k, &qkv, 6)?;
     let f = ops::linear_gelu(&h, &blk.mlp.fc1.weight, Some(&blk.mlp.fc1.bias))?;
-    let mut rows = Vec::new();
+    let mut rows: Vec<(String, (f64, f64))> = Vec::new();
     pool.install(|| {
         let mut t = |name: &str, f: &mut dyn FnMut()| {
             if only.as_ref().is_some_and(|o| o != name) {
@@ -103,6 +105,28 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             }
             std::hint::black_box(y);
         });
+        let sampled = Tensor::randn(0f32, 1.0, (1024, 384), &dev).unwrap();
+        t("W_v", &mut || {
+            std::hint::black_box(net.visual.proj.forward(&sampled).unwrap());
+        });
+        let grid = Tensor::randn(0f32, 1.0, (1, 384, 16, 16), &dev).unwrap();
+        t("refine conv", &mut || {
+            std::hint::black_box(net.visual.refine_conv.forward(&grid).unwrap());
+        });
+        let refined = Tensor::randn(0f32, 1.0, (384, 16, 16), &dev).unwrap();
+        let gxy: Vec<[f32; 2]> = (0..1024)
+            .map(|i| [(i % 31) as f32 * 0.5, (i % 29) as f32 * 0.5])
+            .collect();
+        t("sample+W_v", &mut || {
+            let s = net.visual.sample(&refined, &gxy).unwrap();
+            std::hint::black_box(net.visual.proj.forward(&s).unwrap());
+        });
+        t("project", &mut || {
+            std::hint::black_box(net.visual.project(&refined, &gxy).unwrap());
+        });
+        t("sample", &mut || {
+            std::hint::black_box(net.visual.sample(&refined, &gxy).unwrap());
+        });
         t("backbone", &mut || {
             std::hint::black_box(vit.forward_tokens(&crop).unwrap());
         });
@@ -120,11 +144,14 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             ]
             .contains(&n.as_str())
         })
-        .map(|(n, ms)| if n == "layer_norm" { 2.0 * ms } else { *ms })
+        .map(|(n, (ms, _))| if n == "layer_norm" { 2.0 * ms } else { *ms })
         .sum();
     println!("threads {threads}");
-    for (n, ms) in &rows {
-        println!("{n:12} {ms:8.3} ms   ×12 = {:7.2}", ms * 12.0);
+    for (n, (ms, min)) in &rows {
+        println!(
+            "{n:12} {ms:8.3} ms (min {min:7.3})   ×12 = {:7.2}",
+            ms * 12.0
+        );
     }
     println!(
         "sum of ops per block {per_block:.3} ms, ×12 = {:.2}",

@@ -225,6 +225,10 @@ pub struct DinoVisionTransformer {
     pub blocks: Vec<Block>,
     pub norm: LayerNorm,
     pub cfg: VitConfig,
+    /// The position embedding of the first grid [`Self::forward_tokens`] saw, kept (shared by
+    /// clones): it depends only on the weights and the grid, and the estimator's crops all have
+    /// the configured size.
+    pos_cache: std::sync::Arc<std::sync::OnceLock<((usize, usize), Tensor)>>,
 }
 
 impl DinoVisionTransformer {
@@ -247,6 +251,7 @@ impl DinoVisionTransformer {
             blocks,
             norm: LayerNorm::new(vb.pp("norm"), d, cfg.layer_norm_eps, k)?,
             cfg: cfg.clone(),
+            pos_cache: Default::default(),
         })
     }
 
@@ -300,7 +305,14 @@ impl DinoVisionTransformer {
         let tokens = self.patch_embed.forward(x)?;
         let cls = self.cls_token.broadcast_as((b, 1, d))?;
         let tokens = Tensor::cat(&[&cls, &tokens], 1)?;
-        let pos_embed = self.interpolate_pos_encoding(gh, gw)?;
+        let pos_embed = match self.pos_cache.get() {
+            Some((grid, p)) if *grid == (gh, gw) => p.clone(),
+            _ => {
+                let p = self.interpolate_pos_encoding(gh, gw)?;
+                let _ = self.pos_cache.set(((gh, gw), p.clone()));
+                p
+            }
+        };
         let mut tokens = tokens.broadcast_add(&pos_embed)?;
         if let Some(reg) = &self.register_tokens {
             let r = reg.dim(1)?;

@@ -1,6 +1,8 @@
 //! Visual branch (paper §3.2, supplement "Visual Branch"; CONVENTIONS §3): DINOv2 patch tokens → 16×16
 //! grid → refine conv (3×3, padding 1, bias, no activation) → per-point bilinear sample at the
-//! point's pixel → Linear(D → d) (W_v).
+//! point's pixel → Linear(D → d) (W_v). When the grid has fewer cells than there are points,
+//! W_v runs on the grid before the sampling ([`VisualBranch::project`]: the same function, a
+//! quarter of the work at the paper's 256 cells and 1024 points).
 //!
 //! Sampling location of a point seen at pixel `(u, v)` in a crop with top-left `(x0, y0)` and side
 //! `side` (pixels), on a `gh × gw` grid: `gx = (u + 0.5 − x0)·gw/side − 0.5`,
@@ -47,6 +49,17 @@ pub fn grid_locations(uv: &[[f32; 2]], crop: CropWindow, gh: usize, gw: usize) -
             [gx as f32, gy as f32]
         })
         .collect()
+}
+
+/// `[N, c]`: a channels-last `[h, w, c]` grid sampled at each of `grid_xy`.
+fn sample_hwc(hwc: &[f32], (h, w, c): (usize, usize, usize), grid_xy: &[[f32; 2]]) -> Vec<f32> {
+    let mut out = vec![0f32; grid_xy.len() * c];
+    if c > 0 {
+        for (g, row) in grid_xy.iter().zip(out.chunks_exact_mut(c)) {
+            bilinear_sample_hwc(hwc, h, w, c, g[0], g[1], row);
+        }
+    }
+    out
 }
 
 /// Every intermediate of the visual branch (conformance stage names in brackets).
@@ -124,12 +137,29 @@ impl VisualBranch {
     pub fn sample(&self, refined: &Tensor, grid_xy: &[[f32; 2]]) -> Result<Tensor> {
         let (d, gh, gw) = refined.dims3()?;
         let hwc: Vec<f32> = refined.permute((1, 2, 0))?.flatten_all()?.to_vec1()?;
-        let n = grid_xy.len();
-        let mut out = vec![0f32; n * d];
-        for (i, g) in grid_xy.iter().enumerate() {
-            bilinear_sample_hwc(&hwc, gh, gw, d, g[0], g[1], &mut out[i * d..(i + 1) * d]);
+        Tensor::from_vec(sample_hwc(&hwc, (gh, gw, d), grid_xy), (grid_xy.len(), d), refined.device())
+    }
+
+    /// W_v of the refined grid sampled at `grid_xy`, `[N, d]`: `sample(refined) · W_vᵀ + b`,
+    /// computed as `sample(refined · W_vᵀ) + b`. Bilinear sampling is linear in the grid (each
+    /// output is a weighted sum of at most four cells, zeros outside), so the two are the same
+    /// function up to rounding, and W_v runs on the gh·gw cells instead of the N points: at the
+    /// paper's 256 cells and 1024 points a quarter of its multiply-adds. [`Self::forward_stages`]
+    /// takes this path when there are fewer cells than points.
+    pub fn project(&self, refined: &Tensor, grid_xy: &[[f32; 2]]) -> Result<Tensor> {
+        let (d, gh, gw) = refined.dims3()?;
+        let cells = refined.permute((1, 2, 0))?.reshape((gh * gw, d))?;
+        let grid = ops::linear(&cells, &self.proj.weight, None)?;
+        let dout = grid.dim(1)?;
+        let grid: Vec<f32> = grid.to_dtype(candle_core::DType::F32)?.flatten_all()?.to_vec1()?;
+        let bias: Vec<f32> = self.proj.bias.to_dtype(candle_core::DType::F32)?.to_vec1()?;
+        let mut out = sample_hwc(&grid, (gh, gw, dout), grid_xy);
+        for row in out.chunks_exact_mut(dout.max(1)) {
+            for (v, b) in row.iter_mut().zip(&bias) {
+                *v += b;
+            }
         }
-        Tensor::from_vec(out, (n, d), refined.device())
+        Tensor::from_vec(out, (grid_xy.len(), dout), refined.device())
     }
 
     /// Runs the whole branch and returns every stage.
@@ -149,7 +179,12 @@ impl VisualBranch {
             .collect();
         let gxy = grid_locations(&uv, window, gh, gw);
         let sampled = self.sample(&refined, &gxy)?;
-        let proj = self.proj.forward(&sampled)?;
+        // W_v on whichever is smaller, the grid's cells or the points (the same function).
+        let proj = if gh * gw < gxy.len() {
+            self.project(&refined, &gxy)?
+        } else {
+            self.proj.forward(&sampled)?
+        };
         let flat: Vec<f32> = gxy.iter().flat_map(|g| [g[0], g[1]]).collect();
         let grid_xy = Tensor::from_vec(flat, (gxy.len(), 2), refined.device())?;
         Ok(VisualStages {
@@ -160,5 +195,67 @@ impl VisualBranch {
             sampled,
             proj,
         })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::model::golden_init::golden_network_with;
+    use candle_core::Device;
+
+    /// W_v on the grid then sampled is W_v on the samples, up to rounding: at cell centres,
+    /// between cells, on the border (half the corners outside) and wholly outside (the bias).
+    #[test]
+    fn projecting_the_grid_is_projecting_the_samples() {
+        let cfg = ModelConfig::small();
+        let net = golden_network_with(&cfg, 3, &Kernels::default()).unwrap();
+        let v = &net.visual;
+        let d = cfg.vit.embed_dim;
+        let refined = Tensor::randn(0f32, 1.0, (d, 8, 8), &Device::Cpu).unwrap();
+        let mut gxy: Vec<[f32; 2]> = (0..200)
+            .map(|i| [(i % 17) as f32 * 0.43 - 0.4, (i % 13) as f32 * 0.61 - 0.3])
+            .collect();
+        gxy.extend([[0.0, 0.0], [7.0, 7.0], [-0.5, 3.0], [7.5, 7.5], [-3.0, 2.0], [20.0, 1.0]]);
+        let direct = v
+            .proj
+            .forward(&v.sample(&refined, &gxy).unwrap())
+            .unwrap()
+            .to_vec2::<f32>()
+            .unwrap();
+        let reordered = v.project(&refined, &gxy).unwrap().to_vec2::<f32>().unwrap();
+        let bias = v.proj.bias.to_vec1::<f32>().unwrap();
+        assert_eq!(direct.len(), gxy.len());
+        let scale = direct.iter().flatten().fold(0f32, |m, x| m.max(x.abs()));
+        for (i, (a, b)) in direct.iter().zip(&reordered).enumerate() {
+            for (j, (x, y)) in a.iter().zip(b).enumerate() {
+                assert!(
+                    (x - y).abs() <= 2e-6 * scale,
+                    "point {i} {:?} column {j}: {x} against {y}",
+                    gxy[i]
+                );
+            }
+        }
+        // Wholly outside: exactly the bias on both paths.
+        for i in [gxy.len() - 2, gxy.len() - 1] {
+            assert_eq!(reordered[i], bias, "point {:?}", gxy[i]);
+            assert_eq!(direct[i], bias, "point {:?}", gxy[i]);
+        }
+    }
+
+    /// The backbone keeps the first grid's position embedding and recomputes any other.
+    #[test]
+    fn the_kept_position_embedding_is_the_interpolated_one() {
+        let cfg = ModelConfig::small();
+        let net = golden_network_with(&cfg, 4, &Kernels::default()).unwrap();
+        let vit = &net.visual.backbone;
+        let p = cfg.vit.patch_size;
+        for g in [cfg.grid(), cfg.grid(), cfg.grid() / 2, cfg.grid()] {
+            let crop = Tensor::randn(0f32, 1.0, (1, 3, g * p, g * p), &Device::Cpu).unwrap();
+            let out = vit.forward_tokens(&crop).unwrap();
+            let want = vit.interpolate_pos_encoding(g, g).unwrap();
+            let diff = (out.pos_embed - want).unwrap().abs().unwrap();
+            assert_eq!(diff.max_all().unwrap().to_scalar::<f32>().unwrap(), 0.0, "grid {g}");
+        }
     }
 }
