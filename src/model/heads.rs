@@ -458,21 +458,23 @@ impl NocsHead {
                 kernels::with_slice(&skip, |sk| {
                     use rayon::prelude::*;
                     let threads = rayon::current_num_threads().max(1);
-                    // Blocks of whole AMX row groups (32) and f32 microkernel rows (12).
-                    let per_thread = m.div_ceil(threads * NOCS_ROW_BLOCK);
-                    let block = m.div_ceil(threads * per_thread).div_ceil(96) * 96;
+                    // Whole AMX row groups (32), the same number of blocks per thread, as
+                    // even as that allows (fixed blocks of 192 left one of two threads at
+                    // least 1088 of 2048 rows).
+                    let ranges = kernels::balanced_blocks(m, threads, NOCS_ROW_BLOCK, 32);
+                    let block = ranges.iter().map(|r| r.len()).max().unwrap_or(0);
                     let wmax = width.max(mid.width_max).max(tail.width_max).max(d_mid);
-                    raw.par_chunks_mut(block * out_w)
-                        .zip(ls.par_chunks_mut(block))
-                        .enumerate()
-                        .for_each(|(bi, (raw, ls))| {
+                    kernels::split_rows(&mut raw, out_w, &ranges)
+                        .into_par_iter()
+                        .zip(kernels::split_rows(&mut ls, 1, &ranges))
+                        .for_each(|((rr, raw), (_, ls))| {
+                            let r0 = rr.start;
                             // The chain's four buffers, then a1, skip, h and the middle layers'
                             // output.
                             kernels::with_buffers(block * wmax, |chain| {
                                 kernels::with_buffers(block * wmax, |own| {
                                     let [a1, skb, h, hm] = own;
                                     let rows = ls.len();
-                                    let r0 = bi * block;
                                     let xs = &xs[r0 * c..(r0 + rows) * c];
                                     let (n, nm) = (rows * width, rows * d_mid);
                                     let span = r0 * width..r0 * width + n;

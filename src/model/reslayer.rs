@@ -341,8 +341,8 @@ impl<'a> FusedChain<'a> {
     }
 
     /// The chain on `x` (`[m, d_in]` row-major, `d_in` the first layer's input width):
-    /// `[m, width_out]`, in blocks of rows, one rayon task each (about [`ROW_BLOCK`] rows, as many
-    /// blocks per thread).
+    /// `[m, width_out]`, in blocks of rows, one rayon task each (about [`ROW_BLOCK`] rows, the
+    /// same number of blocks per thread, evened out: [`kernels::balanced_blocks`]).
     pub(crate) fn forward_rows(&self, x: &[f32], m: usize, d_in: usize) -> Vec<f32> {
         use rayon::prelude::*;
         let c = self.width_out;
@@ -350,16 +350,16 @@ impl<'a> FusedChain<'a> {
         if m == 0 || c == 0 {
             return out;
         }
-        let threads = rayon::current_num_threads().max(1);
-        let per_thread = m.div_ceil(threads * ROW_BLOCK);
-        let block = m.div_ceil(threads * per_thread).div_ceil(12) * 12;
+        // Whole row tiles of the f32 microkernels (12 rows on AVX-512, 6 on AVX2).
+        let ranges = kernels::balanced_blocks(m, rayon::current_num_threads(), ROW_BLOCK, 12);
+        let block = ranges.iter().map(|r| r.len()).max().unwrap_or(0);
         let width = self.width_max.max(d_in);
-        out.par_chunks_mut(block * c)
-            .zip(x.par_chunks(block * d_in))
-            .for_each(|(o, xs)| {
-                let rows = o.len() / c;
+        kernels::split_rows(&mut out, c, &ranges)
+            .into_par_iter()
+            .for_each(|(r, o)| {
+                let xs = &x[r.start * d_in..r.end * d_in];
                 kernels::with_buffers(block * width, |bufs| {
-                    self.run_layers(bufs, rows, d_in, Some(xs), Some(o))
+                    self.run_layers(bufs, r.len(), d_in, Some(xs), Some(o))
                 });
             });
         out

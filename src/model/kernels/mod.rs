@@ -90,6 +90,50 @@ pub(crate) fn with_buffers<const N: usize, R>(len: usize, f: impl FnOnce(&mut [V
     r
 }
 
+/// Row blocks for `threads` workers: `threads · ⌈m / (threads · max_rows)⌉` blocks (so every
+/// worker gets the same number), their starts at `⌊i·m / blocks⌋` rounded to a multiple of
+/// `granule`: half-open ranges covering `0..m` in order, none empty, each a multiple of
+/// `granule` long but the last, the sizes less than two granules apart. (Fixed-size blocks
+/// leave a short last block and a count the workers may not divide: 2048 rows in blocks of 192
+/// are ten blocks and one of 128, so one of two workers runs six of them, at least 1088 rows.)
+pub(crate) fn balanced_blocks(
+    m: usize,
+    threads: usize,
+    max_rows: usize,
+    granule: usize,
+) -> Vec<std::ops::Range<usize>> {
+    let (threads, max_rows, granule) = (threads.max(1), max_rows.max(1), granule.max(1));
+    let blocks = threads * m.div_ceil(threads * max_rows);
+    let start = |i: usize| {
+        if i >= blocks {
+            m
+        } else {
+            (i * m / blocks) / granule * granule
+        }
+    };
+    (0..blocks)
+        .map(|i| start(i)..start(i + 1))
+        .filter(|r| !r.is_empty())
+        .collect()
+}
+
+/// `out` (rows of `width`) cut at `ranges` (in order, contiguous from row 0, as
+/// [`balanced_blocks`] gives them): each range with its rows, for one task each.
+pub(crate) fn split_rows<'a>(
+    out: &'a mut [f32],
+    width: usize,
+    ranges: &[std::ops::Range<usize>],
+) -> Vec<(std::ops::Range<usize>, &'a mut [f32])> {
+    let mut parts = Vec::with_capacity(ranges.len());
+    let mut rest = out;
+    for r in ranges {
+        let (part, tail) = std::mem::take(&mut rest).split_at_mut(r.len() * width);
+        parts.push((r.clone(), part));
+        rest = tail;
+    }
+    parts
+}
+
 /// A raw output pointer shared by rayon tasks that write disjoint parts of one buffer.
 #[derive(Clone, Copy)]
 struct SendPtr(*mut f32);

@@ -567,3 +567,45 @@ fn relu_variants_are_bitwise_the_portable_select() {
         }
     }
 }
+
+// ------------------------------------------------------------------------------ row blocks
+
+#[test]
+fn balanced_blocks_cover_the_rows_evenly() {
+    use super::balanced_blocks;
+    // The NOCS head's case: 2048 rows, 2 threads, at most ~192 rows, whole 32-row groups: 12
+    // blocks, each thread's six exactly half (fixed blocks of 192 gave 1088 against 960).
+    let b = balanced_blocks(2048, 2, 192, 32);
+    assert_eq!(b.len(), 12);
+    let first: usize = b[..6].iter().map(|r| r.len()).sum();
+    assert_eq!(first, 1024);
+    for (m, threads, max_rows, granule) in [
+        (2048, 2, 192, 32),
+        (2048, 2, 192, 12),
+        (2048, 1, 192, 12),
+        (1000, 3, 100, 12),
+        (7, 2, 192, 32),
+        (1, 4, 192, 12),
+        (0, 2, 192, 12),
+        (4096, 8, 64, 6),
+        (385, 2, 192, 1),
+    ] {
+        let b = balanced_blocks(m, threads, max_rows, granule);
+        let what = format!("m={m} threads={threads} max={max_rows} granule={granule}: {b:?}");
+        let mut next = 0;
+        for r in &b {
+            assert_eq!(r.start, next, "{what}");
+            assert!(!r.is_empty(), "{what}");
+            assert!(r.end == m || r.len() % granule == 0, "{what}");
+            next = r.end;
+        }
+        assert_eq!(next, m, "{what}");
+        if m >= threads * max_rows {
+            let (lo, hi) = b.iter().fold((usize::MAX, 0), |(lo, hi), r| {
+                (lo.min(r.len()), hi.max(r.len()))
+            });
+            assert!(hi - lo < 2 * granule, "{what}");
+            assert!(b.len().is_multiple_of(threads), "{what}");
+        }
+    }
+}
