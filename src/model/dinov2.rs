@@ -226,8 +226,9 @@ pub struct DinoVisionTransformer {
     pub norm: LayerNorm,
     pub cfg: VitConfig,
     /// The position embedding of the first grid [`Self::forward_tokens`] saw, kept (shared by
-    /// clones): it depends only on the weights and the grid, and the estimator's crops all have
-    /// the configured size.
+    /// clones): it depends only on `pos_embed`, `cfg` and the grid, and the estimator's crops all
+    /// have the configured size. (Replacing `pos_embed` or `cfg` after a forward pass would leave
+    /// it stale; nothing in the crate does.)
     pos_cache: std::sync::Arc<std::sync::OnceLock<((usize, usize), Tensor)>>,
 }
 

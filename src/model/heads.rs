@@ -261,7 +261,8 @@ pub struct NocsPairPart {
     pub skip: Tensor,
 }
 
-/// Rows per task of the NOCS head's fused evaluation (at most; evened out over the threads).
+/// Rows per task of the NOCS head's fused evaluation (about: evened out over the threads in
+/// whole 32-row groups, [`kernels::balanced_blocks`]).
 const NOCS_ROW_BLOCK: usize = 192;
 
 /// The φ(t) columns of the NOCS head's first layer: `[1, 512]` for a shared t or `[T, 512]`.

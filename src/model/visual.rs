@@ -243,14 +243,17 @@ mod tests {
         }
     }
 
-    /// The backbone keeps the first grid's position embedding and recomputes any other.
+    /// The backbone keeps the first grid's position embedding and recomputes any other. The
+    /// first grid is an interpolated one (the small model's stored grid is its own 8 × 8).
     #[test]
     fn the_kept_position_embedding_is_the_interpolated_one() {
         let cfg = ModelConfig::small();
+        assert_eq!(cfg.vit.pos_embed_grid, cfg.grid());
         let net = golden_network_with(&cfg, 4, &Kernels::default()).unwrap();
         let vit = &net.visual.backbone;
         let p = cfg.vit.patch_size;
-        for g in [cfg.grid(), cfg.grid(), cfg.grid() / 2, cfg.grid()] {
+        let g = cfg.grid();
+        for g in [g / 2, g / 2, g, g / 2, 3, g / 2] {
             let crop = Tensor::randn(0f32, 1.0, (1, 3, g * p, g * p), &Device::Cpu).unwrap();
             let out = vit.forward_tokens(&crop).unwrap();
             let want = vit.interpolate_pos_encoding(g, g).unwrap();
