@@ -149,7 +149,17 @@ impl VisualBranch {
     pub fn project(&self, refined: &Tensor, grid_xy: &[[f32; 2]]) -> Result<Tensor> {
         let (d, gh, gw) = refined.dims3()?;
         let cells = refined.permute((1, 2, 0))?.reshape((gh * gw, d))?;
-        let grid = ops::linear(&cells, &self.proj.weight, None)?;
+        self.project_cells(&cells, (gh, gw), grid_xy)
+    }
+
+    /// [`Self::project`] from the grid's cells `[gh·gw, D]` (channels last).
+    fn project_cells(
+        &self,
+        cells: &Tensor,
+        (gh, gw): (usize, usize),
+        grid_xy: &[[f32; 2]],
+    ) -> Result<Tensor> {
+        let grid = ops::linear(cells, &self.proj.weight, None)?;
         let dout = grid.dim(1)?;
         let grid: Vec<f32> = grid.to_dtype(candle_core::DType::F32)?.flatten_all()?.to_vec1()?;
         let bias: Vec<f32> = self.proj.bias.to_dtype(candle_core::DType::F32)?.to_vec1()?;
@@ -159,7 +169,7 @@ impl VisualBranch {
                 *v += b;
             }
         }
-        Tensor::from_vec(out, (grid_xy.len(), dout), refined.device())
+        Tensor::from_vec(out, (grid_xy.len(), dout), cells.device())
     }
 
     /// Runs the whole branch and returns every stage.
@@ -178,10 +188,15 @@ impl VisualBranch {
             .map(|r| [r[0], r[1]])
             .collect();
         let gxy = grid_locations(&uv, window, gh, gw);
-        let sampled = self.sample(&refined, &gxy)?;
+        // The grid channels last once, for the sampling and (moved) for W_v on the cells.
+        let d = refined.dim(0)?;
+        let hwc: Vec<f32> = refined.permute((1, 2, 0))?.flatten_all()?.to_vec1()?;
+        let dev = refined.device();
+        let sampled = Tensor::from_vec(sample_hwc(&hwc, (gh, gw, d), &gxy), (gxy.len(), d), dev)?;
         // W_v on whichever is smaller, the grid's cells or the points (the same function).
         let proj = if gh * gw < gxy.len() {
-            self.project(&refined, &gxy)?
+            let cells = Tensor::from_vec(hwc, (gh * gw, d), dev)?;
+            self.project_cells(&cells, (gh, gw), &gxy)?
         } else {
             self.proj.forward(&sampled)?
         };
