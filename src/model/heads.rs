@@ -458,7 +458,7 @@ impl NocsHead {
             kernels::with_slice(&h1, |h1| {
                 kernels::with_slice(&skip, |sk| {
                     use rayon::prelude::*;
-                    let threads = rayon::current_num_threads().max(1);
+                    let threads = rayon::current_num_threads();
                     // Whole AMX row groups (32), the same number of blocks per thread, as
                     // even as that allows (fixed blocks of 192 left one of two threads at
                     // least 1088 of 2048 rows).

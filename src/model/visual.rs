@@ -51,6 +51,11 @@ pub fn grid_locations(uv: &[[f32; 2]], crop: CropWindow, gh: usize, gw: usize) -
         .collect()
 }
 
+/// A `[c, h, w]` grid as channels-last `[h, w, c]` values.
+fn channels_last(grid: &Tensor) -> Result<Vec<f32>> {
+    grid.permute((1, 2, 0))?.flatten_all()?.to_vec1()
+}
+
 /// `[N, c]`: a channels-last `[h, w, c]` grid sampled at each of `grid_xy`.
 fn sample_hwc(hwc: &[f32], (h, w, c): (usize, usize, usize), grid_xy: &[[f32; 2]]) -> Vec<f32> {
     let mut out = vec![0f32; grid_xy.len() * c];
@@ -136,7 +141,7 @@ impl VisualBranch {
     /// Samples the refined grid `[D, gh, gw]` at grid locations `[N, 2]`: `[N, D]`.
     pub fn sample(&self, refined: &Tensor, grid_xy: &[[f32; 2]]) -> Result<Tensor> {
         let (d, gh, gw) = refined.dims3()?;
-        let hwc: Vec<f32> = refined.permute((1, 2, 0))?.flatten_all()?.to_vec1()?;
+        let hwc = channels_last(refined)?;
         Tensor::from_vec(sample_hwc(&hwc, (gh, gw, d), grid_xy), (grid_xy.len(), d), refined.device())
     }
 
@@ -148,7 +153,7 @@ impl VisualBranch {
     /// takes this path when there are fewer cells than points.
     pub fn project(&self, refined: &Tensor, grid_xy: &[[f32; 2]]) -> Result<Tensor> {
         let (d, gh, gw) = refined.dims3()?;
-        let cells = refined.permute((1, 2, 0))?.reshape((gh * gw, d))?;
+        let cells = Tensor::from_vec(channels_last(refined)?, (gh * gw, d), refined.device())?;
         self.project_cells(&cells, (gh, gw), grid_xy)
     }
 
@@ -190,7 +195,7 @@ impl VisualBranch {
         let gxy = grid_locations(&uv, window, gh, gw);
         // The grid channels last once, for the sampling and (moved) for W_v on the cells.
         let d = refined.dim(0)?;
-        let hwc: Vec<f32> = refined.permute((1, 2, 0))?.flatten_all()?.to_vec1()?;
+        let hwc = channels_last(&refined)?;
         let dev = refined.device();
         let sampled = Tensor::from_vec(sample_hwc(&hwc, (gh, gw, d), &gxy), (gxy.len(), d), dev)?;
         // W_v on whichever is smaller, the grid's cells or the points (the same function).
