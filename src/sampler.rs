@@ -145,7 +145,7 @@ pub struct GmOutput {
 
 impl GmOutput {
     /// Parses the NOCS head's raw output `[B, Kc·C + Kc]` (means at `k·C + c`, then Kc logits)
-    /// and its log-std `[B]`; the logits are log-softmaxed (in f64, [`LANES`] rows side by side,
+    /// and its log-std `[B]`; the logits are log-softmaxed (in f64, 8 rows side by side,
     /// in parallel over fixed blocks of rows).
     pub fn from_raw(
         raw: &[f32],

@@ -26,7 +26,7 @@ pub struct Estimate {
     pub camera_from_object: Pose9D,
     /// Inlier pairs of the best set over the kept pairs.
     pub inlier_ratio: f64,
-    /// Too little support (see [`RansacConfig::weak_ratio`]).
+    /// Too little support (see [`crate::geometry::RansacConfig::weak_ratio`]).
     pub weak: bool,
     /// Per-hop threshold, inliers and winning hypothesis.
     pub hops: Vec<HopReport>,

@@ -8,7 +8,7 @@
 //! adaptive threshold of Algorithm 1 ([`RansacConfig`]) and return a [`PoseSolution`] holding
 //! `camera_from_object` as a [`Pose9D`].
 //!
-//! Module map: [`pose`] (the 9D pose and its conversions), [`kabsch`] (faer reference and Horn
+//! Module map: [`pose`] (the 9D pose and its conversions), [`mod@kabsch`] (faer reference and Horn
 //! fast path), [`calibration`] (CONVENTIONS §8 per-pair γ), [`ransac`] (one hop: batched SoA scoring),
 //! [`nhop`] (Algorithm 1), [`hypotheses`] (ranked distinct poses from the scored hops,
 //! [`solve_pairs_hypotheses`]), [`symmetry`] (object symmetries and symmetry-aware rotation errors),

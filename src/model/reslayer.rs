@@ -135,8 +135,8 @@ pub fn res_chain(
 }
 
 /// Applies a chain of layers in order. With packed weights (f32, or bf16 in the bf16 tier) within
-/// [`FusedChain::fuse_limit`] and a 2-D f32 input the chain runs fused over blocks of rows
-/// ([`FusedChain::forward_rows`], bitwise the same).
+/// the fused chains' weight limit and a 2-D f32 input the chain runs fused over blocks of rows
+/// (one task per block, all layers in cache; bitwise the same).
 pub fn forward_chain(layers: &[ResLayer], x: &Tensor) -> Result<Tensor> {
     if let (Some(first), Some(last)) = (layers.first(), layers.last())
         && x.dtype() == candle_core::DType::F32

@@ -19,7 +19,13 @@
 //! Work is split into at most one task per thread (column panels first, rows when there are too
 //! few panels); inside a task the loop order is 192-row block → k-block → panel → row tile, so
 //! the panel's k-block stays in cache while the rows stream past it, and the block's epilogue
-//! runs while it is still in cache. AVX-512: k-blocks of 256 (a 32 KB panel slice, in L1), each
+//! runs while it is still in cache. On AVX2, a Linear without a residual adds its bias and
+//! applies a ReLU in each tile's registers after the last k-block, before the store (the same
+//! operations, so the same bits; a GELU still makes a pass over the finished block). Measured
+//! with the product alone (1 thread, minimum of 60, interleaved with the pass): bias + ReLU
+//! 0.364 → 0.355 ms for 1024 × 128 × 128 and 0.037 → 0.027 ms for the PointNet's k = 3 first
+//! layer; reading the residual inside the tiles was slower (11.6–11.9 → 11.8–12.6 ms for
+//! 2048 × 512 × 512), so a residual keeps the whole epilogue in the pass. AVX-512: k-blocks of 256 (a 32 KB panel slice, in L1), each
 //! 12-row tile over the panel's 32 columns. AVX2: k-blocks of 512, and each 16-column half of
 //! the panel passes every 6-row tile before the other half; on the Zen 3 machine of
 //! `docs/PERFORMANCE-avx2.md` that was 3 % faster at 1 thread and 5 % at 2 (sum over the
@@ -315,9 +321,19 @@ unsafe fn task(
             }
         }
         let kc_max = if isa == Isa::Avx2 { KC256 } else { KC };
+        // Without a residual, AVX2 adds the bias and applies a ReLU in the tile's registers
+        // after its last k-block (the operations and order of `finish_rows`, so the same bits);
+        // a GELU still runs as a pass over the finished block. With a residual the whole
+        // epilogue stays a pass: reading the residual inside the tiles was slower (module docs).
+        let in_tile = isa == Isa::Avx2
+            && k > 0
+            && !ep.accumulate
+            && ep.residual.is_none()
+            && (ep.bias.is_some() || ep.act == Act::Relu);
         for kb in (0..k).step_by(kc_max) {
             let kc = kc_max.min(k - kb);
             let load = ep.accumulate || kb > 0;
+            let last = kb + kc == k;
             for p in p0..p1 {
                 let cols = NR.min(n - p * NR);
                 let panel = &data[p * k * NR + kb * NR..p * k * NR + (kb + kc) * NR];
@@ -340,17 +356,24 @@ unsafe fn task(
                                     x86::tile_avx512(rows, kc, a, k, panel, c, n, cols, load)
                                 }
                                 #[cfg(target_arch = "x86_64")]
-                                Isa::Avx2 => x86::tile_avx2(
-                                    (rows, half),
-                                    kc,
-                                    a,
-                                    k,
-                                    panel,
-                                    c,
-                                    n,
-                                    cols,
-                                    load,
-                                ),
+                                Isa::Avx2 => {
+                                    let col = p * NR + 16 * half;
+                                    let tile_ep = (in_tile && last).then(|| x86::TileEpilogue {
+                                        bias: ep.bias.map(|b| &b[col..]),
+                                        relu: ep.act == Act::Relu,
+                                    });
+                                    x86::tile_avx2(
+                                        (rows, half),
+                                        kc,
+                                        a,
+                                        k,
+                                        panel,
+                                        c,
+                                        n,
+                                        cols,
+                                        (load, tile_ep),
+                                    )
+                                }
                                 _ => tile_scalar(rows, kc, a, k, panel, c, n, cols, load),
                             }
                         }
@@ -359,8 +382,17 @@ unsafe fn task(
                 }
             }
         }
+        let rest = if in_tile {
+            // Only a GELU is left (the bias and a ReLU were applied in the tiles).
+            Epilogue {
+                act: if ep.act == Act::Gelu { Act::Gelu } else { Act::None },
+                ..Epilogue::default()
+            }
+        } else {
+            *ep
+        };
         // SAFETY: rows c0..c1, columns col0..col1 are this task's (see the caller).
-        unsafe { finish_rows(isa, out, n, (c0, c1), (col0, col1), ep) };
+        unsafe { finish_rows(isa, out, n, (c0, c1), (col0, col1), &rest) };
     }
 }
 
@@ -560,11 +592,14 @@ mod x86 {
         c: *mut f32,
         ldc: usize,
         cols: usize,
-        load: bool,
+        (load, ep): (bool, Option<TileEpilogue>),
     ) {
         let hc = cols.saturating_sub(16 * half).min(16);
         if hc == 0 {
             return;
+        }
+        if let Some(e) = &ep {
+            debug_assert!(e.bias.is_none_or(|b| b.len() >= hc));
         }
         // SAFETY: forwarded, shifted to the half's columns.
         unsafe {
@@ -572,12 +607,40 @@ mod x86 {
             macro_rules! go {
                 ($($r:literal),*) => {
                     match rows {
-                        $($r => kernel256::<$r>(kc, a.as_ptr(), lda, bp, cp, ldc, hc, load),)*
+                        $($r => kernel256::<$r>(kc, a.as_ptr(), lda, bp, cp, ldc, hc, (load, ep)),)*
                         _ => unreachable!("tile rows {rows}"),
                     }
                 };
             }
             go!(1, 2, 3, 4, 5, 6)
+        }
+    }
+
+    /// What an AVX2 tile applies to its sums in registers after its last k-block, before the
+    /// store: `Σ + bias`, then a ReLU, the operations of [`super::finish_rows`] without a
+    /// residual (so the same bits), without a second pass over the block.
+    #[derive(Clone, Copy, Debug)]
+    pub(super) struct TileEpilogue<'a> {
+        /// From the tile's first column: at least its columns.
+        pub bias: Option<&'a [f32]>,
+        pub relu: bool,
+    }
+
+    /// Columns `0..cols` (≤ 16) at `p` as two vectors, zero past `cols`.
+    ///
+    /// # Safety
+    /// `p` addresses `cols` readable f32; the CPU supports AVX2.
+    #[inline(always)]
+    unsafe fn load16(p: *const f32, cols: usize) -> (__m256, __m256) {
+        // SAFETY: the caller's contract; a partial tile goes through a zero-padded copy.
+        unsafe {
+            if cols == 16 {
+                (_mm256_loadu_ps(p), _mm256_loadu_ps(p.add(8)))
+            } else {
+                let mut tmp = [0f32; 16];
+                std::ptr::copy_nonoverlapping(p, tmp.as_mut_ptr(), cols);
+                (_mm256_loadu_ps(tmp.as_ptr()), _mm256_loadu_ps(tmp.as_ptr().add(8)))
+            }
         }
     }
 
@@ -591,7 +654,7 @@ mod x86 {
         c: *mut f32,
         ldc: usize,
         cols: usize,
-        load: bool,
+        (load, ep): (bool, Option<TileEpilogue>),
     ) {
         let mut acc0 = [_mm256_setzero_ps(); 6];
         let mut acc1 = [_mm256_setzero_ps(); 6];
@@ -636,6 +699,24 @@ mod x86 {
                 p0 = p0.add(1);
                 p3 = p3.add(1);
                 bp = bp.add(NR);
+            }
+            if let Some(ep) = ep {
+                let bias = ep.bias.map(|bv| load16(bv.as_ptr(), cols));
+                let zero = _mm256_setzero_ps();
+                for r in 0..R {
+                    let (mut v0, mut v1) = (acc0[r], acc1[r]);
+                    if let Some((b0, b1)) = bias {
+                        v0 = _mm256_add_ps(v0, b0);
+                        v1 = _mm256_add_ps(v1, b1);
+                    }
+                    if ep.relu {
+                        // NaN stays NaN and −0.0 stays −0.0, as `relu_avx2`.
+                        v0 = _mm256_max_ps(zero, v0);
+                        v1 = _mm256_max_ps(zero, v1);
+                    }
+                    acc0[r] = v0;
+                    acc1[r] = v1;
+                }
             }
             for r in 0..R {
                 if cols == 16 {
@@ -771,7 +852,8 @@ mod tests {
     }
 
     /// NaN and infinities through the bias and residual, then ReLU: the same bits on every ISA
-    /// (NaN kept, −∞ to 0) as the elementwise steps.
+    /// (NaN kept, −∞ to 0) as the elementwise steps, with the epilogue in a pass (a residual) or
+    /// in the tiles (AVX2, no residual).
     #[test]
     fn epilogue_keeps_nan_and_infinities_bitwise() {
         let (m, n, k) = (8, 20, 33);
@@ -788,24 +870,36 @@ mod tests {
         let raw = reference(&x, m, &w, n, k, &vec![0.0; m * n]);
         let bits = |v: &[f32]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
         for isa in Isa::all_supported() {
-            for with_bias in [false, true] {
+            // (bias, residual): without a residual AVX2 applies the bias and ReLU in the tiles.
+            for (with_bias, with_res) in [(false, true), (true, true), (true, false)] {
                 let mut want: Vec<f32> = (0..m * n)
-                    .map(|i| match with_bias {
-                        true => res[i] + (raw[i] + bias[i % n]),
-                        false => raw[i] + res[i],
+                    .map(|i| match (with_bias, with_res) {
+                        (true, true) => res[i] + (raw[i] + bias[i % n]),
+                        (false, _) => raw[i] + res[i],
+                        (true, false) => raw[i] + bias[i % n],
                     })
                     .collect();
                 super::super::rows::relu_inplace(isa, &mut want);
                 let ep = Epilogue {
                     accumulate: false,
                     bias: with_bias.then_some(&bias[..]),
-                    residual: Some(&res),
+                    residual: with_res.then_some(&res[..]),
                     act: Act::Relu,
                 };
                 let mut out = vec![0f32; m * n];
                 matmul_fused(isa, &x, m, &p, &mut out, &ep);
-                assert_eq!(bits(&out), bits(&want), "{isa:?} bias {with_bias}");
-                assert!(out[3].is_nan());
+                let case = format!("{isa:?} bias {with_bias} residual {with_res}");
+                assert_eq!(bits(&out), bits(&want), "{case}");
+                // The NaN bias column stays NaN through the ReLU and the −∞ one becomes 0; so
+                // does the NaN residual element.
+                if with_bias {
+                    assert!(out[0].is_nan() && out[n].is_nan(), "{case}");
+                }
+                if with_res {
+                    assert!(out[3].is_nan(), "{case}");
+                } else {
+                    assert_eq!(out[1], 0.0, "{case}");
+                }
             }
         }
     }
