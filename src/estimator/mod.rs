@@ -32,9 +32,9 @@
 //! [`Estimator::estimate_replay`] and [`Estimator::estimate_prepared`] take all these draws as
 //! inputs instead ("replay", for the golden cases).
 //!
-//! The module is split by job: `config` (the settings and presets: [`EstimatorConfig`]), `output`
-//! (what comes out: [`Estimate`]), `run` (the four stages of each object of a call) and `tensors` (the host ↔ tensor
-//! conversions and the NOCS head as the sampler sees it).
+//! The module is split by job: `config` (the settings and presets: [`EstimatorConfig`]),
+//! `output` (what comes out: [`Estimate`]), `run` (the four stages of each object of a call) and
+//! `tensors` (the host ↔ tensor conversions and the NOCS head as the sampler sees it).
 
 mod config;
 mod output;

@@ -195,8 +195,9 @@ impl PairEncoder {
     }
 
     /// Pair features `[T, 512]`. When there are fewer points than pairs, the first layer runs
-    /// split by input block (point-feature columns once per point, then gathered per pair); otherwise as
-    /// [`PairEncoder::forward`] on [`PairEncoder::input`]. Both are the same function.
+    /// split by input block (point-feature columns once per point, then gathered per pair);
+    /// otherwise as [`PairEncoder::forward`] on [`PairEncoder::input`]. Both are the same
+    /// function.
     pub fn forward_pairs(
         &self,
         points: &Tensor,

@@ -24,9 +24,12 @@
 //! operations, so the same bits; a GELU still makes a pass over the finished block). Measured
 //! with the product alone (1 thread, minimum of 60, interleaved with the pass): bias + ReLU
 //! 0.364 → 0.355 ms for 1024 × 128 × 128 and 0.037 → 0.027 ms for the PointNet's k = 3 first
-//! layer; reading the residual inside the tiles was slower (11.6–11.9 → 11.8–12.6 ms for
-//! 2048 × 512 × 512), so a residual keeps the whole epilogue in the pass. AVX-512: k-blocks of 256 (a 32 KB panel slice, in L1), each
-//! 12-row tile over the panel's 32 columns. AVX2: k-blocks of 512, and each 16-column half of
+//! layer. Reading the residual inside the tiles was slower, also with its rows prefetched at
+//! the tile's start (2048 × 512 × 512: 11.6–12.5 → 11.8–13.2 ms; 180 × 512 × 512: 0.98 →
+//! 1.02–1.04), so a residual keeps the whole epilogue in the pass.
+//!
+//! AVX-512: k-blocks of 256 (a 32 KB panel slice, in L1), each 12-row tile over the panel's 32
+//! columns. AVX2: k-blocks of 512, and each 16-column half of
 //! the panel passes every 6-row tile before the other half; on the Zen 3 machine of
 //! `docs/PERFORMANCE-avx2.md` that was 3 % faster at 1 thread and 5 % at 2 (sum over the
 //! network's shapes, interleaved in one process) than 256 with both halves per tile (presumably
@@ -607,7 +610,12 @@ mod x86 {
             macro_rules! go {
                 ($($r:literal),*) => {
                     match rows {
-                        $($r => kernel256::<$r>(kc, a.as_ptr(), lda, bp, cp, ldc, hc, (load, ep)),)*
+                        $($r => match ep {
+                            // The epilogue as its own instantiation: the plain kernel's code is
+                            // exactly the one without it (a runtime option slowed it 2–4 %).
+                            Some(_) => kernel256::<$r, true>(kc, a.as_ptr(), lda, bp, cp, ldc, hc, (load, ep)),
+                            None => kernel256::<$r, false>(kc, a.as_ptr(), lda, bp, cp, ldc, hc, (load, None)),
+                        },)*
                         _ => unreachable!("tile rows {rows}"),
                     }
                 };
@@ -646,7 +654,7 @@ mod x86 {
 
     #[target_feature(enable = "avx2,fma")]
     #[allow(clippy::too_many_arguments)]
-    unsafe fn kernel256<const R: usize>(
+    unsafe fn kernel256<const R: usize, const E: bool>(
         kc: usize,
         a: *const f32,
         lda: usize,
@@ -700,7 +708,7 @@ mod x86 {
                 p3 = p3.add(1);
                 bp = bp.add(NR);
             }
-            if let Some(ep) = ep {
+            if E && let Some(ep) = ep {
                 let bias = ep.bias.map(|bv| load16(bv.as_ptr(), cols));
                 let zero = _mm256_setzero_ps();
                 for r in 0..R {
