@@ -29,8 +29,8 @@
 //! 1.02–1.04), so a residual keeps the whole epilogue in the pass.
 //!
 //! AVX-512: k-blocks of 256 (a 32 KB panel slice, in L1), each 12-row tile over the panel's 32
-//! columns. AVX2: k-blocks of 512, and each 16-column half of
-//! the panel passes every 6-row tile before the other half; on the Zen 3 machine of
+//! columns. AVX2: k-blocks of 512, and each 16-column half of the panel passes every 6-row tile
+//! before the other half; on the Zen 3 machine of
 //! `docs/PERFORMANCE-avx2.md` that was 3 % faster at 1 thread and 5 % at 2 (sum over the
 //! network's shapes, interleaved in one process) than 256 with both halves per tile (presumably
 //! the longer unbroken streams over each row of `x` and the fewer reloads of the output tile;
@@ -898,8 +898,8 @@ mod tests {
                 matmul_fused(isa, &x, m, &p, &mut out, &ep);
                 let case = format!("{isa:?} bias {with_bias} residual {with_res}");
                 assert_eq!(bits(&out), bits(&want), "{case}");
-                // The NaN bias column stays NaN through the ReLU and the −∞ one becomes 0; so
-                // does the NaN residual element.
+                // The NaN bias column stays NaN through the ReLU and the −∞ one becomes 0; the
+                // NaN residual element stays NaN.
                 if with_bias {
                     assert!(out[0].is_nan() && out[n].is_nan(), "{case}");
                 }
