@@ -16,7 +16,11 @@ use candle_core::{D, DType, Result, Tensor};
 
 pub use super::kernels::Act;
 pub use super::kernels::select::{KernelConfig, Kernels, MatmulPath};
-use super::kernels::{self, bf16::PackedBf16, packed::PackedMatrix};
+use super::kernels::{
+    self,
+    bf16::PackedBf16,
+    packed::{PackedMatrix, PanelLayout},
+};
 
 /// Smallest input width whose Linear runs in bf16 in the bf16 tier (narrower layers, such as
 /// the PointNet's 3-wide first layers and the NOCS head's `x_t` columns, stay f32).
@@ -72,7 +76,7 @@ impl LinearWeight {
             {
                 WeightRepr::Bf16(PackedBf16::from_rows(&rows, n, k))
             } else {
-                WeightRepr::Packed(PackedMatrix::from_rows(&rows, n, k))
+                WeightRepr::Packed(PackedMatrix::from_rows_in(&rows, n, k, PanelLayout::for_isa(kernels.isa())))
             };
             return Ok(Self::from_repr(repr, kernels));
         }

@@ -5,9 +5,20 @@
 //! `[m, k]` at every call. A general gemm repacks `W` into its microkernel's panel layout at
 //! every call; for the network's shapes (m = 257 tokens, or T = 2048 pairs) that repacking took
 //! 22% of the ViT's time (`perf`). [`PackedMatrix`] stores `W` in that layout once:
-//! panels of [`NR`] = 32 output columns, each panel `k × 32` contiguous
-//! (`panel[p][kk][j] = W[32p + j, kk]`, zero past `n`), 64-byte aligned. The kernel then streams
-//! `x` in place (row-major, no packing) and `W`'s panels.
+//! panels of [`NR`] = 32 output columns, each panel `k × 32` contiguous (zero past `n`),
+//! 64-byte aligned. The kernel then streams `x` in place (row-major, no packing) and `W`'s
+//! panels. Inside a panel the order is the kernel's ([`PanelLayout`], chosen when the layer is
+//! packed for its [`Isa`]): AVX-512 and the portable kernel read the 32 columns of each k step
+//! together (`panel[p][kk][j] = W[32p + j, kk]`); AVX2, which computes one 16-column half of a
+//! panel at a time, reads each half as its own contiguous run (`panel[p][j / 16][kk][j % 16]`).
+//! With the 32 columns interleaved, an AVX2 half-panel of a 512-deep k-block took every other
+//! 64-byte line, so its 32 KB fell into half of L1's sets. Contiguous, the products ran 1–10 %
+//! faster on the Zen 3 machine of `docs/PERFORMANCE-avx2.md` (`examples/packed_gemm`, the
+//! network's shapes, best of 3 alternating rounds, GFLOP/s interleaved → halves: 1 thread
+//! 257 × 1152 × 384 94.2 → 97.4, 257 × 384 × 1536 88.4 → 94.2, 2048 × 512 × 512 92.7 → 96.6,
+//! 1024 × 2048 × 1024 83.1 → 91.2; 2 threads 187.6 → 194.0, 184.0 → 186.6, 185.4 → 193.1,
+//! 169.6 → 184.9). Every kernel reads either layout (the tests run each ISA on both), and the
+//! layout does not change a bit.
 //!
 //! Microkernels, chosen at run time ([`Isa`]): AVX-512 — 12 rows × 32 columns in 24 `zmm`
 //! accumulators; AVX2 + FMA — 6 rows × 16 columns in 12 `ymm`; portable scalar code otherwise.
@@ -63,6 +74,7 @@ pub(super) const PAR_MIN_FLOPS: usize = 1 << 18;
 pub struct PackedMatrix {
     n: usize,
     k: usize,
+    layout: PanelLayout,
     /// Backing store; the panels start at `offset` (for 64-byte alignment).
     buf: Vec<f32>,
     offset: usize,
@@ -74,12 +86,61 @@ impl std::fmt::Debug for PackedMatrix {
     }
 }
 
+/// The order of the `k × 32` values inside one panel. Every kernel reads either layout and
+/// gives the same bits with both; each ISA has the one its kernel streams fastest (module docs).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum PanelLayout {
+    /// `panel[kk][j]`: the 32 columns of each k step together (the AVX-512 kernel's two
+    /// 16-column vectors per step, one 128-byte run).
+    Interleaved,
+    /// `panel[j / 16][kk][j % 16]`: each 16-column half contiguous over k (the AVX2 kernel's
+    /// half-panel, one unbroken stream).
+    Halves,
+}
+
+impl PanelLayout {
+    /// The layout `isa`'s kernel reads fastest.
+    pub fn for_isa(isa: Isa) -> Self {
+        match isa {
+            Isa::Avx2 => PanelLayout::Halves,
+            Isa::Avx512 | Isa::Scalar => PanelLayout::Interleaved,
+        }
+    }
+
+    /// Position of `W[32p + j, kk]` inside panel `p` (`j < 32`), for panels of depth `k`.
+    fn index(self, k: usize, kk: usize, j: usize) -> usize {
+        match self {
+            PanelLayout::Interleaved => kk * NR + j,
+            PanelLayout::Halves => (j / 16) * k * 16 + kk * 16 + j % 16,
+        }
+    }
+
+    /// Where k-block `kb` starts inside a panel of depth `k`, for column half 0: the offset of
+    /// its first value, the distance from there to half 1's first value, and the step from one
+    /// `kk` to the next (within a half, the 16 columns are consecutive).
+    fn walk(self, k: usize, kb: usize) -> (usize, usize, usize) {
+        match self {
+            PanelLayout::Interleaved => (kb * NR, 16, NR),
+            PanelLayout::Halves => (kb * 16, k * 16, 16),
+        }
+    }
+}
+
 impl PackedMatrix {
-    /// Packs `w` (row-major `[n, k]`, `w.len() == n·k`).
+    /// Packs `w` (row-major `[n, k]`, `w.len() == n·k`) in the layout of the machine's best
+    /// kernel ([`PanelLayout::for_isa`] of [`super::simd::best_isa`]).
     ///
     /// # Panics
     /// If `w.len() != n·k` (a programming error: the loader checks shapes first).
     pub fn from_rows(w: &[f32], n: usize, k: usize) -> Self {
+        Self::from_rows_in(w, n, k, PanelLayout::for_isa(super::simd::best_isa()))
+    }
+
+    /// Packs `w` (row-major `[n, k]`) in `layout`.
+    ///
+    /// # Panics
+    /// If `w.len() != n·k`.
+    pub fn from_rows_in(w: &[f32], n: usize, k: usize, layout: PanelLayout) -> Self {
         assert_eq!(
             w.len(),
             n * k,
@@ -100,12 +161,23 @@ impl PackedMatrix {
                 for j in 0..NR.min(n - p * NR) {
                     let row = &w[(p * NR + j) * k..(p * NR + j + 1) * k];
                     for (kk, v) in row.iter().enumerate() {
-                        panel[kk * NR + j] = *v;
+                        panel[layout.index(k, kk, j)] = *v;
                     }
                 }
             }
         }
-        PackedMatrix { n, k, buf, offset }
+        PackedMatrix {
+            n,
+            k,
+            layout,
+            buf,
+            offset,
+        }
+    }
+
+    /// The panel layout.
+    pub fn layout(&self) -> PanelLayout {
+        self.layout
     }
 
     /// Output width `n`.
@@ -142,7 +214,7 @@ impl PackedMatrix {
         for i in 0..self.n {
             let (p, j) = (i / NR, i % NR);
             for c in 0..len {
-                out[i * len + c] = data[(p * self.k + start + c) * NR + j];
+                out[i * len + c] = data[p * self.k * NR + self.layout.index(self.k, start + c, j)];
             }
         }
         out
@@ -337,9 +409,11 @@ unsafe fn task(
             let kc = kc_max.min(k - kb);
             let load = ep.accumulate || kb > 0;
             let last = kb + kc == k;
+            let (start, h1, step) = w.layout.walk(k, kb);
             for p in p0..p1 {
                 let cols = NR.min(n - p * NR);
-                let panel = &data[p * k * NR + kb * NR..p * k * NR + (kb + kc) * NR];
+                // From half 0's first value of this k-block to the panel's end.
+                let panel = &data[p * k * NR + start..(p + 1) * k * NR];
                 // AVX2 tiles are 16 columns wide: one half-panel after the other (module docs).
                 let halves = if isa == Isa::Avx2 { cols.div_ceil(16) } else { 1 };
                 for half in 0..halves {
@@ -349,15 +423,24 @@ unsafe fn task(
                         let a = &x[r * k + kb..];
                         // SAFETY: rows r..r+rows, columns p·NR..p·NR+cols are inside `out` (see
                         // the caller); `a` holds rows·k − kb ≥ (rows−1)·k + kc elements from its
-                        // start and `panel` kc·NR; the ISA was checked as supported by
-                        // `matmul_fused`; `half < cols.div_ceil(16)`.
+                        // start; `panel` holds, for both halves (`h1` apart), kc steps of
+                        // `step` (the layout's walk of this k-block, inside the panel); the ISA
+                        // was checked as supported by `matmul_fused`; `half < cols.div_ceil(16)`.
                         unsafe {
                             let c = out.0.add(r * n + p * NR);
                             match isa {
                                 #[cfg(target_arch = "x86_64")]
-                                Isa::Avx512 => {
-                                    x86::tile_avx512(rows, kc, a, k, panel, c, n, cols, load)
-                                }
+                                Isa::Avx512 => x86::tile_avx512(
+                                    rows,
+                                    kc,
+                                    a,
+                                    k,
+                                    (panel, h1, step),
+                                    c,
+                                    n,
+                                    cols,
+                                    load,
+                                ),
                                 #[cfg(target_arch = "x86_64")]
                                 Isa::Avx2 => {
                                     let col = p * NR + 16 * half;
@@ -370,14 +453,24 @@ unsafe fn task(
                                         kc,
                                         a,
                                         k,
-                                        panel,
+                                        (panel, h1, step),
                                         c,
                                         n,
                                         cols,
                                         (load, tile_ep),
                                     )
                                 }
-                                _ => tile_scalar(rows, kc, a, k, panel, c, n, cols, load),
+                                _ => tile_scalar(
+                                    rows,
+                                    kc,
+                                    a,
+                                    k,
+                                    (panel, h1, step),
+                                    c,
+                                    n,
+                                    cols,
+                                    load,
+                                ),
                             }
                         }
                         r += rows;
@@ -432,7 +525,9 @@ pub(super) unsafe fn finish_rows(
     );
 }
 
-/// Portable tile: `rows × cols` outputs, each a sequential FMA chain over `kc`.
+/// Portable tile: `rows × cols` outputs, each a sequential FMA chain over `kc`. `b` walks the
+/// panel's k-block: column `j` of step `kk` at `b[(j / 16)·h1 + kk·step + j % 16]`
+/// ([`PanelLayout`]).
 ///
 /// # Safety
 /// `c` addresses `rows` rows of `cols` elements with row stride `ldc`.
@@ -442,7 +537,7 @@ unsafe fn tile_scalar(
     kc: usize,
     a: &[f32],
     lda: usize,
-    b: &[f32],
+    (b, h1, step): (&[f32], usize, usize),
     c: *mut f32,
     ldc: usize,
     cols: usize,
@@ -456,7 +551,7 @@ unsafe fn tile_scalar(
             // SAFETY: as above.
             let mut acc = if load { unsafe { *cp } } else { 0.0 };
             for (kk, av) in ar.iter().enumerate() {
-                acc = av.mul_add(b[kk * NR + j], acc);
+                acc = av.mul_add(b[(j / 16) * h1 + kk * step + j % 16], acc);
             }
             // SAFETY: as above.
             unsafe { *cp = acc };
@@ -468,9 +563,7 @@ unsafe fn tile_scalar(
 mod x86 {
     use std::arch::x86_64::*;
 
-    use super::NR;
-
-    /// AVX-512 tile of up to 12 rows × 32 columns.
+    /// AVX-512 tile of up to 12 rows × 32 columns (`b` walked as in [`super::tile_scalar`]).
     ///
     /// # Safety
     /// The CPU supports AVX-512F; as [`super::tile_scalar`] otherwise.
@@ -480,7 +573,7 @@ mod x86 {
         kc: usize,
         a: &[f32],
         lda: usize,
-        b: &[f32],
+        (b, h1, step): (&[f32], usize, usize),
         c: *mut f32,
         ldc: usize,
         cols: usize,
@@ -491,7 +584,7 @@ mod x86 {
             macro_rules! go {
                 ($($r:literal),*) => {
                     match rows {
-                        $($r => kernel512::<$r>(kc, a.as_ptr(), lda, b.as_ptr(), c, ldc, cols, load),)*
+                        $($r => kernel512::<$r>(kc, a.as_ptr(), lda, (b.as_ptr(), h1, step), c, ldc, cols, load),)*
                         _ => unreachable!("tile rows {rows}"),
                     }
                 };
@@ -506,7 +599,7 @@ mod x86 {
         kc: usize,
         a: *const f32,
         lda: usize,
-        b: *const f32,
+        (b, h1, step): (*const f32, usize, usize),
         c: *mut f32,
         ldc: usize,
         cols: usize,
@@ -545,7 +638,7 @@ mod x86 {
             let mut bp = b;
             for _ in 0..kc {
                 let b0 = _mm512_loadu_ps(bp);
-                let b1 = _mm512_loadu_ps(bp.add(16));
+                let b1 = _mm512_loadu_ps(bp.add(h1));
                 macro_rules! row {
                     ($r:literal, $p:ident, $o:literal) => {
                         if $r < R {
@@ -571,7 +664,7 @@ mod x86 {
                 p3 = p3.add(1);
                 p6 = p6.add(1);
                 p9 = p9.add(1);
-                bp = bp.add(NR);
+                bp = bp.add(step);
             }
             for r in 0..R {
                 _mm512_mask_storeu_ps(c.add(r * ldc), m0, acc0[r]);
@@ -591,7 +684,7 @@ mod x86 {
         kc: usize,
         a: &[f32],
         lda: usize,
-        b: &[f32],
+        (b, h1, step): (&[f32], usize, usize),
         c: *mut f32,
         ldc: usize,
         cols: usize,
@@ -606,15 +699,15 @@ mod x86 {
         }
         // SAFETY: forwarded, shifted to the half's columns.
         unsafe {
-            let (bp, cp) = (b.as_ptr().add(16 * half), c.add(16 * half));
+            let (bp, cp) = (b.as_ptr().add(h1 * half), c.add(16 * half));
             macro_rules! go {
                 ($($r:literal),*) => {
                     match rows {
                         $($r => match ep {
                             // The epilogue as its own instantiation: the plain kernel's code is
                             // exactly the one without it (a runtime option slowed it 2–4 %).
-                            Some(_) => kernel256::<$r, true>(kc, a.as_ptr(), lda, bp, cp, ldc, hc, (load, ep)),
-                            None => kernel256::<$r, false>(kc, a.as_ptr(), lda, bp, cp, ldc, hc, (load, None)),
+                            Some(_) => kernel256::<$r, true>(kc, a.as_ptr(), lda, (bp, step), cp, ldc, hc, (load, ep)),
+                            None => kernel256::<$r, false>(kc, a.as_ptr(), lda, (bp, step), cp, ldc, hc, (load, None)),
                         },)*
                         _ => unreachable!("tile rows {rows}"),
                     }
@@ -658,7 +751,7 @@ mod x86 {
         kc: usize,
         a: *const f32,
         lda: usize,
-        b: *const f32,
+        (b, step): (*const f32, usize),
         c: *mut f32,
         ldc: usize,
         cols: usize,
@@ -706,7 +799,7 @@ mod x86 {
                 row!(5, p3, 2);
                 p0 = p0.add(1);
                 p3 = p3.add(1);
-                bp = bp.add(NR);
+                bp = bp.add(step);
             }
             if E && let Some(ep) = ep {
                 let bias = ep.bias.map(|bv| load16(bv.as_ptr(), cols));
@@ -771,17 +864,31 @@ mod tests {
         out
     }
 
+    const LAYOUTS: [PanelLayout; 2] = [PanelLayout::Interleaved, PanelLayout::Halves];
+
     #[test]
     fn pack_roundtrip_and_columns() {
         let (n, k) = (37, 5);
         let w = data(n * k, 1);
-        let p = PackedMatrix::from_rows(&w, n, k);
-        assert_eq!(p.to_rows(), w);
-        let cols = p.columns_to_rows(1, 3);
-        for i in 0..n {
-            assert_eq!(&cols[i * 3..i * 3 + 3], &w[i * k + 1..i * k + 4]);
+        for layout in LAYOUTS {
+            let p = PackedMatrix::from_rows_in(&w, n, k, layout);
+            assert_eq!(p.layout(), layout);
+            assert_eq!(p.to_rows(), w, "{layout:?}");
+            let cols = p.columns_to_rows(1, 3);
+            for i in 0..n {
+                assert_eq!(&cols[i * 3..i * 3 + 3], &w[i * k + 1..i * k + 4], "{layout:?}");
+            }
+            assert_eq!(p.data().as_ptr().align_offset(64), 0);
         }
-        assert_eq!(p.data().as_ptr().align_offset(64), 0);
+        // The two layouts hold the same values in a different order (so a kernel reading
+        // one as the other would be caught by the product tests below).
+        let a = PackedMatrix::from_rows_in(&w, n, k, PanelLayout::Interleaved);
+        let b = PackedMatrix::from_rows_in(&w, n, k, PanelLayout::Halves);
+        assert_ne!(a.data(), b.data());
+        assert_eq!(
+            PackedMatrix::from_rows(&w, n, k).layout(),
+            PanelLayout::for_isa(best())
+        );
     }
 
     #[test]
@@ -802,16 +909,19 @@ mod tests {
             let x = data(m * k, 2);
             let w = data(n * k, 3);
             let init = data(m * n, 4);
-            let p = PackedMatrix::from_rows(&w, n, k);
             let want_acc = reference(&x, m, &w, n, k, &init);
             let want = reference(&x, m, &w, n, k, &vec![0.0; m * n]);
-            for isa in Isa::all_supported() {
-                let mut out = init.clone();
-                matmul(isa, &x, m, &p, &mut out, true);
-                assert_eq!(out, want_acc, "{isa:?} accumulate m={m} n={n} k={k}");
-                let mut out = vec![f32::NAN; m * n];
-                matmul(isa, &x, m, &p, &mut out, false);
-                assert_eq!(out, want, "{isa:?} m={m} n={n} k={k}");
+            for layout in LAYOUTS {
+                let p = PackedMatrix::from_rows_in(&w, n, k, layout);
+                for isa in Isa::all_supported() {
+                    let case = format!("{isa:?} {layout:?} m={m} n={n} k={k}");
+                    let mut out = init.clone();
+                    matmul(isa, &x, m, &p, &mut out, true);
+                    assert_eq!(out, want_acc, "accumulate {case}");
+                    let mut out = vec![f32::NAN; m * n];
+                    matmul(isa, &x, m, &p, &mut out, false);
+                    assert_eq!(out, want, "{case}");
+                }
             }
         }
     }
@@ -826,9 +936,12 @@ mod tests {
             let w = data(n * k, 12);
             let bias = data(n, 13);
             let res = data(m * n, 14);
-            let p = PackedMatrix::from_rows(&w, n, k);
             let raw = reference(&x, m, &w, n, k, &vec![0.0; m * n]);
-            for isa in Isa::all_supported() {
+            for (isa, layout) in Isa::all_supported()
+                .into_iter()
+                .flat_map(|isa| LAYOUTS.map(|l| (isa, l)))
+            {
+                let p = PackedMatrix::from_rows_in(&w, n, k, layout);
                 for (b, r) in [(false, false), (true, false), (false, true), (true, true)] {
                     for act in [Act::None, Act::Relu, Act::Gelu] {
                         let mut want: Vec<f32> = (0..m * n)
@@ -852,7 +965,11 @@ mod tests {
                         };
                         let mut out = vec![f32::NAN; m * n];
                         matmul_fused(isa, &x, m, &p, &mut out, &ep);
-                        assert_eq!(out, want, "{isa:?} {m}×{n}×{k} bias {b} residual {r} {act:?}");
+                        assert_eq!(
+                            out,
+                            want,
+                            "{isa:?} {layout:?} {m}×{n}×{k} bias {b} residual {r} {act:?}"
+                        );
                     }
                 }
             }
