@@ -76,7 +76,8 @@ impl LinearWeight {
             {
                 WeightRepr::Bf16(PackedBf16::from_rows(&rows, n, k))
             } else {
-                WeightRepr::Packed(PackedMatrix::from_rows_in(&rows, n, k, PanelLayout::for_isa(kernels.isa())))
+                let layout = PanelLayout::for_isa(kernels.isa());
+                WeightRepr::Packed(PackedMatrix::from_rows_in(&rows, n, k, layout))
             };
             return Ok(Self::from_repr(repr, kernels));
         }

@@ -12,13 +12,15 @@
 //! together (`panel[p][kk][j] = W[32p + j, kk]`); AVX2, which computes one 16-column half of a
 //! panel at a time, reads each half as its own contiguous run (`panel[p][j / 16][kk][j % 16]`).
 //! With the 32 columns interleaved, an AVX2 half-panel of a 512-deep k-block took every other
-//! 64-byte line, so its 32 KB fell into half of L1's sets. Contiguous, the products ran 1–10 %
-//! faster on the Zen 3 machine of `docs/PERFORMANCE-avx2.md` (`examples/packed_gemm`, the
-//! network's shapes, best of 3 alternating rounds, GFLOP/s interleaved → halves: 1 thread
+//! 64-byte line, so its 32 KB fell into half of L1's sets. Contiguous, the products ran up to
+//! 10 % faster on the Zen 3 machine of `docs/PERFORMANCE-avx2.md` (`examples/packed_gemm`, ten
+//! of the network's shapes, best of 3 alternating rounds, GFLOP/s interleaved → halves: 1 thread
 //! 257 × 1152 × 384 94.2 → 97.4, 257 × 384 × 1536 88.4 → 94.2, 2048 × 512 × 512 92.7 → 96.6,
-//! 1024 × 2048 × 1024 83.1 → 91.2; 2 threads 187.6 → 194.0, 184.0 → 186.6, 185.4 → 193.1,
-//! 169.6 → 184.9). Every kernel reads either layout (the tests run each ISA on both), and the
-//! layout does not change a bit.
+//! 1024 × 2048 × 1024 83.1 → 91.2, 4096 × 128 × 128 unchanged (94.8 → 94.9); 2 threads
+//! 187.6 → 194.0, 184.0 → 186.6, 185.4 → 193.1, 169.6 → 184.9, 186.3 → 185.6). Every kernel
+//! reads either layout and the layout does not change a bit: the tests run each ISA on both
+//! (the AVX-512 kernel's walk of the new layout could not run on that machine, which has no
+//! AVX-512; its own layout's walk is the old code's constants).
 //!
 //! Microkernels, chosen at run time ([`Isa`]): AVX-512 — 12 rows × 32 columns in 24 `zmm`
 //! accumulators; AVX2 + FMA — 6 rows × 16 columns in 12 `ymm`; portable scalar code otherwise.
@@ -82,7 +84,7 @@ pub struct PackedMatrix {
 
 impl std::fmt::Debug for PackedMatrix {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        write!(f, "PackedMatrix[{}×{}]", self.n, self.k)
+        write!(f, "PackedMatrix[{}×{}, {:?}]", self.n, self.k, self.layout)
     }
 }
 
