@@ -2,6 +2,16 @@
 
 mod cli;
 
+/// The binary's allocator is mimalloc rather than the system's. The network allocates its
+/// activations fresh at every stage (tens of MB per object); glibc's malloc hands large blocks
+/// back to the kernel on free, so each stage page-faults its buffers in again. On the Zen 3
+/// machine of `docs/PERFORMANCE-avx2.md`, `unipose9d bench --objects 1` took 116k page faults
+/// with glibc and 16k with mimalloc, and one object's end to end ran 2-6 % faster (3 alternating
+/// pairs each at 1 and 2 threads), for about 70 MB more peak RSS (376 MB at 16 objects). The
+/// library leaves the choice to whoever embeds it (docs/ARCHITECTURE.md).
+#[global_allocator]
+static GLOBAL: mimalloc::MiMalloc = mimalloc::MiMalloc;
+
 use clap::{Parser, Subcommand};
 
 #[derive(Parser)]
