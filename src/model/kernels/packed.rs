@@ -708,8 +708,8 @@ mod x86 {
                         $($r => match ep {
                             // The epilogue as its own instantiation: the plain kernel's code is
                             // exactly the one without it (a runtime option slowed it 2–4 %).
-                            Some(_) => kernel256::<$r, true>(kc, a.as_ptr(), lda, (bp, step), cp, ldc, hc, (load, ep)),
-                            None => kernel256::<$r, false>(kc, a.as_ptr(), lda, (bp, step), cp, ldc, hc, (load, None)),
+                            Some(e) => kernel256::<$r, true>(kc, a.as_ptr(), lda, (bp, step), cp, ldc, hc, (load, e)),
+                            None => kernel256::<$r, false>(kc, a.as_ptr(), lda, (bp, step), cp, ldc, hc, (load, TileEpilogue::NONE)),
                         },)*
                         _ => unreachable!("tile rows {rows}"),
                     }
@@ -727,6 +727,14 @@ mod x86 {
         /// From the tile's first column: at least its columns.
         pub bias: Option<&'a [f32]>,
         pub relu: bool,
+    }
+
+    impl TileEpilogue<'_> {
+        /// Nothing to apply (what the plain kernel is passed).
+        pub(super) const NONE: Self = TileEpilogue {
+            bias: None,
+            relu: false,
+        };
     }
 
     /// Columns `0..cols` (≤ 16) at `p` as two vectors, zero past `cols`.
@@ -757,7 +765,7 @@ mod x86 {
         c: *mut f32,
         ldc: usize,
         cols: usize,
-        (load, ep): (bool, Option<TileEpilogue>),
+        (load, ep): (bool, TileEpilogue),
     ) {
         let mut acc0 = [_mm256_setzero_ps(); 6];
         let mut acc1 = [_mm256_setzero_ps(); 6];
@@ -803,7 +811,9 @@ mod x86 {
                 p3 = p3.add(1);
                 bp = bp.add(step);
             }
-            if E && let Some(ep) = ep {
+            // `E` false: the plain kernel, `ep` unused (its own instantiation: a runtime test in
+            // every call slowed the plain products 2–4 %).
+            if E {
                 let bias = ep.bias.map(|bv| load16(bv.as_ptr(), cols));
                 let zero = _mm256_setzero_ps();
                 for r in 0..R {
