@@ -2,6 +2,11 @@
 //! Feature Extraction" and "Prediction Heads"; CONVENTIONS §6).
 //!
 //! - Pair encoder: `[(p_i1 − p_i2)/r (3) ⊕ f_i1 ⊕ f_i2]` → ResLayer(3 + 4d → 512), 4 × ResLayer(512).
+//!   The first layer is split by input block (the point-feature columns once per point, then
+//!   gathered per pair) and finished fused over blocks of rows: each task gathers its rows'
+//!   `relu(fc1)` and `fc0` parts into its own buffers and runs `fc2` on them there, bitwise the
+//!   tensor path, without the `[T, 512]` pre-activation tensors (20 MB fewer bytes allocated per
+//!   call at T = 2048, N = 1024).
 //! - Box head: ResLayers 512 → 256 → 64 → 3, metric size in metres, no activation.
 //! - NOCS head: `[pair (512) ⊕ φ(t) (512) ⊕ x_t (6)]` → ResLayers 1030 → 512 → 512 → Kc·6 + Kc
 //!   (means at `k·6 + c`, then Kc logits), and a log-std Linear(512 → 1) on the second ResLayer's
@@ -110,20 +115,16 @@ impl PairSplit {
         })
     }
 
-    /// The first layer's `fc1` and `fc0` pre-activations `[T, w]` each.
-    fn first_layer(
+    /// The per-point products `[N, 4w]` (`pp`), the points and the pair indices, checked.
+    fn gather_inputs(
         &self,
         points: &Tensor,
         point_feat: &Tensor,
         pairs: &Tensor,
-        r: f32,
-    ) -> Result<(Tensor, Tensor)> {
-        let w = self.b1.len();
-        let per_point = ops::linear(point_feat, &self.point, None)?;
-        let pp = per_point
+    ) -> Result<(Tensor, Vec<f32>, Vec<u32>)> {
+        let per_point = ops::linear(point_feat, &self.point, None)?
             .to_dtype(candle_core::DType::F32)?
-            .flatten_all()?
-            .to_vec1::<f32>()?;
+            .contiguous()?;
         let pts = points
             .to_dtype(candle_core::DType::F32)?
             .flatten_all()?
@@ -133,40 +134,132 @@ impl PairSplit {
             .flatten_all()?
             .to_vec1::<u32>()?;
         let n = pts.len() / 3;
-        let t = idx.len() / 2;
+        if per_point.dims() != [n, 4 * self.b1.len()] {
+            candle_core::bail!(
+                "pair encoder: point products {:?}, expected [{n}, {}]",
+                per_point.dims(),
+                4 * self.b1.len()
+            )
+        }
         if let Some(bad) = idx.iter().find(|&&i| i as usize >= n) {
             candle_core::bail!("pair index {bad} out of range for {n} points")
         }
+        Ok((per_point, pts, idx))
+    }
+
+    /// The first layer's `fc1` (ReLU applied when `relu`) and `fc0` pre-activations of the
+    /// pairs `rows`, into `h1` and `skip` (`rows.len() × w` each), from the per-point products
+    /// `pp`, the points `pts` and the pair indices `idx` ([`PairSplit::gather_inputs`]).
+    #[allow(clippy::too_many_arguments)]
+    fn gather_rows(
+        &self,
+        (pp, pts, idx): (&[f32], &[f32], &[u32]),
+        r: f32,
+        rows: std::ops::Range<usize>,
+        relu: bool,
+        h1: &mut [f32],
+        skip: &mut [f32],
+    ) {
+        let w = self.b1.len();
+        for (ti, (h1r, skr)) in rows.zip(h1.chunks_exact_mut(w).zip(skip.chunks_exact_mut(w))) {
+            let (i1, i2) = (idx[2 * ti] as usize, idx[2 * ti + 1] as usize);
+            // (p_i1 − p_i2) / r, as the reference computes it.
+            let dp: [f32; 3] = std::array::from_fn(|c| (pts[3 * i1 + c] - pts[3 * i2 + c]) / r);
+            let a = &pp[i1 * 4 * w..i1 * 4 * w + 2 * w];
+            let b = &pp[i2 * 4 * w + 2 * w..(i2 + 1) * 4 * w];
+            for j in 0..w {
+                let d1 = self.dp1[j];
+                let d0 = self.dp0[j];
+                // Plain products (no `mul_add`: the baseline target has no FMA, and a software
+                // fma per element would cost more than the gather).
+                let g1 = dp[0] * d1[0] + dp[1] * d1[1] + dp[2] * d1[2];
+                let g0 = dp[0] * d0[0] + dp[1] * d0[1] + dp[2] * d0[2];
+                let v1 = ((self.b1[j] + g1) + a[j]) + b[j];
+                // `max(0)` as the tensor path's ReLU computes it (candle's `relu`).
+                h1r[j] = if relu { v1.max(0f32) } else { v1 };
+                skr[j] = ((self.b0[j] + g0) + a[w + j]) + b[w + j];
+            }
+        }
+    }
+
+    /// The first layer's `fc1` and `fc0` pre-activations `[T, w]` each.
+    fn first_layer(
+        &self,
+        points: &Tensor,
+        point_feat: &Tensor,
+        pairs: &Tensor,
+        r: f32,
+    ) -> Result<(Tensor, Tensor)> {
+        let w = self.b1.len();
+        let (per_point, pts, idx) = self.gather_inputs(points, point_feat, pairs)?;
+        let t = idx.len() / 2;
         let mut h1 = vec![0f32; t * w];
         let mut skip = vec![0f32; t * w];
-        use rayon::prelude::*;
-        h1.par_chunks_mut(w)
-            .zip(skip.par_chunks_mut(w))
-            .enumerate()
-            .for_each(|(ti, (h1r, skr))| {
-                let (i1, i2) = (idx[2 * ti] as usize, idx[2 * ti + 1] as usize);
-                // (p_i1 − p_i2) / r, as the reference computes it.
-                let dp: [f32; 3] = std::array::from_fn(|c| (pts[3 * i1 + c] - pts[3 * i2 + c]) / r);
-                let a = &pp[i1 * 4 * w..i1 * 4 * w + 2 * w];
-                let b = &pp[i2 * 4 * w + 2 * w..(i2 + 1) * 4 * w];
-                for j in 0..w {
-                    let d1 = self.dp1[j];
-                    let d0 = self.dp0[j];
-                    // Plain products (no `mul_add`: the baseline target has no FMA, and a
-                    // software fma per element would cost more than the gather).
-                    let g1 = dp[0] * d1[0] + dp[1] * d1[1] + dp[2] * d1[2];
-                    let g0 = dp[0] * d0[0] + dp[1] * d0[1] + dp[2] * d0[2];
-                    h1r[j] = ((self.b1[j] + g1) + a[j]) + b[j];
-                    skr[j] = ((self.b0[j] + g0) + a[w + j]) + b[w + j];
-                }
-            });
+        kernels::with_slice(&per_point, |pp| {
+            use rayon::prelude::*;
+            let ranges = kernels::balanced_blocks(t, rayon::current_num_threads(), PAIR_ROW_BLOCK, 32);
+            kernels::split_rows(&mut h1, w, &ranges)
+                .into_par_iter()
+                .zip(kernels::split_rows(&mut skip, w, &ranges))
+                .for_each(|((rows, h1), (_, skip))| {
+                    self.gather_rows((pp, &pts, &idx), r, rows, false, h1, skip)
+                });
+        })?;
         let dev = points.device();
         Ok((
             Tensor::from_vec(h1, (t, w), dev)?,
             Tensor::from_vec(skip, (t, w), dev)?,
         ))
     }
+
+    /// The whole first ResLayer `fc2(relu(h1)) + skip` `[T, w]`, fused over blocks of rows: each
+    /// task gathers its rows' pre-activations into its own buffers and runs `layer`'s `fc2` on
+    /// them there (the same kernel call and epilogue as [`ResLayer::finish`], so bitwise its
+    /// result), instead of writing `h1`, `skip` and `relu(h1)` out as `[T, w]` tensors. `None`
+    /// when `fc2` is not held packed (the caller then runs [`PairSplit::first_layer`]).
+    fn first_layer_fused(
+        &self,
+        layer: &ResLayer,
+        points: &Tensor,
+        point_feat: &Tensor,
+        pairs: &Tensor,
+        r: f32,
+    ) -> Result<Option<Tensor>> {
+        let w = self.b1.len();
+        let fc2 = &layer.fc2;
+        if fc2.weight.dims() != (w, w) || fc2.bias.dtype() != candle_core::DType::F32 {
+            return Ok(None);
+        }
+        let Some(fc2) = FusedLin::with_bias(&fc2.weight, fc2.bias.to_vec1::<f32>()?) else {
+            return Ok(None);
+        };
+        let (per_point, pts, idx) = self.gather_inputs(points, point_feat, pairs)?;
+        let t = idx.len() / 2;
+        let mut out = vec![0f32; t * w];
+        kernels::with_slice(&per_point, |pp| {
+            use rayon::prelude::*;
+            // Whole AMX row groups (32), the same number of blocks per thread.
+            let ranges = kernels::balanced_blocks(t, rayon::current_num_threads(), PAIR_ROW_BLOCK, 32);
+            let block = ranges.iter().map(|r| r.len()).max().unwrap_or(0);
+            kernels::split_rows(&mut out, w, &ranges)
+                .into_par_iter()
+                .for_each(|(rows, o)| {
+                    let n = rows.len() * w;
+                    kernels::with_buffers(block * w, |[a1, skip]| {
+                        let (a1, skip) = (&mut a1[..n], &mut skip[..n]);
+                        self.gather_rows((pp, &pts, &idx), r, rows.clone(), true, a1, skip);
+                        fc2.run(a1, rows.len(), Some(skip), Act::None, o);
+                    })
+                });
+        })?;
+        Ok(Some(Tensor::from_vec(out, (t, w), points.device())?))
+    }
 }
+
+/// Rows per task of the pair encoder's first layer (about: evened out over the threads in whole
+/// 32-row groups, [`kernels::balanced_blocks`]), the packed kernel's own row block: `fc2` reads a
+/// block's `relu(h1)` (192 × 512 f32, 384 KB) once per weight panel, from the core's L2 cache.
+const PAIR_ROW_BLOCK: usize = 192;
 
 impl PairEncoder {
     /// Weights under `vb` = `pair_encoder`.
@@ -209,8 +302,14 @@ impl PairEncoder {
         if n >= t || points.dtype() != candle_core::DType::F32 {
             return self.forward(&Self::input(points, point_feat, pairs, r)?);
         }
-        let (h1, skip) = self.split.first_layer(points, point_feat, pairs, r)?;
-        let h = self.layers[0].finish(&h1, &skip)?;
+        let first = &self.layers[0];
+        let h = match self.split.first_layer_fused(first, points, point_feat, pairs, r)? {
+            Some(h) => h,
+            None => {
+                let (h1, skip) = self.split.first_layer(points, point_feat, pairs, r)?;
+                first.finish(&h1, &skip)?
+            }
+        };
         forward_chain(&self.layers[1..], &h)
     }
 
@@ -587,6 +686,48 @@ mod tests {
                     if let Some(i) = (0..a.len()).find(|&i| a[i].to_bits() != b[i].to_bits()) {
                         panic!("{precision:?} {threads} threads: element {i}: {} vs {}", a[i], b[i]);
                     }
+                }
+            }
+        }
+    }
+
+    /// The pair encoder's fused first layer is the tensor path (`first_layer` then
+    /// `ResLayer::finish`) bitwise, in f32 and in the bf16 tier, on 1 and 3 threads, with a
+    /// pair count that leaves partial blocks.
+    #[test]
+    fn fused_first_pair_layer_is_the_tensor_path_bitwise() {
+        use crate::model::golden_init::golden_network_with;
+        use crate::model::{KernelConfig, Precision};
+        let cfg = ModelConfig::small();
+        let dev = Device::Cpu;
+        let (n, t) = (53usize, 461usize);
+        let points = (Tensor::randn(0f32, 1.0, (n, 3), &dev).unwrap() * 0.05).unwrap();
+        let feat = Tensor::randn(0f32, 1.0, (n, 2 * cfg.embed_dim), &dev).unwrap();
+        let idx: Vec<i64> = (0..2 * t as i64).map(|i| (i * 11 + i / 5) % n as i64).collect();
+        let pairs = Tensor::from_vec(idx, (t, 2), &dev).unwrap();
+        for precision in [Precision::F32, Precision::Bf16] {
+            let k = Kernels::new(&KernelConfig::default(), precision);
+            let net = golden_network_with(&cfg, 13, &k).unwrap();
+            let e = &net.pair_encoder;
+            let (h1, skip) = e.split.first_layer(&points, &feat, &pairs, 0.2).unwrap();
+            let want = e.layers[0].finish(&h1, &skip).unwrap();
+            let want = want.flatten_all().unwrap().to_vec1::<f32>().unwrap();
+            for threads in [1, 3] {
+                let pool = rayon::ThreadPoolBuilder::new()
+                    .num_threads(threads)
+                    .build()
+                    .unwrap();
+                let got = pool
+                    .install(|| {
+                        e.split
+                            .first_layer_fused(&e.layers[0], &points, &feat, &pairs, 0.2)
+                    })
+                    .unwrap()
+                    .expect("packed weights take the fused first layer");
+                assert_eq!(got.dims(), &[t, cfg.pair_dim]);
+                let got = got.flatten_all().unwrap().to_vec1::<f32>().unwrap();
+                if let Some(i) = (0..want.len()).find(|&i| want[i].to_bits() != got[i].to_bits()) {
+                    panic!("{precision:?} {threads} threads: element {i}: {} vs {}", want[i], got[i]);
                 }
             }
         }
