@@ -6,7 +6,7 @@
 use std::path::Path;
 
 use unipose9d::model::MatmulPath;
-use unipose9d::model::kernels::select::IsaCap;
+use unipose9d::model::kernels::select::{Bf16Choice, IsaCap};
 use unipose9d::tools::conformance::{RunOptions, bf16_options, case_dirs, run_case, run_case_opts};
 
 fn cases_root() -> &'static Path {
@@ -33,7 +33,9 @@ fn check(name: &str) {
 /// Every network case in the bf16 tier, each stage within the case's declared `tolerances_bf16`
 /// (about 4× the largest error measured on the AMX and the AVX512-BF16 paths with
 /// `unipose9d golden CASE --precision bf16 --isa auto|avx512-bf16 --json`; a stage without one
-/// fails naming it). On a CPU without bf16 instructions the tier runs in f32 and passes trivially.
+/// fails naming it), on every bf16 path this CPU has and on the emulated path on every CPU (the
+/// same rounding on the f32 kernels, `--bf16 emulated`), so the declared tolerances are checked
+/// against bf16 numbers also where the CPU has no bf16 instructions.
 #[test]
 fn every_network_case_in_bf16() {
     for name in [
@@ -48,13 +50,19 @@ fn every_network_case_in_bf16() {
     }
 }
 
-/// The same case in the bf16 tier on every bf16 path this CPU has (AMX, then AVX512-BF16 alone),
-/// each stage under the case's declared bf16 tolerance.
+/// The same case in the bf16 tier on every bf16 path this CPU has (AMX, then AVX512-BF16 alone)
+/// and emulated, each stage under the case's declared bf16 tolerance.
 fn check_bf16(name: &str) {
     let dir = cases_root().join(name);
-    for cap in [IsaCap::Auto, IsaCap::Avx512Bf16] {
-        let rep =
-            run_case_opts(&dir, &bf16_options(cap)).unwrap_or_else(|e| panic!("case {name}: {e}"));
+    let mut emulated = bf16_options(IsaCap::Auto);
+    emulated.kernels.bf16 = Bf16Choice::Emulated;
+    let runs = [
+        bf16_options(IsaCap::Auto),
+        bf16_options(IsaCap::Avx512Bf16),
+        emulated,
+    ];
+    for (i, opts) in runs.iter().enumerate() {
+        let rep = run_case_opts(&dir, opts).unwrap_or_else(|e| panic!("case {name}: {e}"));
         let text: String = rep.stages.iter().map(|s| format!("{s}\n")).collect();
         println!("{name} bf16 on {}:\n{text}", rep.path.name());
         assert!(
@@ -62,8 +70,11 @@ fn check_bf16(name: &str) {
             "case {name} failed in bf16 on {}:\n{text}",
             rep.path.name()
         );
-        if cap == IsaCap::Auto && MatmulPath::Amx.supported() {
+        if i == 0 && MatmulPath::Amx.supported() {
             assert_eq!(rep.path, MatmulPath::Amx);
+        }
+        if i == 2 {
+            assert_eq!(rep.path, MatmulPath::Emulated);
         }
     }
 }

@@ -1,12 +1,13 @@
-//! The kernel flags shared by `estimate`, `batch` and `golden`: `--precision f32|bf16` and
-//! `--isa` (a cap on the instruction sets, `docs/CLI.md`). They fill the configuration's
-//! `precision` and `kernels.isa`; the library reads no environment variable.
+//! The kernel flags shared by `estimate`, `batch` and `golden`: `--precision f32|bf16`, `--isa`
+//! (a cap on the instruction sets) and `--bf16 hardware|emulated` (`docs/CLI.md`). They fill the
+//! configuration's `precision`, `kernels.isa` and `kernels.bf16`; the library reads no
+//! environment variable.
 
 use clap::Args;
-use unipose9d::model::kernels::select::IsaCap;
+use unipose9d::model::kernels::select::{Bf16Choice, IsaCap};
 use unipose9d::model::{KernelConfig, Precision};
 
-/// `--precision` and `--isa`.
+/// `--precision`, `--isa` and `--bf16`.
 #[derive(Args, Clone, Debug, Default)]
 pub struct KernelArgs {
     /// Precision of the large matrix products: f32 (default) or bf16 (AMX tiles or AVX512-BF16
@@ -17,6 +18,11 @@ pub struct KernelArgs {
     /// avx512-bf16, amx. Never enables one the CPU lacks.
     #[arg(long, value_parser = parse_isa)]
     pub isa: Option<IsaCap>,
+    /// How --precision bf16 runs: hardware (default: AMX, else AVX512-BF16, else f32) or
+    /// emulated (the bf16 rounding of weights and activations on the f32 kernels, on any CPU;
+    /// for accuracy studies, slower than f32).
+    #[arg(long, value_parser = parse_bf16)]
+    pub bf16: Option<Bf16Choice>,
 }
 
 /// Parses `f32` / `bf16`.
@@ -33,14 +39,21 @@ fn parse_isa(s: &str) -> Result<IsaCap, String> {
         .ok_or_else(|| format!("unknown isa {s:?} (auto, scalar, avx2, avx512, avx512-bf16, amx)"))
 }
 
+fn parse_bf16(s: &str) -> Result<Bf16Choice, String> {
+    Bf16Choice::parse(s).ok_or_else(|| format!("unknown bf16 choice {s:?} (hardware, emulated)"))
+}
+
 impl KernelArgs {
-    /// Overrides `precision` and `kernels.isa` where the flags are given.
+    /// Overrides `precision`, `kernels.isa` and `kernels.bf16` where the flags are given.
     pub fn apply(&self, precision: &mut Precision, kernels: &mut KernelConfig) {
         if let Some(p) = self.precision {
             *precision = p;
         }
         if let Some(isa) = self.isa {
             kernels.isa = isa;
+        }
+        if let Some(b) = self.bf16 {
+            kernels.bf16 = b;
         }
     }
 }

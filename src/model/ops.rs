@@ -74,7 +74,12 @@ impl LinearWeight {
             let rows = w.flatten_all()?.to_vec1::<f32>()?;
             let repr = if kernels.matmul() != MatmulPath::F32 && k >= BF16_MIN_K && n >= BF16_MIN_N
             {
-                WeightRepr::Bf16(PackedBf16::from_rows(&rows, n, k))
+                let w = PackedBf16::from_rows(&rows, n, k);
+                WeightRepr::Bf16(if kernels.matmul() == MatmulPath::Emulated {
+                    w.with_f32_copy(PanelLayout::for_isa(kernels.isa()))
+                } else {
+                    w
+                })
             } else {
                 let layout = PanelLayout::for_isa(kernels.isa());
                 WeightRepr::Packed(PackedMatrix::from_rows_in(&rows, n, k, layout))

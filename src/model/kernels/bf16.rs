@@ -19,6 +19,12 @@
 //!   renamed, so a load waits for the last reader of its register);
 //! - **AVX512-BF16** ([`MatmulPath::Avx512Bf16`]): 12 rows × 32 columns in 24 `zmm`
 //!   accumulators, one `vdpbf16ps` per pair of inputs;
+//! - **emulated** ([`MatmulPath::Emulated`], asked for in the configuration, any CPU): the
+//!   activations rounded to bf16 but kept as f32, times a bf16-rounded copy of `W` packed for
+//!   the f32 kernel ([`PackedBf16::with_f32_copy`]). A product of two bf16 values is exact in
+//!   f32, so this is the tier's arithmetic (bf16 inputs, f32 sums) with the f32 kernel's
+//!   summation order: for accuracy studies and tests on CPUs without bf16 instructions (slower
+//!   than f32: the rounding pass is extra);
 //! - anything else: a portable reference loop (bf16 products, f32 sums; tests and CPUs without
 //!   either instruction set never reach it through [`super::select::Kernels`], which keeps such
 //!   layers f32).
@@ -32,7 +38,7 @@
 use rayon::prelude::*;
 
 use super::SendPtr;
-use super::packed::{Epilogue, PAR_MIN_FLOPS, finish_rows, split};
+use super::packed::{self, Epilogue, PAR_MIN_FLOPS, PackedMatrix, PanelLayout, finish_rows, split};
 use super::select::MatmulPath;
 use super::simd::{Isa, multiversion};
 
@@ -99,6 +105,9 @@ pub struct PackedBf16 {
     /// Panels of 16 columns (even).
     panels: usize,
     data: Aligned,
+    /// The bf16-rounded `W` packed for the f32 kernel, held only for the emulated path
+    /// ([`MatmulPath::Emulated`], [`PackedBf16::with_f32_copy`]).
+    emulated: Option<PackedMatrix>,
 }
 
 impl std::fmt::Debug for PackedBf16 {
@@ -135,7 +144,16 @@ impl PackedBf16 {
             kp,
             panels,
             data,
+            emulated: None,
         }
+    }
+
+    /// Also holds the bf16-rounded `W` packed in `layout` for the f32 kernel, which the emulated
+    /// path ([`MatmulPath::Emulated`]) multiplies the bf16-rounded activations with.
+    pub fn with_f32_copy(mut self, layout: PanelLayout) -> Self {
+        let rows = self.to_rows();
+        self.emulated = Some(PackedMatrix::from_rows_in(&rows, self.n, self.k, layout));
+        self
     }
 
     /// Output width `n`.
@@ -323,7 +341,21 @@ pub fn matmul_bf16_on(
         return;
     }
     let isa = if isa.supported() { isa } else { Isa::Scalar };
-    let path = if path.supported() {
+    if path == MatmulPath::Emulated
+        && let Some(wf) = &w.emulated
+    {
+        // The activations rounded to bf16 (kept as f32, exactly) into this thread's buffer,
+        // then the f32 kernel on the rounded weight: every product of two bf16 values is exact
+        // in f32, and the sums are f32 chains (module docs).
+        return super::with_buffers(m * k, |[xr]| {
+            let xr = &mut xr[..m * k];
+            for (d, s) in xr.iter_mut().zip(x) {
+                *d = bf16_to_f32(f32_to_bf16(*s));
+            }
+            packed::matmul_fused_on((isa, parallel), (xr, m), wf, out, ep)
+        });
+    }
+    let path = if path.supported() && path != MatmulPath::Emulated {
         path
     } else {
         MatmulPath::F32
@@ -776,7 +808,12 @@ mod tests {
     }
 
     fn paths() -> Vec<MatmulPath> {
-        [MatmulPath::F32, MatmulPath::Avx512Bf16, MatmulPath::Amx]
+        [
+            MatmulPath::F32,
+            MatmulPath::Emulated,
+            MatmulPath::Avx512Bf16,
+            MatmulPath::Amx,
+        ]
             .into_iter()
             .filter(|p| p.supported())
             .collect()
@@ -811,7 +848,52 @@ mod tests {
         assert_eq!((p.kp, p.panels), (64, 4));
     }
 
-    /// Every path on this CPU (AMX, AVX512-BF16 and the portable loop, where present) against
+    /// `w` packed with the emulated path's f32 copy too (the other paths ignore it).
+    fn pack(w: &[f32], n: usize, k: usize) -> PackedBf16 {
+        PackedBf16::from_rows(w, n, k).with_f32_copy(PanelLayout::for_isa(super::super::best_isa()))
+    }
+
+    /// The emulated path is the f32 kernel on the bf16-rounded operands, bitwise (on 1 and 3
+    /// threads), and without its f32 copy it runs the portable loop.
+    #[test]
+    fn emulated_path_is_the_f32_product_of_the_rounded_operands() {
+        use super::super::packed::matmul_fused_on;
+        let (m, n, k) = (45, 70, 300);
+        let x = data(m * k, 12);
+        let w = data(n * k, 13);
+        let bias = data(n, 14);
+        let ep = Epilogue {
+            bias: Some(&bias),
+            act: Act::Relu,
+            ..Epilogue::default()
+        };
+        let r = |v: &f32| bf16_to_f32(f32_to_bf16(*v));
+        let (xr, wr): (Vec<f32>, Vec<f32>) = (x.iter().map(r).collect(), w.iter().map(r).collect());
+        let isa = super::super::best_isa();
+        let wf = PackedMatrix::from_rows_in(&wr, n, k, PanelLayout::for_isa(isa));
+        let mut want = vec![0f32; m * n];
+        matmul_fused_on((isa, false), (&xr, m), &wf, &mut want, &ep);
+        let p = pack(&w, n, k);
+        for threads in [1, 3] {
+            let pool = rayon::ThreadPoolBuilder::new()
+                .num_threads(threads)
+                .build()
+                .unwrap();
+            let mut out = vec![f32::NAN; m * n];
+            pool.install(|| matmul_bf16(MatmulPath::Emulated, isa, &x, m, &p, &mut out, &ep));
+            if let Some(i) = (0..m * n).find(|&i| out[i].to_bits() != want[i].to_bits()) {
+                panic!("{threads} threads, element {i}: {} vs {}", out[i], want[i]);
+            }
+        }
+        let mut portable = vec![f32::NAN; m * n];
+        let bare = PackedBf16::from_rows(&w, n, k);
+        matmul_bf16(MatmulPath::F32, isa, &x, m, &bare, &mut portable, &ep);
+        let mut emulated_bare = vec![f32::NAN; m * n];
+        matmul_bf16(MatmulPath::Emulated, isa, &x, m, &bare, &mut emulated_bare, &ep);
+        assert_eq!(portable, emulated_bare);
+    }
+
+    /// Every path on this CPU (AMX, AVX512-BF16, the emulation and the portable loop) against
     /// the f64 sum of the bf16-rounded products, within f32 summation rounding, on shapes with
     /// row, column and depth tails; and the paths against each other.
     #[test]
@@ -826,7 +908,7 @@ mod tests {
         ] {
             let x = data(m * k, 2);
             let w = data(n * k, 3);
-            let p = PackedBf16::from_rows(&w, n, k);
+            let p = pack(&w, n, k);
             let (want, mag) = reference(&x, m, &w, n, k);
             for path in paths() {
                 let mut out = vec![f32::NAN; m * n];
@@ -854,7 +936,7 @@ mod tests {
         let w = data(n * k, 6);
         let bias = data(n, 7);
         let res = data(m * n, 8);
-        let p = PackedBf16::from_rows(&w, n, k);
+        let p = pack(&w, n, k);
         for path in paths() {
             let mut plain = vec![0f32; m * n];
             matmul_bf16(

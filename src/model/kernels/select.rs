@@ -11,6 +11,9 @@
 //!   at most AVX-512; with `precision: bf16` the large Linear layers use AMX tiles when the cap,
 //!   the CPU and the OS allow, else AVX512-BF16 dot products, else they stay f32 (reported as
 //!   [`MatmulPath::F32`], the "f32 fallback").
+//! - `bf16`: `hardware` (default, the order above) or `emulated`: the bf16 tier's rounding on the
+//!   f32 kernels on any CPU ([`MatmulPath::Emulated`]; accuracy studies and tests, slower than
+//!   f32).
 //!
 //! Numerics of each path: `docs/ARCHITECTURE.md` ("Precision tiers").
 
@@ -89,6 +92,36 @@ impl IsaCap {
     }
 }
 
+/// How the bf16 tier runs its large products.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Bf16Choice {
+    /// AMX tiles, else AVX512-BF16 dot products, else the f32 fallback (default).
+    #[default]
+    Hardware,
+    /// The tier's rounding (weights and activations to bf16, products and sums in f32) on the
+    /// f32 kernels, on any CPU ([`MatmulPath::Emulated`]): the bf16 tier's numbers where the CPU
+    /// has no bf16 instructions, for accuracy studies and tests. Slower than f32.
+    Emulated,
+}
+
+impl Bf16Choice {
+    /// The name used in configs and on the command line.
+    pub fn name(self) -> &'static str {
+        match self {
+            Bf16Choice::Hardware => "hardware",
+            Bf16Choice::Emulated => "emulated",
+        }
+    }
+
+    /// Parses [`Bf16Choice::name`].
+    pub fn parse(s: &str) -> Option<Self> {
+        [Bf16Choice::Hardware, Bf16Choice::Emulated]
+            .into_iter()
+            .find(|c| c.name() == s)
+    }
+}
+
 /// The kernel choices of a configuration (`EstimatorConfig::kernels`).
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
@@ -96,6 +129,8 @@ pub struct KernelConfig {
     pub ops: OpsChoice,
     pub linear: LinearChoice,
     pub isa: IsaCap,
+    /// How `precision: bf16` runs (ignored in f32).
+    pub bf16: Bf16Choice,
 }
 
 /// What the large Linear layers run on.
@@ -109,6 +144,10 @@ pub enum MatmulPath {
     Avx512Bf16,
     /// bf16 inputs, f32 accumulation, AMX tiles (`tdpbf16ps`).
     Amx,
+    /// bf16-rounded inputs, products and sums in f32 on the f32 kernels (any CPU; only when the
+    /// configuration asks for it, [`Bf16Choice::Emulated`]).
+    #[serde(rename = "bf16-emulated")]
+    Emulated,
 }
 
 impl MatmulPath {
@@ -118,6 +157,7 @@ impl MatmulPath {
             MatmulPath::F32 => "f32",
             MatmulPath::Avx512Bf16 => "avx512-bf16",
             MatmulPath::Amx => "amx",
+            MatmulPath::Emulated => "bf16-emulated",
         }
     }
 
@@ -127,6 +167,7 @@ impl MatmulPath {
             MatmulPath::F32 => true,
             MatmulPath::Avx512Bf16 => avx512_bf16_supported(),
             MatmulPath::Amx => amx_supported(),
+            MatmulPath::Emulated => true,
         }
     }
 }
@@ -162,7 +203,9 @@ impl Kernels {
         .map_or(Isa::Scalar, |(isa, _)| isa);
         let fast = cfg.ops == OpsChoice::Fast;
         let packed = fast && cfg.linear == LinearChoice::Packed;
-        let matmul = if precision == Precision::Bf16 && packed {
+        let matmul = if precision == Precision::Bf16 && packed && cfg.bf16 == Bf16Choice::Emulated {
+            MatmulPath::Emulated
+        } else if precision == Precision::Bf16 && packed {
             [
                 (MatmulPath::Amx, IsaCap::Amx),
                 (MatmulPath::Avx512Bf16, IsaCap::Avx512Bf16),
@@ -222,8 +265,9 @@ impl Kernels {
 pub struct KernelReport {
     /// The precision asked for.
     pub precision: Precision,
-    /// What the large Linear layers ran on: `amx`, `avx512-bf16` or `f32` (the f32 kernels, or
-    /// the bf16 tier's fallback on a CPU without bf16 instructions).
+    /// What the large Linear layers ran on: `amx`, `avx512-bf16`, `bf16-emulated` (asked for in
+    /// the configuration) or `f32` (the f32 kernels, or the bf16 tier's fallback on a CPU without
+    /// bf16 instructions).
     pub matmul: MatmulPath,
     /// The f32 kernels' instruction set (`scalar`, `avx2`, `avx512`).
     pub isa: &'static str,
@@ -358,6 +402,20 @@ mod tests {
         assert!(k(IsaCap::Auto, Precision::F32).isa().supported());
         let candle = Kernels::candle();
         assert!(!candle.fast() && !candle.packed());
+        // Emulation is asked for, on any CPU and under any cap; never in f32 or without packing.
+        let emulated = |isa, linear, p| {
+            let cfg = KernelConfig {
+                isa,
+                linear,
+                bf16: Bf16Choice::Emulated,
+                ..Default::default()
+            };
+            Kernels::new(&cfg, p).matmul()
+        };
+        assert_eq!(emulated(IsaCap::Scalar, LinearChoice::Packed, Precision::Bf16), MatmulPath::Emulated);
+        assert_eq!(emulated(IsaCap::Auto, LinearChoice::Packed, Precision::Bf16), MatmulPath::Emulated);
+        assert_eq!(emulated(IsaCap::Auto, LinearChoice::Packed, Precision::F32), MatmulPath::F32);
+        assert_eq!(emulated(IsaCap::Auto, LinearChoice::Gemm, Precision::Bf16), MatmulPath::F32);
     }
 
     #[test]
@@ -371,6 +429,17 @@ mod tests {
         for c in ["scalar", "avx2", "avx512", "avx512-bf16", "amx", "auto"] {
             assert_eq!(IsaCap::parse(c).unwrap().name(), c);
         }
+        assert_eq!(cfg.bf16, Bf16Choice::Hardware);
+        let cfg: KernelConfig = serde_json::from_str(r#"{"bf16":"emulated"}"#).unwrap();
+        assert_eq!(cfg.bf16, Bf16Choice::Emulated);
+        for c in ["hardware", "emulated"] {
+            assert_eq!(Bf16Choice::parse(c).unwrap().name(), c);
+        }
+        assert!(serde_json::from_str::<KernelConfig>(r#"{"bf16":"fast"}"#).is_err());
+        assert_eq!(
+            serde_json::to_string(&MatmulPath::Emulated).unwrap(),
+            format!("\"{}\"", MatmulPath::Emulated.name())
+        );
         assert!(serde_json::from_str::<KernelConfig>(r#"{"isa":"sse"}"#).is_err());
     }
 
