@@ -231,3 +231,64 @@ fn estimate_precision_bf16_reports_its_path() {
     assert!(String::from_utf8_lossy(&o.stderr).contains("unknown precision"));
     assert!(!bad.exists());
 }
+
+/// `--bf16 emulated` runs the bf16 tier's rounding on any CPU and says so; its pose is the f32
+/// pose moved by the rounding only (same seed and draws): within 2° and 5 mm on the sample. An
+/// unknown choice is refused before anything is written.
+#[test]
+fn estimate_bf16_emulated_runs_everywhere_and_stays_near_f32() {
+    let dir = tempfile::tempdir().unwrap();
+    let w = weights(dir.path());
+    let run = |extra: &[&str], out: &Path| {
+        let mut args = sample_frame_args(&["mask_0.png"], &w);
+        args.extend(extra.iter().map(|a| a.to_string()));
+        args.extend(["--out".to_string(), s(out)]);
+        estimate_owned(&args)
+    };
+    let (f32_out, emu_out) = (dir.path().join("f32.json"), dir.path().join("emu.json"));
+    let o = run(&[], &f32_out);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let o = run(&["--precision", "bf16", "--bf16", "emulated"], &emu_out);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let read = |p: &Path| -> serde_json::Value {
+        serde_json::from_str(&std::fs::read_to_string(p).unwrap()).unwrap()
+    };
+    let (a, b) = (read(&f32_out), read(&emu_out));
+    assert_eq!(b["kernels"]["matmul"], "bf16-emulated");
+    assert_eq!(b["config"]["kernels"]["bf16"], "emulated");
+    let pose = |v: &serde_json::Value| -> (Vec<f64>, Vec<f64>) {
+        let p = &v["objects"][0]["camera_from_object"];
+        let r = p["rotation"].as_array().unwrap();
+        let r: Vec<f64> = r
+            .iter()
+            .flat_map(|row| row.as_array().unwrap().iter().map(|x| x.as_f64().unwrap()))
+            .collect();
+        let t = p["translation"].as_array().unwrap();
+        (r, t.iter().map(|x| x.as_f64().unwrap()).collect())
+    };
+    let ((ra, ta), (rb, tb)) = (pose(&a), pose(&b));
+    // Angle of Raᵀ Rb: trace = Σ Ra[i][j]·Rb[i][j].
+    let trace: f64 = ra.iter().zip(&rb).map(|(x, y)| x * y).sum();
+    let angle = ((trace - 1.0) / 2.0).clamp(-1.0, 1.0).acos().to_degrees();
+    let dt = ta
+        .iter()
+        .zip(&tb)
+        .map(|(x, y)| (x - y).powi(2))
+        .sum::<f64>()
+        .sqrt();
+    assert!(
+        angle < 2.0 && dt < 5e-3,
+        "bf16 emulated moved the pose by {angle}° and {dt} m"
+    );
+    assert!(ra != rb, "the emulated run must differ from f32 (rounding)");
+    let bad = dir.path().join("bad.json");
+    let o = run(&["--precision", "bf16", "--bf16", "fake"], &bad);
+    assert_eq!(
+        o.status.code(),
+        Some(2),
+        "{}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+    assert!(String::from_utf8_lossy(&o.stderr).contains("unknown bf16 choice"));
+    assert!(!bad.exists());
+}
