@@ -435,6 +435,16 @@ impl Estimator {
         json_to_py(py, &s)
     }
 
+    /// What the network runs on, resolved against this CPU, as a dict (the CLI's JSON
+    /// `kernels`): `precision` asked for, `matmul` (`f32`, `avx512-bf16`, `amx` or
+    /// `bf16-emulated`; `f32` for the bf16 tier's fallback), `isa` of the f32 kernels, `ops`.
+    #[getter]
+    fn kernels<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyAny>> {
+        let s = serde_json::to_string(&self.inner.kernels().report())
+            .map_err(|e| value_err(e.to_string()))?;
+        json_to_py(py, &s)
+    }
+
     /// Worker threads of this estimator's pool.
     #[getter]
     fn threads(&self) -> usize {

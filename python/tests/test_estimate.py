@@ -155,6 +155,27 @@ def test_estimator_arguments():
         unipose9d.Estimator(weights="missing.safetensors")
 
 
+def test_bf16_tier_reports_its_path_and_emulation_stays_near_f32(sample):
+    """The config picks the precision tier; `kernels` says what ran. Emulated bf16 runs on any
+    CPU and moves the pose by the rounding only."""
+    rgb, depth, k, masks = sample
+    f32 = unipose9d.Estimator(threads=1)
+    assert f32.kernels["precision"] == "f32" and f32.kernels["matmul"] == "f32"
+    hw = unipose9d.Estimator(threads=1, config={"precision": "bf16"})
+    assert hw.kernels["matmul"] in ("amx", "avx512-bf16", "f32")
+    emu = unipose9d.Estimator(threads=1, config={"precision": "bf16", "kernels": {"bf16": "emulated"}})
+    assert emu.kernels == {**f32.kernels, "precision": "bf16", "matmul": "bf16-emulated"}
+    assert emu.config["kernels"]["bf16"] == "emulated"
+    a = f32.estimate(rgb, depth, k, masks[:1], seed=0)[0]
+    b = emu.estimate(rgb, depth, k, masks[:1], seed=0)[0]
+    assert a.ok and b.ok
+    angle = np.degrees(np.arccos(np.clip((np.trace(a.rotation.T @ b.rotation) - 1) / 2, -1, 1)))
+    assert angle < 2.0 and np.linalg.norm(a.translation - b.translation) < 5e-3
+    assert not np.array_equal(a.rotation, b.rotation)
+    with pytest.raises(ValueError, match="expected `hardware` or `emulated`"):
+        unipose9d.Estimator(config={"kernels": {"bf16": "fake"}})
+
+
 def test_explicit_weights_path_gives_the_shipped_result(sample):
     from conftest import ROOT
 
