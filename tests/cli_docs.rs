@@ -193,7 +193,11 @@ fn documented_simple_commands_run() {
         );
         String::from_utf8(out.stdout).unwrap()
     };
-    run(&["info"]);
+    let info = run(&["info"]);
+    assert!(
+        info.contains("precision bf16 --bf16 emulated: matrix products on bf16-emulated"),
+        "{info}"
+    );
     // README: the geometry core on the shipped pairs.
     run(&["solve", "--input", "samples/pairs.json"]);
     // README / docs/CLI.md: estimate from separate files (the embedded default weights).

@@ -1,6 +1,7 @@
 //! `unipose9d info`: version, build features (embedded weights, viz), the CPU features the
 //! numeric kernels can use, and what each precision runs on here (`docs/CLI.md`).
 
+use unipose9d::model::kernels::select::Bf16Choice;
 use unipose9d::model::{KernelConfig, Kernels, Precision};
 
 pub fn run() -> anyhow::Result<()> {
@@ -31,10 +32,18 @@ pub fn run() -> anyhow::Result<()> {
             unipose9d::model::kernels::select::amx_supported()
         );
     }
-    for p in [Precision::F32, Precision::Bf16] {
-        let k = Kernels::new(&KernelConfig::default(), p).report();
+    let emulated = KernelConfig {
+        bf16: Bf16Choice::Emulated,
+        ..KernelConfig::default()
+    };
+    for (p, cfg, label) in [
+        (Precision::F32, KernelConfig::default(), ""),
+        (Precision::Bf16, KernelConfig::default(), ""),
+        (Precision::Bf16, emulated, " --bf16 emulated"),
+    ] {
+        let k = Kernels::new(&cfg, p).report();
         println!(
-            "precision {p}: matrix products on {}, f32 kernels on {}",
+            "precision {p}{label}: matrix products on {}, f32 kernels on {}",
             k.matmul.name(),
             k.isa
         );
