@@ -281,6 +281,16 @@ fn estimate_bf16_emulated_runs_everywhere_and_stays_near_f32() {
         "bf16 emulated moved the pose by {angle}° and {dt} m"
     );
     assert!(ra != rb, "the emulated run must differ from f32 (rounding)");
+    // Emulation without the bf16 tier does nothing, and says so.
+    let plain = dir.path().join("plain.json");
+    let o = run(&["--bf16", "emulated"], &plain);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert!(
+        String::from_utf8_lossy(&o.stderr).contains("has no effect at precision f32"),
+        "{}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+    assert_eq!(read(&plain)["kernels"]["matmul"], "f32");
     let bad = dir.path().join("bad.json");
     let o = run(&["--precision", "bf16", "--bf16", "fake"], &bad);
     assert_eq!(

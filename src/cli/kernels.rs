@@ -44,7 +44,8 @@ fn parse_bf16(s: &str) -> Result<Bf16Choice, String> {
 }
 
 impl KernelArgs {
-    /// Overrides `precision`, `kernels.isa` and `kernels.bf16` where the flags are given.
+    /// Overrides `precision`, `kernels.isa` and `kernels.bf16` where the flags are given, and
+    /// warns on stderr when bf16 emulation is asked for at precision f32 (it would do nothing).
     pub fn apply(&self, precision: &mut Precision, kernels: &mut KernelConfig) {
         if let Some(p) = self.precision {
             *precision = p;
@@ -54,6 +55,12 @@ impl KernelArgs {
         }
         if let Some(b) = self.bf16 {
             kernels.bf16 = b;
+        }
+        if kernels.bf16 == Bf16Choice::Emulated && *precision == Precision::F32 {
+            eprintln!(
+                "warning: bf16 emulation (--bf16 emulated / kernels.bf16) has no effect at precision \
+                 f32; add --precision bf16 to run the bf16 tier"
+            );
         }
     }
 }
