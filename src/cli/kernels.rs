@@ -58,8 +58,8 @@ impl KernelArgs {
         }
         if kernels.bf16 == Bf16Choice::Emulated && *precision == Precision::F32 {
             eprintln!(
-                "warning: bf16 emulation (--bf16 emulated / kernels.bf16) has no effect at precision \
-                 f32; add --precision bf16 to run the bf16 tier"
+                "warning: bf16 emulation (--bf16 emulated / kernels.bf16) has no effect at \
+                 precision f32; add --precision bf16 to run the bf16 tier"
             );
         }
     }

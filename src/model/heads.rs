@@ -5,8 +5,8 @@
 //!   The first layer is split by input block (the point-feature columns once per point, then
 //!   gathered per pair) and finished fused over blocks of rows: each task gathers its rows'
 //!   `relu(fc1)` and `fc0` parts into its own buffers and runs `fc2` on them there, bitwise the
-//!   tensor path, without the `[T, 512]` pre-activation tensors (20 MB fewer bytes allocated per
-//!   call at T = 2048, N = 1024).
+//!   tensor path, without the `[T, 512]` pre-activation tensors (about 21 MB fewer bytes allocated
+//!   per call at T = 2048, N = 1024).
 //! - Box head: ResLayers 512 → 256 → 64 → 3, metric size in metres, no activation.
 //! - NOCS head: `[pair (512) ⊕ φ(t) (512) ⊕ x_t (6)]` → ResLayers 1030 → 512 → 512 → Kc·6 + Kc
 //!   (means at `k·6 + c`, then Kc logits), and a log-std Linear(512 → 1) on the second ResLayer's
@@ -150,7 +150,6 @@ impl PairSplit {
     /// The first layer's `fc1` (ReLU applied when `relu`) and `fc0` pre-activations of the
     /// pairs `rows`, into `h1` and `skip` (`rows.len() × w` each), from the per-point products
     /// `pp`, the points `pts` and the pair indices `idx` ([`PairSplit::gather_inputs`]).
-    #[allow(clippy::too_many_arguments)]
     fn gather_rows(
         &self,
         (pp, pts, idx): (&[f32], &[f32], &[u32]),
@@ -197,7 +196,8 @@ impl PairSplit {
         let mut skip = vec![0f32; t * w];
         kernels::with_slice(&per_point, |pp| {
             use rayon::prelude::*;
-            let ranges = kernels::balanced_blocks(t, rayon::current_num_threads(), PAIR_ROW_BLOCK, 32);
+            let threads = rayon::current_num_threads();
+            let ranges = kernels::balanced_blocks(t, threads, PAIR_ROW_BLOCK, 32);
             kernels::split_rows(&mut h1, w, &ranges)
                 .into_par_iter()
                 .zip(kernels::split_rows(&mut skip, w, &ranges))
@@ -239,7 +239,8 @@ impl PairSplit {
         kernels::with_slice(&per_point, |pp| {
             use rayon::prelude::*;
             // Whole AMX row groups (32), the same number of blocks per thread.
-            let ranges = kernels::balanced_blocks(t, rayon::current_num_threads(), PAIR_ROW_BLOCK, 32);
+            let threads = rayon::current_num_threads();
+            let ranges = kernels::balanced_blocks(t, threads, PAIR_ROW_BLOCK, 32);
             let block = ranges.iter().map(|r| r.len()).max().unwrap_or(0);
             kernels::split_rows(&mut out, w, &ranges)
                 .into_par_iter()
@@ -727,7 +728,8 @@ mod tests {
                 assert_eq!(got.dims(), &[t, cfg.pair_dim]);
                 let got = got.flatten_all().unwrap().to_vec1::<f32>().unwrap();
                 if let Some(i) = (0..want.len()).find(|&i| want[i].to_bits() != got[i].to_bits()) {
-                    panic!("{precision:?} {threads} threads: element {i}: {} vs {}", want[i], got[i]);
+                    let (a, b) = (want[i], got[i]);
+                    panic!("{precision:?} {threads} threads: element {i}: {a} vs {b}");
                 }
             }
         }

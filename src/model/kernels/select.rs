@@ -412,8 +412,9 @@ mod tests {
             };
             Kernels::new(&cfg, p).matmul()
         };
-        assert_eq!(emulated(IsaCap::Scalar, LinearChoice::Packed, Precision::Bf16), MatmulPath::Emulated);
-        assert_eq!(emulated(IsaCap::Auto, LinearChoice::Packed, Precision::Bf16), MatmulPath::Emulated);
+        let packed = LinearChoice::Packed;
+        assert_eq!(emulated(IsaCap::Scalar, packed, Precision::Bf16), MatmulPath::Emulated);
+        assert_eq!(emulated(IsaCap::Auto, packed, Precision::Bf16), MatmulPath::Emulated);
         assert_eq!(emulated(IsaCap::Auto, LinearChoice::Packed, Precision::F32), MatmulPath::F32);
         assert_eq!(emulated(IsaCap::Auto, LinearChoice::Gemm, Precision::Bf16), MatmulPath::F32);
     }
