@@ -216,7 +216,8 @@ impl PairSplit {
     /// task gathers its rows' pre-activations into its own buffers and runs `layer`'s `fc2` on
     /// them there (the same kernel call and epilogue as [`ResLayer::finish`], so bitwise its
     /// result), instead of writing `h1`, `skip` and `relu(h1)` out as `[T, w]` tensors. `None`
-    /// when `fc2` is not held packed (the caller then runs [`PairSplit::first_layer`]).
+    /// when `fc2` is not held packed or its bias is not f32 (the caller then runs
+    /// [`PairSplit::first_layer`]).
     fn first_layer_fused(
         &self,
         layer: &ResLayer,
@@ -226,11 +227,10 @@ impl PairSplit {
         r: f32,
     ) -> Result<Option<Tensor>> {
         let w = self.b1.len();
-        let fc2 = &layer.fc2;
-        if fc2.weight.dims() != (w, w) || fc2.bias.dtype() != candle_core::DType::F32 {
+        if layer.fc2.weight.dims() != (w, w) {
             return Ok(None);
         }
-        let Some(fc2) = FusedLin::with_bias(&fc2.weight, fc2.bias.to_vec1::<f32>()?) else {
+        let Some(fc2) = FusedLin::new(&layer.fc2)? else {
             return Ok(None);
         };
         let (per_point, pts, idx) = self.gather_inputs(points, point_feat, pairs)?;

@@ -175,7 +175,8 @@ pub(crate) struct FusedLin<'a> {
 }
 
 impl<'a> FusedLin<'a> {
-    fn new(l: &'a Lin) -> Result<Option<Self>> {
+    /// `l` with its bias; `None` when the weight is not held packed or the bias is not f32.
+    pub(crate) fn new(l: &'a Lin) -> Result<Option<Self>> {
         if l.bias.dtype() != candle_core::DType::F32 {
             return Ok(None);
         }

@@ -415,7 +415,7 @@ mod tests {
         let packed = LinearChoice::Packed;
         assert_eq!(emulated(IsaCap::Scalar, packed, Precision::Bf16), MatmulPath::Emulated);
         assert_eq!(emulated(IsaCap::Auto, packed, Precision::Bf16), MatmulPath::Emulated);
-        assert_eq!(emulated(IsaCap::Auto, LinearChoice::Packed, Precision::F32), MatmulPath::F32);
+        assert_eq!(emulated(IsaCap::Auto, packed, Precision::F32), MatmulPath::F32);
         assert_eq!(emulated(IsaCap::Auto, LinearChoice::Gemm, Precision::Bf16), MatmulPath::F32);
     }
 
