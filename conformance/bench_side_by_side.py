@@ -27,6 +27,10 @@ back to back and each cell is the median of its R round medians, so a slow spell
 on every column instead of on one. Each thread count's header gives the range of the engine's
 register-only FMA peak over the rounds: it moves only when the host takes CPU time away, so a wide
 range marks a disturbed run (parallel cells suffer most: a fork-join waits for its slowest thread).
+Where the cores are now and then shared with another tenant (slow spells of about a second), pass
+`--statistic min` as well: each cell is then the best time over every repeat of every round, for
+the engine and torch alike (every torch stage runs the engine's repeat count), which such spells
+only lengthen. `--from-json FILE --statistic min|median` renders a saved run either way.
 """
 from __future__ import annotations
 
@@ -140,9 +144,10 @@ def torch_stages(threads: int, repeats: int, bf16: bool, compiled: bool = False,
     try:
         with ctx():
             for k, f in fns.items():
-                reps = max(1, repeats // 2) if k in ("sampler", "network_sampler") else repeats
-                # Compiled: the first calls compile (untimed), one more settles the caches.
-                out[k] = timeit(f, reps, warmup=2 if compiled else 1)
+                # Every stage gets the engine's repeat count (so a best-of statistic compares
+                # as many tries on both sides). Compiled: the first calls compile (untimed), one
+                # more settles the caches.
+                out[k] = timeit(f, repeats, warmup=2 if compiled else 1)
     finally:
         use_torch_compile(False)  # the RANSAC inputs below, and any later eager call, run eager
     if not bf16 and ransac:  # numpy, so the same in every torch mode: timed in one of them
@@ -152,7 +157,7 @@ def torch_stages(threads: int, repeats: int, bf16: bool, compiled: bool = False,
         keep, _, _, _ = PL.calibrate(pts_np, pairs_np, nocs.numpy())
         hyp = PL.draw_hypotheses(int(keep.sum()), 3, 512, np.random.default_rng(0))
         out["numpy_ransac"] = timeit(
-            lambda: PL.recover_pose(pts_np, pairs_np, nocs.numpy(), box.numpy(), hyp), max(1, repeats // 2))
+            lambda: PL.recover_pose(pts_np, pairs_np, nocs.numpy(), box.numpy(), hyp), repeats)
     return out
 
 
@@ -177,14 +182,26 @@ def engine_bench(engine: str, threads: int, repeats: int, precision: str, object
     return json.loads(p.stdout)
 
 
-def engine_row(rep: dict) -> dict:
-    """key -> median ms (with network_sampler = the 1-object end-to-end call)."""
+# What a cell reports (`--statistic`): the median over rounds of each round's median, or the best
+# (minimum) over every repeat of every round.
+STATISTICS = {"median": "ms_median", "min": "ms_min"}
+
+
+def per_object(e: dict, stat: str = "median") -> float:
+    """An end-to-end entry's ms per object under the statistic."""
+    if stat == "min":
+        return e["ms_per_frame_min"] / e["objects"]
+    return e["ms_per_object"]
+
+
+def engine_row(rep: dict, stat: str = "median") -> dict:
+    """key -> ms under the statistic (with network_sampler = the 1-object end-to-end call)."""
     if "error" in rep:
         return {}
-    out = {s["key"]: s["ms_median"] for s in rep["stages"]}
+    out = {s["key"]: s[STATISTICS[stat]] for s in rep["stages"]}
     one = [e for e in rep["end_to_end"] if e["objects"] == 1]
     if one:
-        out["network_sampler"] = one[0]["ms_per_object"]
+        out["network_sampler"] = per_object(one[0], stat)
     return out
 
 
@@ -208,13 +225,32 @@ def torch_mode_text(meta: dict) -> str:
             "`torch.inference_mode()`")
 
 
-def torch_cell(cell: dict) -> str:
+def torch_cell(cell: dict, stat: str = "median") -> str:
     """A torch time, marked ᶜ when the compiled mode gave it."""
-    v = cell.get("ms_median")
+    v = cell.get(STATISTICS[stat])
     return fmt(v) + ("ᶜ" if v is not None and cell.get("mode") == "compile" else "")
 
 
+def statistic_text(meta: dict) -> str:
+    rounds = meta.get("rounds", 1)
+    if meta.get("statistic", "median") == "min":
+        text = (f"- Rounds: {rounds}; each cell is the best (minimum) time over every repeat of every "
+                "round (`--statistic min`), for the engine and torch alike: on a host whose cores "
+                "are sometimes shared, a slow spell only lengthens some tries, and the best try is "
+                "the machine's undisturbed speed. Rounds interleave every column, see the "
+                "script's docstring.")
+        if not meta.get("equal_repeats"):
+            text += (" Caution: this run gave torch's sampler and end-to-end cells half the "
+                     "engine's repeats, so their best-of is over fewer tries.")
+        return text
+    return (f"- Rounds: {rounds} (each cell is the median over rounds of each round's "
+            "median; rounds interleave every column, see the script's docstring).")
+
+
 def write_markdown(path: str, runs: list, meta: dict):
+    stat = meta.get("statistic", "median")
+    key_ms = STATISTICS[stat]
+    times_are = "medians" if stat == "median" else "best times"
     lines = [
         f"# Performance: {meta.get('isa', '?')} ({meta.get('cpu_model', '?')}"
         + (f", family {meta['cpu_family']} model {meta['cpu_model_number']}" if meta.get("cpu_family") else "")
@@ -235,9 +271,8 @@ def write_markdown(path: str, runs: list, meta: dict):
            f"Engine bf16 matrix products ran on: {meta.get('bf16_matmul', '?')}"
            + (" (the bf16 tier's f32 fallback: this CPU has no bf16 instructions, so the engine's "
               "bf16 columns time the f32 kernels)." if meta.get("bf16_matmul") == "f32" else ".")),
-        f"- Rounds: {meta.get('rounds', 1)} (each cell is the median over rounds of each round's "
-        "median; rounds interleave every column, see the script's docstring).",
-        "- Times are medians in ms. Torch bf16 = `torch.autocast(\"cpu\", torch.bfloat16)` over "
+        statistic_text(meta),
+        f"- Times are {times_are} in ms. Torch bf16 = `torch.autocast(\"cpu\", torch.bfloat16)` over "
         "the same calls (network + sampler). GFLOP counts 2 per multiply-add from the shapes; "
         "*floor* is that GFLOP at the engine's measured f32 FMA peak of the same threads "
         "(`peak`, register-only FMA chains).",
@@ -248,8 +283,10 @@ def write_markdown(path: str, runs: list, meta: dict):
     ]
     for run in runs:
         th = run["threads"]
-        ef, eb = engine_row(run["engine_f32"]), engine_row(run["engine_bf16"])
-        tf, tb = run["torch_f32"], run["torch_bf16"]
+        ef, eb = engine_row(run["engine_f32"], stat), engine_row(run["engine_bf16"], stat)
+        # Each torch cell is the faster mode's under this statistic (older files: as stored).
+        tf = best_of_modes(run["torch_f32_modes"], key_ms) if run.get("torch_f32_modes") else run["torch_f32"]
+        tb = best_of_modes(run["torch_bf16_modes"], key_ms) if run.get("torch_bf16_modes") else run["torch_bf16"]
         peak = run["engine_f32"].get("peak_gflops")
         gflop = {s["key"]: s["gflop"] for s in run["engine_f32"].get("stages", [])}
         if "sampler" in gflop:
@@ -261,6 +298,11 @@ def write_markdown(path: str, runs: list, meta: dict):
                  if r["engine_f32"].get("peak_gflops") is not None]
         spread_text = (f"; {fmt(min(peaks), 0)}–{fmt(max(peaks), 0)} over the rounds, lower where "
                        "the host took CPU time from the run" if len(peaks) > 1 else "")
+        if stat == "min" and peaks:
+            # Best times against the best round's peak (the undisturbed machine, like the times).
+            peak = max(peaks)
+            spread_text = (f", the best round's; {fmt(min(peaks), 0)}–{fmt(max(peaks), 0)} over the "
+                           "rounds, lower where the host took CPU time from the run")
         lines += [
             f"## {th} thread{'s' if th > 1 else ''} (measured f32 peak {fmt(peak, 0)} GFLOP/s{spread_text})",
             "",
@@ -271,16 +313,16 @@ def write_markdown(path: str, runs: list, meta: dict):
         for key, label in STAGES:
             g = gflop.get(key)
             floor = g / peak * 1e3 if g and peak else None
-            t32 = tf.get(key, {}).get("ms_median")
-            t16 = tb.get(key, {}).get("ms_median")
+            t32 = tf.get(key, {}).get(key_ms)
+            t16 = tb.get(key, {}).get(key_ms)
             lines.append(
                 f"| {label} | {fmt(g, 2)} | {fmt(ef.get(key))} | {fmt(eb.get(key))} | "
-                f"{torch_cell(tf.get(key, {}))} | {torch_cell(tb.get(key, {}))} | {fmt(floor)} | "
+                f"{torch_cell(tf.get(key, {}), stat)} | {torch_cell(tb.get(key, {}), stat)} | {fmt(floor)} | "
                 f"{fmt(ratio(ef.get(key), t32), 2)} | {th} |")
         bf16_label = "bf16 (its f32 fallback)" if meta.get("bf16_matmul") == "f32" else "bf16"
         best_e = min(((v, p) for v, p in ((ef.get("network_sampler"), "f32"),
                                             (eb.get("network_sampler"), bf16_label)) if v), default=None)
-        t_ns = [(x.get("network_sampler", {}).get("ms_median"), p,
+        t_ns = [(x.get("network_sampler", {}).get(key_ms), p,
                  "compiled" if x.get("network_sampler", {}).get("mode") == "compile" else "eager")
                 for x, p in ((tf, "f32"), (tb, "bf16"))]
         best_t = min(((v, p, m) for v, p, m in t_ns if v), default=None)
@@ -295,7 +337,7 @@ def write_markdown(path: str, runs: list, meta: dict):
         lines += [
             "",
             f"Reference numpy RANSAC (calibration + 3 hops × 512 + Kabsch, f64), not a peer: "
-            f"{fmt(tf.get('numpy_ransac', {}).get('ms_median'))} ms.",
+            f"{fmt(tf.get('numpy_ransac', {}).get(key_ms))} ms.",
             "",
             "| objects | engine f32 ms / object | × 1 object | engine bf16 ms / object | peak RSS MB (f32) |",
             "| ---: | ---: | ---: | ---: | ---: |",
@@ -303,16 +345,19 @@ def write_markdown(path: str, runs: list, meta: dict):
         e1 = None
         bf = {e["objects"]: e for e in run["engine_bf16"].get("end_to_end", [])}
         for e in run["engine_f32"].get("end_to_end", []):
+            ms = per_object(e, stat)
             if e["objects"] == 1:
-                e1 = e["ms_per_object"]
+                e1 = ms
             b = bf.get(e["objects"])
             lines.append(
-                f"| {e['objects']} | {fmt(e['ms_per_object'])} | {fmt(ratio(e['ms_per_object'], e1), 2)} | "
-                f"{fmt(b['ms_per_object'] if b else None)} | {fmt(e['peak_rss_mb'], 0)} |")
+                f"| {e['objects']} | {fmt(ms)} | {fmt(ratio(ms, e1), 2)} | "
+                f"{fmt(per_object(b, stat) if b else None)} | {fmt(e['peak_rss_mb'], 0)} |")
         lines += [
             "",
             "Where one engine call's time goes, per object (the estimator's own timings; with "
-            "several objects in flight they overlap):",
+            "several objects in flight they overlap"
+            + ("; from the round whose call was the median, so they need not add up to the best "
+               "times above" if stat == "min" else "") + "):",
             "",
             "| precision | objects | preprocess | encode (network to pair features) | "
             "sampler (pair columns + GM-ODE) | pose (calibration + RANSAC) | ms / object |",
@@ -348,6 +393,11 @@ def main():
     ap.add_argument("--f32-only", action="store_true",
                     help="skip torch bf16 autocast and the engine's bf16 tier (for a CPU without "
                          "bf16 instructions, where both are slow fallbacks)")
+    ap.add_argument("--statistic", choices=sorted(STATISTICS), default=None,
+                    help="what a cell reports: median (the median over rounds of each round's "
+                         "median; the default) or min (the best time over every repeat of every "
+                         "round, for a host whose cores are sometimes shared); with --from-json, "
+                         "default: the file's")
     ap.add_argument("--out", default="../docs/PERFORMANCE.md")
     ap.add_argument("--json-out", default=None, help="also write every raw number here")
     ap.add_argument("--from-json", default=None, help="only rewrite --out from a --json-out file "
@@ -364,6 +414,11 @@ def main():
                     run[f"engine_{prec}"] = engine_bench(args.engine, run["threads"], 1, prec, "1")
                     if "error" not in run[f"engine_{prec}"]:
                         sys.exit(f"engine {prec} runs now: measure again instead of re-rendering")
+        if args.statistic:
+            saved["meta"]["statistic"] = args.statistic
+        if saved["meta"].get("statistic") == "min" and not saved["meta"].get("equal_repeats"):
+            print("warning: this file's torch sampler and end-to-end cells had half the engine's "
+                  "repeats; their best-of is over fewer tries (said in the table)", file=sys.stderr)
         write_markdown(args.out, saved["runs"], saved["meta"])
         return
     threads = [int(x) for x in args.threads.split(",")]
@@ -405,6 +460,8 @@ def main():
         "rounds": n_rounds,
         "torch_modes": modes,
         "f32_only": args.f32_only,
+        "statistic": args.statistic or "median",
+        "equal_repeats": True,  # torch's stages get the engine's repeat count
         **cpu_info(),
     }
     runs = []
@@ -422,7 +479,7 @@ def main():
                "engine_bf16": merge_engine([r["engine_bf16"] for r in rs]),
                "rounds": rs if len(rs) > 1 else None}
         runs.append(run)
-        ratios(th, run["torch_f32"], run["torch_bf16"], run["engine_f32"], run["engine_bf16"])
+        ratios(th, run, meta["statistic"])
     if args.json_out:
         with open(args.json_out, "w") as f:
             json.dump({"meta": meta, "runs": runs}, f, indent=2)
@@ -430,12 +487,13 @@ def main():
     print(f"wrote {args.out}", file=sys.stderr)
 
 
-def best_of_modes(per_mode: dict) -> dict:
-    """Per stage, the faster torch mode's cell (tagged with its `mode`): torch at its best."""
+def best_of_modes(per_mode: dict, key: str = "ms_median") -> dict:
+    """Per stage, the faster torch mode's cell under `key` (tagged with its `mode`): torch at its
+    best."""
     out = {}
     for m, res in per_mode.items():
         for k, v in res.items():
-            if k not in out or v["ms_median"] < out[k]["ms_median"]:
+            if k not in out or v[key] < out[k][key]:
                 out[k] = {**v, "mode": m}
     return out
 
@@ -525,17 +583,21 @@ def cpu_topology() -> str:
             f"({per_core:g} thread{'s' if per_core != 1 else ''} per core as the OS sees it)")
 
 
-def ratios(th, tf, tb, ef, eb):
-    e32, e16 = engine_row(ef), engine_row(eb)
-    print(f"\n{th} threads: ms (engine f32 | engine bf16 | torch f32 | torch bf16) and engine/torch ratios")
+def ratios(th, run, stat):
+    key_ms = STATISTICS[stat]
+    ef, eb = run["engine_f32"], run["engine_bf16"]
+    tf, tb = best_of_modes(run["torch_f32_modes"], key_ms), best_of_modes(run["torch_bf16_modes"], key_ms)
+    e32, e16 = engine_row(ef, stat), engine_row(eb, stat)
+    print(f"\n{th} threads ({stat}): ms (engine f32 | engine bf16 | torch f32 | torch bf16) and "
+          "engine/torch ratios")
     for key, label in STAGES:
         a, b = e32.get(key), e16.get(key)
-        c, d = tf.get(key, {}).get("ms_median"), tb.get(key, {}).get("ms_median")
+        c, d = tf.get(key, {}).get(key_ms), tb.get(key, {}).get(key_ms)
         print(f"  {label:<50} {fmt(a):>8} {fmt(b):>8} {fmt(c):>8} {fmt(d):>8}   "
               f"f32 {fmt(ratio(a, c), 2):>5}  bf16 {fmt(ratio(b, d), 2):>5}")
-    print(f"  numpy RANSAC (reference, apart): {fmt(tf.get('numpy_ransac', {}).get('ms_median'))} ms")
+    print(f"  numpy RANSAC (reference, apart): {fmt(tf.get('numpy_ransac', {}).get(key_ms))} ms")
     for e in ef.get("end_to_end", []):
-        print(f"  engine f32 {e['objects']:>2} objects: {e['ms_per_object']:.1f} ms / object, "
+        print(f"  engine f32 {e['objects']:>2} objects: {per_object(e, stat):.1f} ms / object, "
               f"peak RSS {fmt(e['peak_rss_mb'], 0)} MB")
 
 
