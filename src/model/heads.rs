@@ -651,19 +651,35 @@ mod tests {
         assert_eq!(plain.raw.dims(), &[t, cfg.gm_output_dim()]);
     }
 
+    /// f32, the bf16 tier on this CPU's hardware path (its f32 fallback without bf16
+    /// instructions) and the bf16 tier emulated, whose bf16-held weights run on every CPU.
+    fn tier_configs() -> [(crate::model::Precision, crate::model::KernelConfig); 3] {
+        use crate::model::kernels::select::Bf16Choice;
+        use crate::model::{KernelConfig, Precision};
+        let emulated = KernelConfig {
+            bf16: Bf16Choice::Emulated,
+            ..KernelConfig::default()
+        };
+        [
+            (Precision::F32, KernelConfig::default()),
+            (Precision::Bf16, KernelConfig::default()),
+            (Precision::Bf16, emulated),
+        ]
+    }
+
     /// The fused evaluation at a shared t is the layer-by-layer one bitwise, in f32 and in the
-    /// bf16 tier, on 1 and 3 threads, with a row count that leaves partial blocks.
+    /// bf16 tier (hardware and emulated), on 1 and 3 threads, with a row count that leaves
+    /// partial blocks.
     #[test]
     fn fused_evaluation_is_the_layer_path_bitwise() {
         use crate::model::golden_init::golden_network_with;
-        use crate::model::{KernelConfig, Precision};
         let cfg = ModelConfig::small();
         let dev = Device::Cpu;
         let t = 461;
         let pair = Tensor::randn(0f32, 1.0, (t, cfg.pair_dim), &dev).unwrap();
         let x_t = Tensor::randn(0f32, 1.0, (t, 6), &dev).unwrap();
-        for precision in [Precision::F32, Precision::Bf16] {
-            let k = Kernels::new(&KernelConfig::default(), precision);
+        for (precision, kc) in tier_configs() {
+            let k = Kernels::new(&kc, precision);
             let net = golden_network_with(&cfg, 11, &k).unwrap();
             let head = &net.nocs_head;
             let pp = head.pair_part(&pair).unwrap();
@@ -685,7 +701,8 @@ mod tests {
                         b.flatten_all().unwrap().to_vec1::<f32>().unwrap(),
                     );
                     if let Some(i) = (0..a.len()).find(|&i| a[i].to_bits() != b[i].to_bits()) {
-                        panic!("{precision:?} {threads} threads: element {i}: {} vs {}", a[i], b[i]);
+                        let path = k.matmul();
+                        panic!("{path:?} {threads} threads: element {i}: {} vs {}", a[i], b[i]);
                     }
                 }
             }
@@ -693,12 +710,11 @@ mod tests {
     }
 
     /// The pair encoder's fused first layer is the tensor path (`first_layer` then
-    /// `ResLayer::finish`) bitwise, in f32 and in the bf16 tier, on 1 and 3 threads, with a
-    /// pair count that leaves partial blocks.
+    /// `ResLayer::finish`) bitwise, in f32 and in the bf16 tier (hardware and emulated), on 1
+    /// and 3 threads, with a pair count that leaves partial blocks.
     #[test]
     fn fused_first_pair_layer_is_the_tensor_path_bitwise() {
         use crate::model::golden_init::golden_network_with;
-        use crate::model::{KernelConfig, Precision};
         let cfg = ModelConfig::small();
         let dev = Device::Cpu;
         let (n, t) = (53usize, 461usize);
@@ -706,8 +722,8 @@ mod tests {
         let feat = Tensor::randn(0f32, 1.0, (n, 2 * cfg.embed_dim), &dev).unwrap();
         let idx: Vec<i64> = (0..2 * t as i64).map(|i| (i * 11 + i / 5) % n as i64).collect();
         let pairs = Tensor::from_vec(idx, (t, 2), &dev).unwrap();
-        for precision in [Precision::F32, Precision::Bf16] {
-            let k = Kernels::new(&KernelConfig::default(), precision);
+        for (precision, kc) in tier_configs() {
+            let k = Kernels::new(&kc, precision);
             let net = golden_network_with(&cfg, 13, &k).unwrap();
             let e = &net.pair_encoder;
             let (h1, skip) = e.split.first_layer(&points, &feat, &pairs, 0.2).unwrap();
@@ -729,7 +745,7 @@ mod tests {
                 let got = got.flatten_all().unwrap().to_vec1::<f32>().unwrap();
                 if let Some(i) = (0..want.len()).find(|&i| want[i].to_bits() != got[i].to_bits()) {
                     let (a, b) = (want[i], got[i]);
-                    panic!("{precision:?} {threads} threads: element {i}: {a} vs {b}");
+                    panic!("{:?} {threads} threads: element {i}: {a} vs {b}", k.matmul());
                 }
             }
         }

@@ -338,10 +338,11 @@ mod tests {
 
     /// The fused per-radius chain gives the tensor path's numbers bitwise: f32 on the best ISA
     /// and on scalar code, and the bf16 tier (its bf16-held layers on AMX / AVX512-BF16 where
-    /// this CPU has them, on one and on three threads).
+    /// this CPU has them, and emulated on any CPU; on one and on three threads).
     #[test]
     fn fused_chain_is_the_tensor_path_bitwise_in_both_precisions() {
         use crate::model::golden_init::golden_network_with;
+        use crate::model::kernels::select::Bf16Choice;
         use crate::model::{IsaCap, KernelConfig, MatmulPath, ModelConfig, Precision};
         let cfg = ModelConfig::small();
         let pts: Vec<[f32; 3]> = (0..200)
@@ -355,16 +356,20 @@ mod tests {
             })
             .collect();
         let dev = candle_core::Device::Cpu;
+        let (hw, emu) = (Bf16Choice::Hardware, Bf16Choice::Emulated);
         let runs = [
-            (IsaCap::Auto, Precision::F32, 2),
-            (IsaCap::Scalar, Precision::F32, 2),
-            (IsaCap::Auto, Precision::Bf16, 1),
-            (IsaCap::Auto, Precision::Bf16, 3),
+            (IsaCap::Auto, Precision::F32, hw, 2),
+            (IsaCap::Scalar, Precision::F32, hw, 2),
+            (IsaCap::Auto, Precision::Bf16, hw, 1),
+            (IsaCap::Auto, Precision::Bf16, hw, 3),
+            (IsaCap::Auto, Precision::Bf16, emu, 1),
+            (IsaCap::Auto, Precision::Bf16, emu, 3),
         ];
-        let mut bf16_layers = 0;
-        for (isa, precision, threads) in runs {
+        let (mut bf16_layers, mut emulated_layers) = (0, 0);
+        for (isa, precision, bf16, threads) in runs {
             let kc = KernelConfig {
                 isa,
+                bf16,
                 ..KernelConfig::default()
             };
             let kern = Kernels::new(&kc, precision);
@@ -379,12 +384,15 @@ mod tests {
                 .collect();
             let all = ball_query_multi(&pts, &balls);
             for (layers, (&(r, k), idx)) in pn.radii.iter().zip(balls.iter().zip(&all)) {
-                bf16_layers += layers
+                let held: Vec<MatmulPath> = layers
                     .iter()
                     .flat_map(|l| [Some(&l.fc1), Some(&l.fc2), l.fc0.as_ref()])
                     .flatten()
-                    .filter(|f| f.weight.path() != MatmulPath::F32)
-                    .count();
+                    .map(|f| f.weight.path())
+                    .filter(|&p| p != MatmulPath::F32)
+                    .collect();
+                bf16_layers += held.len();
+                emulated_layers += held.iter().filter(|&&p| p == MatmulPath::Emulated).count();
                 let chain = FusedChain::new(layers)
                     .unwrap()
                     .expect("packed weights take the fused chain");
@@ -399,12 +407,13 @@ mod tests {
                     .unwrap()
                     .to_vec1::<f32>()
                     .unwrap();
-                assert_eq!(fused, tensor, "{isa:?} {precision:?}, radius {r}");
+                assert_eq!(fused, tensor, "{isa:?} {precision:?} {bf16:?}, radius {r}");
             }
         }
         let bf16_tier = Kernels::new(&KernelConfig::default(), Precision::Bf16);
         if bf16_tier.matmul() != MatmulPath::F32 {
-            assert!(bf16_layers > 0, "the bf16 tier holds some PointNet layers in bf16");
+            assert!(bf16_layers > emulated_layers, "the bf16 tier holds some layers in bf16");
         }
+        assert!(emulated_layers > 0, "the emulated tier holds some PointNet layers in bf16");
     }
 }

@@ -427,10 +427,20 @@ mod tests {
     /// count, on shapes with row tails and a projection and an identity skip.
     #[test]
     fn fused_chain_is_bitwise_the_layer_by_layer_path() {
+        use crate::model::kernels::select::Bf16Choice;
         use crate::model::{KernelConfig, Precision};
-        // f32, and the bf16 tier with layers wide enough to be held in bf16.
-        for (precision, dims) in [(Precision::F32, [24usize, 24, 3]), (Precision::Bf16, [48, 48, 32])] {
-            check_fused_chain(Kernels::new(&KernelConfig::default(), precision), &dims);
+        let emulated = KernelConfig {
+            bf16: Bf16Choice::Emulated,
+            ..KernelConfig::default()
+        };
+        // f32, and the bf16 tier (hardware, and emulated on any CPU) with layers wide enough to
+        // be held in bf16.
+        for (precision, kc, dims) in [
+            (Precision::F32, KernelConfig::default(), [24usize, 24, 3]),
+            (Precision::Bf16, KernelConfig::default(), [48, 48, 32]),
+            (Precision::Bf16, emulated, [48, 48, 32]),
+        ] {
+            check_fused_chain(Kernels::new(&kc, precision), &dims);
         }
     }
 
@@ -481,7 +491,7 @@ mod tests {
             let got = pool.install(|| forward_chain(&layers, &x)).unwrap();
             assert_eq!(got.dims(), &[rows, dims[dims.len() - 1]]);
             let got: Vec<f32> = got.flatten_all().unwrap().to_vec1().unwrap();
-            assert_eq!(got, want, "{:?}, {threads} threads", kernels.precision());
+            assert_eq!(got, want, "{:?}, {threads} threads", kernels.matmul());
         }
     }
 }
