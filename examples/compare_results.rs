@@ -11,11 +11,16 @@
 
 use std::collections::BTreeMap;
 
+use unipose9d::geometry::mat3_from_rows;
+use unipose9d::geometry::symmetry::rotation_error_deg;
 use unipose9d::tools::eval::PredictionRecord;
 
 type Key = (String, u64, Option<u64>);
+/// An estimated object's rotation (rows), translation and size.
+type Estimated = ([[f64; 3]; 3], [f64; 3], [f64; 3]);
 
-fn load(path: &str) -> Result<BTreeMap<Key, PredictionRecord>, Box<dyn std::error::Error>> {
+/// The objects of a results file that have a pose and a size, by (scene, image, instance).
+fn load(path: &str) -> Result<BTreeMap<Key, Estimated>, Box<dyn std::error::Error>> {
     let text = std::fs::read_to_string(path).map_err(|e| format!("{path}: {e}"))?;
     let mut out = BTreeMap::new();
     for (i, line) in text
@@ -25,19 +30,11 @@ fn load(path: &str) -> Result<BTreeMap<Key, PredictionRecord>, Box<dyn std::erro
     {
         let r: PredictionRecord =
             serde_json::from_str(line).map_err(|e| format!("{path} line {}: {e}", i + 1))?;
-        if r.rotation.is_some() && r.translation.is_some() && r.size.is_some() {
-            out.insert((r.scene_id.clone(), r.im_id, r.inst_id), r);
+        if let (Some(q), Some(t), Some(sz)) = (r.rotation, r.translation, r.size) {
+            out.insert((r.scene_id, r.im_id, r.inst_id), (q, t, sz));
         }
     }
     Ok(out)
-}
-
-/// Angle (degrees) of `aᵀ b`.
-fn angle_deg(a: &[[f64; 3]; 3], b: &[[f64; 3]; 3]) -> f64 {
-    let trace: f64 = (0..3)
-        .map(|c| (0..3).map(|r| a[r][c] * b[r][c]).sum::<f64>())
-        .sum();
-    ((trace - 1.0) / 2.0).clamp(-1.0, 1.0).acos().to_degrees()
 }
 
 fn dist_mm(a: &[f64; 3], b: &[f64; 3]) -> f64 {
@@ -65,15 +62,14 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let mut rot = Vec::new();
     let mut tr = Vec::new();
     let mut size = Vec::new();
-    for (k, ra) in &a {
-        let Some(rb) = b.get(k) else { continue };
-        let (Some(qa), Some(ta), Some(sa)) = (&ra.rotation, &ra.translation, &ra.size) else {
+    for (k, (qa, ta, sa)) in &a {
+        let Some((qb, tb, sb)) = b.get(k) else {
             continue;
         };
-        let (Some(qb), Some(tb), Some(sb)) = (&rb.rotation, &rb.translation, &rb.size) else {
-            continue;
-        };
-        rot.push(angle_deg(qa, qb));
+        rot.push(rotation_error_deg(
+            &mat3_from_rows(*qa),
+            &mat3_from_rows(*qb),
+        ));
         tr.push(dist_mm(ta, tb));
         size.push(dist_mm(sa, sb));
     }

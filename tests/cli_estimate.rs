@@ -256,20 +256,17 @@ fn estimate_bf16_emulated_runs_everywhere_and_stays_near_f32() {
     let (a, b) = (read(&f32_out), read(&emu_out));
     assert_eq!(b["kernels"]["matmul"], "bf16-emulated");
     assert_eq!(b["config"]["kernels"]["bf16"], "emulated");
-    let pose = |v: &serde_json::Value| -> (Vec<f64>, Vec<f64>) {
+    let pose = |v: &serde_json::Value| -> ([[f64; 3]; 3], Vec<f64>) {
         let p = &v["objects"][0]["camera_from_object"];
-        let r = p["rotation"].as_array().unwrap();
-        let r: Vec<f64> = r
-            .iter()
-            .flat_map(|row| row.as_array().unwrap().iter().map(|x| x.as_f64().unwrap()))
-            .collect();
+        let r: [[f64; 3]; 3] = serde_json::from_value(p["rotation"].clone()).unwrap();
         let t = p["translation"].as_array().unwrap();
         (r, t.iter().map(|x| x.as_f64().unwrap()).collect())
     };
     let ((ra, ta), (rb, tb)) = (pose(&a), pose(&b));
-    // Angle of Raᵀ Rb: trace = Σ Ra[i][j]·Rb[i][j].
-    let trace: f64 = ra.iter().zip(&rb).map(|(x, y)| x * y).sum();
-    let angle = ((trace - 1.0) / 2.0).clamp(-1.0, 1.0).acos().to_degrees();
+    let angle = unipose9d::geometry::symmetry::rotation_error_deg(
+        &unipose9d::geometry::mat3_from_rows(ra),
+        &unipose9d::geometry::mat3_from_rows(rb),
+    );
     let dt = ta
         .iter()
         .zip(&tb)

@@ -56,12 +56,14 @@ fn check_bf16(name: &str) {
     let dir = cases_root().join(name);
     let mut emulated = bf16_options(IsaCap::Auto);
     emulated.kernels.bf16 = Bf16Choice::Emulated;
+    // Each run with the path it must take, where that is fixed on this CPU.
+    let amx = MatmulPath::Amx.supported().then_some(MatmulPath::Amx);
     let runs = [
-        bf16_options(IsaCap::Auto),
-        bf16_options(IsaCap::Avx512Bf16),
-        emulated,
+        (bf16_options(IsaCap::Auto), amx),
+        (bf16_options(IsaCap::Avx512Bf16), None),
+        (emulated, Some(MatmulPath::Emulated)),
     ];
-    for (i, opts) in runs.iter().enumerate() {
+    for (opts, must) in &runs {
         let rep = run_case_opts(&dir, opts).unwrap_or_else(|e| panic!("case {name}: {e}"));
         let text: String = rep.stages.iter().map(|s| format!("{s}\n")).collect();
         println!("{name} bf16 on {}:\n{text}", rep.path.name());
@@ -70,11 +72,8 @@ fn check_bf16(name: &str) {
             "case {name} failed in bf16 on {}:\n{text}",
             rep.path.name()
         );
-        if i == 0 && MatmulPath::Amx.supported() {
-            assert_eq!(rep.path, MatmulPath::Amx);
-        }
-        if i == 2 {
-            assert_eq!(rep.path, MatmulPath::Emulated);
+        if let Some(path) = must {
+            assert_eq!(rep.path, *path, "case {name}");
         }
     }
 }

@@ -1,7 +1,6 @@
 //! `unipose9d info`: version, build features (embedded weights, viz), the CPU features the
 //! numeric kernels can use, and what each precision runs on here (`docs/CLI.md`).
 
-use unipose9d::model::kernels::select::Bf16Choice;
 use unipose9d::model::{KernelConfig, Kernels, Precision};
 
 pub fn run() -> anyhow::Result<()> {
@@ -32,14 +31,14 @@ pub fn run() -> anyhow::Result<()> {
             unipose9d::model::kernels::select::amx_supported()
         );
     }
-    let emulated = KernelConfig {
-        bf16: Bf16Choice::Emulated,
-        ..KernelConfig::default()
-    };
     for (p, cfg, label) in [
         (Precision::F32, KernelConfig::default(), ""),
         (Precision::Bf16, KernelConfig::default(), ""),
-        (Precision::Bf16, emulated, " --bf16 emulated"),
+        (
+            Precision::Bf16,
+            KernelConfig::bf16_emulated(),
+            " --bf16 emulated",
+        ),
     ] {
         let k = Kernels::new(&cfg, p).report();
         println!(

@@ -654,16 +654,11 @@ mod tests {
     /// f32, the bf16 tier on this CPU's hardware path (its f32 fallback without bf16
     /// instructions) and the bf16 tier emulated, whose bf16-held weights run on every CPU.
     fn tier_configs() -> [(crate::model::Precision, crate::model::KernelConfig); 3] {
-        use crate::model::kernels::select::Bf16Choice;
         use crate::model::{KernelConfig, Precision};
-        let emulated = KernelConfig {
-            bf16: Bf16Choice::Emulated,
-            ..KernelConfig::default()
-        };
         [
             (Precision::F32, KernelConfig::default()),
             (Precision::Bf16, KernelConfig::default()),
-            (Precision::Bf16, emulated),
+            (Precision::Bf16, KernelConfig::bf16_emulated()),
         ]
     }
 

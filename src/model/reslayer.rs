@@ -427,18 +427,13 @@ mod tests {
     /// count, on shapes with row tails and a projection and an identity skip.
     #[test]
     fn fused_chain_is_bitwise_the_layer_by_layer_path() {
-        use crate::model::kernels::select::Bf16Choice;
         use crate::model::{KernelConfig, Precision};
-        let emulated = KernelConfig {
-            bf16: Bf16Choice::Emulated,
-            ..KernelConfig::default()
-        };
         // f32, and the bf16 tier (hardware, and emulated on any CPU) with layers wide enough to
         // be held in bf16.
         for (precision, kc, dims) in [
             (Precision::F32, KernelConfig::default(), [24usize, 24, 3]),
             (Precision::Bf16, KernelConfig::default(), [48, 48, 32]),
-            (Precision::Bf16, emulated, [48, 48, 32]),
+            (Precision::Bf16, KernelConfig::bf16_emulated(), [48, 48, 32]),
         ] {
             check_fused_chain(Kernels::new(&kc, precision), &dims);
         }

@@ -69,6 +69,12 @@ pub fn f32_to_bf16(x: f32) -> u16 {
     }
 }
 
+/// `x` rounded to the nearest bf16, as an f32 (exact: every bf16 is an f32).
+#[inline(always)]
+pub fn round_to_bf16(x: f32) -> f32 {
+    bf16_to_f32(f32_to_bf16(x))
+}
+
 /// The f32 value of a bf16.
 #[inline(always)]
 pub fn bf16_to_f32(h: u16) -> f32 {
@@ -350,7 +356,7 @@ pub fn matmul_bf16_on(
         return super::with_buffers(m * k, |[xr]| {
             let xr = &mut xr[..m * k];
             for (d, s) in xr.iter_mut().zip(x) {
-                *d = bf16_to_f32(f32_to_bf16(*s));
+                *d = round_to_bf16(*s);
             }
             packed::matmul_fused_on((isa, parallel), (xr, m), wf, out, ep)
         });
@@ -792,7 +798,7 @@ mod tests {
     /// bf16-rounded inputs, products and sums in f64: what every path approximates, with the
     /// bound `Σ|x·w|` of each output for the tolerance.
     fn reference(x: &[f32], m: usize, w: &[f32], n: usize, k: usize) -> (Vec<f64>, Vec<f64>) {
-        let r = |v: f32| bf16_to_f32(f32_to_bf16(v)) as f64;
+        let r = |v: f32| round_to_bf16(v) as f64;
         let mut out = vec![0f64; m * n];
         let mut mag = vec![0f64; m * n];
         for i in 0..m {
@@ -838,7 +844,7 @@ mod tests {
         let (n, k) = (37, 45);
         let w = data(n * k, 1);
         let p = PackedBf16::from_rows(&w, n, k);
-        let want: Vec<f32> = w.iter().map(|v| bf16_to_f32(f32_to_bf16(*v))).collect();
+        let want: Vec<f32> = w.iter().map(|&v| round_to_bf16(v)).collect();
         assert_eq!(p.to_rows(), want);
         let cols = p.columns_to_rows(3, 7);
         for i in 0..n {
@@ -867,7 +873,7 @@ mod tests {
             act: Act::Relu,
             ..Epilogue::default()
         };
-        let r = |v: &f32| bf16_to_f32(f32_to_bf16(*v));
+        let r = |v: &f32| round_to_bf16(*v);
         let (xr, wr): (Vec<f32>, Vec<f32>) = (x.iter().map(r).collect(), w.iter().map(r).collect());
         let isa = super::super::best_isa();
         let wf = PackedMatrix::from_rows_in(&wr, n, k, PanelLayout::for_isa(isa));

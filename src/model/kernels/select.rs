@@ -133,6 +133,25 @@ pub struct KernelConfig {
     pub bf16: Bf16Choice,
 }
 
+impl KernelConfig {
+    /// The defaults with the bf16 tier emulated ([`Bf16Choice::Emulated`]): with
+    /// `precision: bf16`, the tier's rounding on the f32 kernels on any CPU.
+    ///
+    /// ```
+    /// use unipose9d::model::kernels::select::Bf16Choice;
+    /// use unipose9d::model::{KernelConfig, Kernels, MatmulPath, Precision};
+    /// let cfg = KernelConfig::bf16_emulated();
+    /// assert_eq!(cfg.bf16, Bf16Choice::Emulated);
+    /// assert_eq!(Kernels::new(&cfg, Precision::Bf16).matmul(), MatmulPath::Emulated);
+    /// ```
+    pub fn bf16_emulated() -> Self {
+        KernelConfig {
+            bf16: Bf16Choice::Emulated,
+            ..KernelConfig::default()
+        }
+    }
+}
+
 /// What the large Linear layers run on.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case")]
