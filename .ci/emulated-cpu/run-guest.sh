@@ -49,7 +49,7 @@ cp /bin/busybox "$root/bin/"
 for a in sh mount poweroff cat echo sleep sync grep sort tr; do ln -s busybox "$root/bin/$a"; done
 strip -o "$root/t/unit" "$unit"
 strip -o "$root/t/cli" target/release/unipose9d
-for lib in $(ldd "$root/t/unit" "$root/t/cli" | awk '/=>/{print $3} /^\s*\//{print $1}' | sort -u); do
+for lib in $(ldd "$root/t/unit" "$root/t/cli" | awk '/=>/{print $3} /^[ \t]*\// && !/:$/{print $1}' | sort -u); do
   mkdir -p "$root$(dirname "$lib")" && cp -L "$lib" "$root$lib"
 done
 cp -r samples "$root$repo/"
@@ -112,7 +112,10 @@ genisoimage -quiet -o "$work/boot.iso" -b isolinux/isolinux.bin -c isolinux/boot
   -no-emul-boot -boot-load-size 4 -boot-info-table -J -R "$work/iso"
 
 bios=$(dirname "$bochs")/bios
-vga=$(ls "$bios"/VGABIOS-lgpl-latest.bin "$bios"/VGABIOS-lgpl/VGABIOS-lgpl-latest.bin 2>/dev/null | head -1)
+vga=
+for f in "$bios"/VGABIOS-lgpl/VGABIOS-lgpl-latest.bin "$bios"/VGABIOS-lgpl-latest.bin; do
+  if [ -z "$vga" ] && [ -f "$f" ]; then vga=$f; fi
+done
 # clock sync=none: guest time follows the instruction count, so the run is deterministic and the
 # guest's timings are meaningless.
 cat > "$work/bochsrc" <<EOF
@@ -139,7 +142,10 @@ timeout "$timeout_s" "$bochs" -q -f "$work/bochsrc" >"$out/bochs.stdout" 2>&1 ||
 python3 - "$out" <<'EOF'
 import json, re, sys
 out = sys.argv[1]
-text = open(f"{out}/serial.out", "rb").read().decode("utf-8", "replace")
+try:
+    text = open(f"{out}/serial.out", "rb").read().decode("utf-8", "replace")
+except FileNotFoundError:
+    sys.exit("no console output (the guest did not reach its init; see bochs.log)")
 ok = True
 for part in ("model", "other"):
     m = re.search(rf"GUEST: {part} rc=(\d+)", text)
