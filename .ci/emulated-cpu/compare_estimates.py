@@ -19,7 +19,6 @@ def objects(path):
     doc = json.load(open(path))
     out = []
     for obj in doc["objects"]:
-        obj = json.loads(json.dumps(obj))
         obj.pop("mask", None)  # the input's path as given on the command line
         est = obj.get("estimate")
         if isinstance(est, dict):
@@ -29,9 +28,8 @@ def objects(path):
 
 
 def pose(obj):
-    pose = obj.get("camera_from_object") or {}
-    q = obj.get("quaternion_wxyz")
-    return q, pose.get("translation"), pose.get("size")
+    transform = obj.get("camera_from_object") or {}
+    return obj.get("quaternion_wxyz"), transform.get("translation"), transform.get("size")
 
 
 def rotation_deg(q1, q2):
@@ -51,7 +49,7 @@ def main(argv):
     for path in argv[2:]:
         kernels, other = objects(path)
         if other == base:
-            print(f"{path}: {kernels}: identical to the base (timings aside)")
+            print(f"{path}: {kernels}: identical to the base (timings and mask path aside)")
             continue
         print(f"{path}: {kernels}: differs")
         for i, (a, b) in enumerate(zip(base, other)):

@@ -2,8 +2,8 @@
 # Runs the library's model tests, the README sample four ways (f32, bf16 on AMX, bf16 on
 # AVX512-BF16 dot products, bf16 emulated) and the remaining library tests inside a Linux guest
 # on an emulated CPU (Bochs), for the AVX-512, AVX512-BF16 and AMX code paths a development
-# machine may lack. Not part of .ci/run: a run takes 20-40 minutes. docs/EMULATED-CPUS.md says
-# why, how and what it found.
+# machine may lack. Not part of .ci/run: a run took 31 minutes on Skylake-X here.
+# docs/EMULATED-CPUS.md says why, how and what it found.
 #
 #   .ci/emulated-cpu/run-guest.sh BOCHS MODEL OUT
 #
