@@ -150,17 +150,21 @@ def write_markdown(path: str, runs: list, meta: dict):
             f"## {th} thread{'s' if th > 1 else ''} (measured f32 peak {fmt(peak, 0)} GFLOP/s{spread_text})",
             "",
             "| stage | GFLOP | engine f32 | engine bf16 | torch f32 | torch bf16 | floor at peak | "
-            "engine f32 / torch f32 | threads |",
-            "| --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: |",
+            "engine f32 / torch f32 | engine bf16 / torch bf16 | threads |",
+            "| --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: |",
         ]
         for key, label in STAGES:
             g = gflop.get(key)
             floor = g / peak * 1e3 if g and peak else None
             t32 = tf.get(key, {}).get(key_ms)
+            t16 = tb.get(key, {}).get(key_ms)
+            # The bf16 ratio only where the engine's bf16 tier ran on bf16 instructions (its f32
+            # fallback against torch's autocast is not the same work).
+            e16 = eb.get(key) if not meta.get("f32_only") and meta.get("bf16_matmul") not in (None, "?", "f32") else None
             lines.append(
                 f"| {label} | {fmt(g, 2)} | {fmt(ef.get(key))} | {fmt(eb.get(key))} | "
                 f"{torch_cell(tf.get(key, {}), stat)} | {torch_cell(tb.get(key, {}), stat)} | {fmt(floor)} | "
-                f"{fmt(ratio(ef.get(key), t32), 2)} | {th} |")
+                f"{fmt(ratio(ef.get(key), t32), 2)} | {fmt(ratio(e16, t16), 2)} | {th} |")
         bf16_label = "bf16 (its f32 fallback)" if meta.get("bf16_matmul") == "f32" else "bf16"
         best_e = min(((v, p) for v, p in ((ef.get("network_sampler"), "f32"),
                                             (eb.get("network_sampler"), bf16_label)) if v), default=None)

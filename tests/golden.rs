@@ -1,6 +1,7 @@
 //! Runs every committed golden case (`conformance/cases/`) of every kind through the same runner
 //! as `unipose9d golden` (`unipose9d::tools::conformance`): each stage must be within its
-//! tolerance, and the network cases again in the bf16 tier within their `tolerances_bf16`.
+//! tolerance, and the network and pipeline cases again in the bf16 tier within their
+//! `tolerances_bf16`.
 #![cfg(feature = "tools")]
 
 use std::path::Path;
@@ -45,6 +46,24 @@ fn every_network_case_in_bf16() {
         "nonsquare_small",
         "vits14_224",
         "pace_network",
+    ] {
+        check_bf16(name);
+    }
+}
+
+/// Every pipeline case (network, sampler, calibration, RANSAC, pose) in the bf16 tier, each stage
+/// within the case's `tolerances_bf16`: about 4× the largest error measured on the AVX512-BF16
+/// path (a Zen 5) and the emulated path, the f32 tolerance where that is larger, and the integer
+/// stages (calibration mask, best hypothesis, its score, the inliers) exact, as both paths gave
+/// them (not measured on AMX, where the golden cases' sums differ from these by f32 rounding
+/// alone). On the paths of [`check_bf16`].
+#[test]
+fn every_pipeline_case_in_bf16() {
+    for name in [
+        "pipeline_small",
+        "pipeline_small_order2",
+        "pipeline_vits14",
+        "pace_pipeline",
     ] {
         check_bf16(name);
     }

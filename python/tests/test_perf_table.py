@@ -1,9 +1,11 @@
 """The committed performance table against its committed numbers, and the renderer's statistics.
 
-`conformance/perf_table.py` renders `docs/PERFORMANCE-avx2.md` from `docs/PERFORMANCE-avx2.json`
-(the raw numbers of one `bench_side_by_side.py` run). These tests need neither torch nor the
-engine: they check that the committed table is what its numbers render to (so neither is edited
-alone), and that `--statistic min` reports the best try of every cell, engine and torch alike.
+`conformance/perf_table.py` renders each committed `docs/PERFORMANCE-<isa>.md` from its
+`docs/PERFORMANCE-<isa>.json` (the raw numbers of one `bench_side_by_side.py` run): `avx2` (an
+AVX2-only Zen 3, f32 only) and `avx512-bf16` (a Zen 5 with AVX-512 and AVX512-BF16, both
+precisions). These tests need neither torch nor the engine: they check that each committed table is
+what its numbers render to (so neither is edited alone), and that `--statistic min` reports the
+best try of every cell, engine and torch alike.
 """
 
 import importlib.util
@@ -15,7 +17,8 @@ import pytest
 from conftest import ROOT
 
 JSON = ROOT / "docs" / "PERFORMANCE-avx2.json"
-TABLE = ROOT / "docs" / "PERFORMANCE-avx2.md"
+# Every committed (numbers, table) pair.
+PAIRS = ["avx2", "avx512-bf16"]
 
 
 @pytest.fixture(scope="module")
@@ -47,10 +50,19 @@ def row(text, section, label):
     raise AssertionError(f"no row {label!r} under {section!r}")
 
 
-def test_committed_table_is_what_its_numbers_render_to(perf_table, saved, tmp_path):
+@pytest.fixture(scope="module", params=PAIRS)
+def pair(request):
+    """(name, saved numbers, committed table text) of one committed pair."""
+    name = request.param
+    saved = json.loads((ROOT / "docs" / f"PERFORMANCE-{name}.json").read_text())
+    return name, saved, (ROOT / "docs" / f"PERFORMANCE-{name}.md").read_text()
+
+
+def test_committed_table_is_what_its_numbers_render_to(perf_table, pair, tmp_path):
+    name, saved, table = pair
     got = render(perf_table, saved, tmp_path)
-    assert got == TABLE.read_text(), (
-        "docs/PERFORMANCE-avx2.md differs from what docs/PERFORMANCE-avx2.json renders to: "
+    assert got == table, (
+        f"docs/PERFORMANCE-{name}.md differs from what docs/PERFORMANCE-{name}.json renders to: "
         "regenerate both with conformance/bench_side_by_side.py (or render with perf_table.py)")
 
 
@@ -62,7 +74,8 @@ def best_torch(run, key, stat_key):
 
 
 @pytest.mark.parametrize("statistic", ["median", "min"])
-def test_cells_follow_the_statistic_on_both_sides(perf_table, saved, tmp_path, statistic):
+def test_cells_follow_the_statistic_on_both_sides(perf_table, pair, tmp_path, statistic):
+    _, saved, _ = pair
     text = render(perf_table, saved, tmp_path, statistic)
     stat_key = {"median": "ms_median", "min": "ms_min"}[statistic]
     assert len(saved["runs"]) == 2
@@ -94,6 +107,20 @@ def test_cells_follow_the_statistic_on_both_sides(perf_table, saved, tmp_path, s
         t, _ = best_torch(run, "network_sampler", stat_key)
         assert cells[2] == f"{e1:.1f}"
         assert cells[7] == f"{e1 / t:.2f}"
+        # The bf16 ratio: the engine's bf16 call against torch's autocast, only where the
+        # engine's bf16 tier ran on bf16 instructions.
+        if saved["meta"].get("f32_only") or saved["meta"].get("bf16_matmul") in (None, "?", "f32"):
+            assert cells[8] == "—"
+        else:
+            ones16 = [next(e for e in r["engine_bf16"]["end_to_end"] if e["objects"] == 1)
+                      for r in rounds]
+            if statistic == "min":
+                b1 = min(e["ms_per_frame_min"] for e in ones16)
+            else:
+                b1 = sorted(ones16, key=lambda e: e["ms_per_frame_median"])[len(ones16) // 2]["ms_per_object"]
+            t16 = min(res["network_sampler"][stat_key] for res in run["torch_bf16_modes"].values())
+            assert cells[3] == f"{b1:.1f}"
+            assert cells[8] == f"{b1 / t16:.2f}"
         # Four objects: per object, and against one object.
         fours = [next(e for e in r["engine_f32"]["end_to_end"] if e["objects"] == 4) for r in rounds]
         if statistic == "min":
