@@ -52,6 +52,12 @@ def fmt(v, digits=1):
     return "—" if v is None else f"{v:.{digits}f}"
 
 
+def bf16_on_hardware(meta: dict) -> bool:
+    """Whether the run's engine bf16 columns were measured on bf16 instructions (not skipped with
+    `--f32-only`, not the f32 fallback, not unknown)."""
+    return not meta.get("f32_only") and meta.get("bf16_matmul") not in (None, "?", "f32")
+
+
 def ratio(a, b):
     return None if a is None or b is None or b == 0 else a / b
 
@@ -160,7 +166,7 @@ def write_markdown(path: str, runs: list, meta: dict):
             t16 = tb.get(key, {}).get(key_ms)
             # The bf16 ratio only where the engine's bf16 tier ran on bf16 instructions (its f32
             # fallback against torch's autocast is not the same work).
-            e16 = eb.get(key) if not meta.get("f32_only") and meta.get("bf16_matmul") not in (None, "?", "f32") else None
+            e16 = eb.get(key) if bf16_on_hardware(meta) else None
             lines.append(
                 f"| {label} | {fmt(g, 2)} | {fmt(ef.get(key))} | {fmt(eb.get(key))} | "
                 f"{torch_cell(tf.get(key, {}), stat)} | {torch_cell(tb.get(key, {}), stat)} | {fmt(floor)} | "

@@ -55,8 +55,7 @@ fn every_network_case_in_bf16() {
 /// within the case's `tolerances_bf16`: about 4× the largest error measured on the AVX512-BF16
 /// path (a Zen 5) and the emulated path, the f32 tolerance where that is larger, and the integer
 /// stages (calibration mask, best hypothesis, its score, the inliers) exact, as both paths gave
-/// them (not measured on AMX, where the golden cases' sums differ from these by f32 rounding
-/// alone). On the paths of [`check_bf16`].
+/// them (not measured on AMX). On the paths of [`check_bf16`].
 #[test]
 fn every_pipeline_case_in_bf16() {
     for name in [
