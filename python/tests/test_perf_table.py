@@ -17,8 +17,9 @@ import pytest
 from conftest import ROOT
 
 JSON = ROOT / "docs" / "PERFORMANCE-avx2.json"
-# Every committed (numbers, table) pair.
-PAIRS = ["avx2", "avx512-bf16"]
+# Every committed (numbers, table) pair, and whether its engine bf16 columns ran on bf16
+# instructions (the AVX2 run skipped them with `--f32-only`).
+PAIRS = {"avx2": False, "avx512-bf16": True}
 
 
 @pytest.fixture(scope="module")
@@ -50,12 +51,22 @@ def row(text, section, label):
     raise AssertionError(f"no row {label!r} under {section!r}")
 
 
-@pytest.fixture(scope="module", params=PAIRS)
+@pytest.fixture(scope="module", params=list(PAIRS))
 def pair(request):
     """(name, saved numbers, committed table text) of one committed pair."""
     name = request.param
     saved = json.loads((ROOT / "docs" / f"PERFORMANCE-{name}.json").read_text())
     return name, saved, (ROOT / "docs" / f"PERFORMANCE-{name}.md").read_text()
+
+
+def engine_per_object(rounds, precision, objects, statistic):
+    """The engine's ms per object of the `objects`-object call under the statistic: the best frame
+    time of any repeat of any round over `objects`, or the round whose frame median is the median."""
+    calls = [next(e for e in r[f"engine_{precision}"]["end_to_end"] if e["objects"] == objects)
+             for r in rounds]
+    if statistic == "min":
+        return min(e["ms_per_frame_min"] for e in calls) / objects
+    return sorted(calls, key=lambda e: e["ms_per_frame_median"])[len(calls) // 2]["ms_per_object"]
 
 
 def test_committed_table_is_what_its_numbers_render_to(perf_table, pair, tmp_path):
@@ -75,7 +86,7 @@ def best_torch(run, key, stat_key):
 
 @pytest.mark.parametrize("statistic", ["median", "min"])
 def test_cells_follow_the_statistic_on_both_sides(perf_table, pair, tmp_path, statistic):
-    _, saved, _ = pair
+    name, saved, _ = pair
     text = render(perf_table, saved, tmp_path, statistic)
     stat_key = {"median": "ms_median", "min": "ms_min"}[statistic]
     assert len(saved["runs"]) == 2
@@ -98,35 +109,23 @@ def test_cells_follow_the_statistic_on_both_sides(perf_table, pair, tmp_path, st
         t, compiled = best_torch(run, "dinov2", stat_key)
         assert cells[4] == f"{t:.1f}" + ("ᶜ" if compiled else "")
         # Network + sampler: the engine's whole 1-object call.
-        ones = [next(e for e in r["engine_f32"]["end_to_end"] if e["objects"] == 1) for r in rounds]
-        if statistic == "min":
-            e1 = min(e["ms_per_frame_min"] for e in ones)
-        else:
-            e1 = sorted(ones, key=lambda e: e["ms_per_frame_median"])[len(ones) // 2]["ms_per_object"]
+        e1 = engine_per_object(rounds, "f32", 1, statistic)
         cells = row(text, section, "network + sampler, 1 object")
         t, _ = best_torch(run, "network_sampler", stat_key)
         assert cells[2] == f"{e1:.1f}"
         assert cells[7] == f"{e1 / t:.2f}"
         # The bf16 ratio: the engine's bf16 call against torch's autocast, only where the
         # engine's bf16 tier ran on bf16 instructions.
-        if saved["meta"].get("f32_only") or saved["meta"].get("bf16_matmul") in (None, "?", "f32"):
+        assert perf_table.bf16_on_hardware(saved["meta"]) == PAIRS[name]
+        if not PAIRS[name]:
             assert cells[8] == "—"
         else:
-            ones16 = [next(e for e in r["engine_bf16"]["end_to_end"] if e["objects"] == 1)
-                      for r in rounds]
-            if statistic == "min":
-                b1 = min(e["ms_per_frame_min"] for e in ones16)
-            else:
-                b1 = sorted(ones16, key=lambda e: e["ms_per_frame_median"])[len(ones16) // 2]["ms_per_object"]
+            b1 = engine_per_object(rounds, "bf16", 1, statistic)
             t16 = min(res["network_sampler"][stat_key] for res in run["torch_bf16_modes"].values())
             assert cells[3] == f"{b1:.1f}"
             assert cells[8] == f"{b1 / t16:.2f}"
         # Four objects: per object, and against one object.
-        fours = [next(e for e in r["engine_f32"]["end_to_end"] if e["objects"] == 4) for r in rounds]
-        if statistic == "min":
-            e4 = min(e["ms_per_frame_min"] for e in fours) / 4
-        else:
-            e4 = sorted(fours, key=lambda e: e["ms_per_frame_median"])[len(fours) // 2]["ms_per_object"]
+        e4 = engine_per_object(rounds, "f32", 4, statistic)
         cells = row(text, section, "4")
         assert cells[1:3] == [f"{e4:.1f}", f"{e4 / e1:.2f}"]
 
