@@ -12,6 +12,23 @@ mod cli;
 #[global_allocator]
 static GLOBAL: mimalloc::MiMalloc = mimalloc::MiMalloc;
 
+/// `mi_option_purge_delay`: the position of the option in `mi_option_e` of both mimalloc 2 and 3
+/// (`include/mimalloc.h`); the bindings name no constant for it.
+const MI_OPTION_PURGE_DELAY: libmimalloc_sys::mi_option_t = 15;
+
+/// Keep freed memory mapped for reuse instead of handing it back to the kernel a second after
+/// the free (mimalloc 3's default purge delay). Freed activations were purged between frames
+/// and page-faulted in again, and with transparent huge pages each fault zeroes 2 MB: on the
+/// Zen 5 of `docs/PERFORMANCE-avx512-bf16.md`, `unipose9d bench --precision bf16 --objects 1
+/// --repeats 3` took 11.5k page faults and 0.6-1.4 s of kernel time with the default and 429
+/// faults and 0.1-0.3 s with no purge; peak RSS at 16 objects 352 -> 384 MB (f32), 291 -> 298 MB
+/// (bf16). The process's memory stays at its peak until it exits, which is what a batch or
+/// estimate run wants.
+fn keep_freed_memory() {
+    // SAFETY: mi_option_set only stores an option value; mimalloc reads it at its next purge.
+    unsafe { libmimalloc_sys::mi_option_set(MI_OPTION_PURGE_DELAY, -1) }
+}
+
 use clap::{Parser, Subcommand};
 
 #[derive(Parser)]
@@ -52,6 +69,7 @@ enum Command {
 }
 
 fn main() -> std::process::ExitCode {
+    keep_freed_memory();
     let cli = Cli::parse();
     cli::stdout::finish(match cli.command {
         Command::Info => cli::info::run(),
@@ -66,4 +84,21 @@ fn main() -> std::process::ExitCode {
         Command::Bench(args) => cli::bench::run(args),
         Command::Calibrate(args) => cli::calibrate::run(args),
     })
+}
+
+#[cfg(test)]
+mod tests {
+    #[test]
+    fn freed_memory_is_kept() {
+        // SAFETY: reads of the allocator's version and options.
+        let version = unsafe { libmimalloc_sys::mi_version() };
+        // Encoded as major·10000 + minor·100 + patch (3.3.2 is 30302).
+        assert!(
+            (20000..40000).contains(&version),
+            "mimalloc {version}: check the option index"
+        );
+        super::keep_freed_memory();
+        let delay = unsafe { libmimalloc_sys::mi_option_get(super::MI_OPTION_PURGE_DELAY) };
+        assert_eq!(delay, -1);
+    }
 }
