@@ -37,7 +37,7 @@
 
 use rayon::prelude::*;
 
-use super::SendPtr;
+use super::{Act, SendPtr};
 use super::packed::{self, Epilogue, PAR_MIN_FLOPS, PackedMatrix, PanelLayout, finish_rows, split};
 use super::select::MatmulPath;
 use super::simd::{Isa, multiversion};
@@ -414,6 +414,12 @@ unsafe fn task(
 ) {
     let (n, kp) = (w.n, w.kp);
     let (col0, col1) = ((b0 * CB).min(n), (b1 * CB).min(n));
+    // Without a residual, the AVX512-BF16 kernel adds the bias and applies a ReLU to its sums in
+    // registers before the store (the operations and order of `finish_rows`, so the same bits);
+    // a GELU or a residual stays a pass over the finished block.
+    let in_tile = path == MatmulPath::Avx512Bf16
+        && ep.residual.is_none()
+        && (ep.bias.is_some() || ep.act == Act::Relu);
     #[cfg(target_arch = "x86_64")]
     let _tiles = (path == MatmulPath::Amx).then(|| {
         // SAFETY: AMX is supported (checked by the caller); the guard releases the tiles when
@@ -490,6 +496,10 @@ unsafe fn task(
                                 out.0.add(r * n + b * CB),
                                 n,
                                 cols,
+                                x86::TileEpilogue {
+                                    bias: ep.bias.filter(|_| in_tile).map(|v| &v[b * CB..]),
+                                    relu: in_tile && ep.act == Act::Relu,
+                                },
                             )
                         };
                         r += rows;
@@ -516,8 +526,17 @@ unsafe fn task(
                 }
             }
         }
+        let rest = if in_tile {
+            // Only a GELU is left (the bias and a ReLU were applied in the tiles).
+            Epilogue {
+                act: if ep.act == Act::Gelu { Act::Gelu } else { Act::None },
+                ..Epilogue::default()
+            }
+        } else {
+            *ep
+        };
         // SAFETY: rows c0..c1, columns col0..col1 are this task's.
-        unsafe { finish_rows(isa, out, n, (c0, c1), (col0, col1), ep) };
+        unsafe { finish_rows(isa, out, n, (c0, c1), (col0, col1), &rest) };
     }
 }
 
@@ -669,8 +688,18 @@ mod x86 {
         }
     }
 
+    /// What an AVX512-BF16 tile applies to its sums in registers before the store: `Σ + bias`,
+    /// then a ReLU (the operations of [`super::finish_rows`] without a residual, so the same
+    /// bits).
+    #[derive(Clone, Copy, Debug, Default)]
+    pub(super) struct TileEpilogue<'a> {
+        /// From the tile's first column: at least its `cols` values.
+        pub bias: Option<&'a [f32]>,
+        pub relu: bool,
+    }
+
     /// AVX512-BF16 tile of up to 12 rows × 32 columns, written to `c` (row stride `ldc`, `cols`
-    /// valid columns).
+    /// valid columns), after `ep`.
     ///
     /// # Safety
     /// The CPU supports AVX512-BF16 and AVX-512F/BW/VL; `a` holds `rows` rows of `2·kq` values
@@ -686,13 +715,15 @@ mod x86 {
         c: *mut f32,
         ldc: usize,
         cols: usize,
+        ep: TileEpilogue<'_>,
     ) {
+        debug_assert!(ep.bias.is_none_or(|b| b.len() >= cols));
         // SAFETY: forwarded; each instantiation reads `rows` rows of `a` and writes `rows` rows.
         unsafe {
             macro_rules! go {
                 ($($r:literal),*) => {
                     match rows {
-                        $($r => dp_kernel::<$r>(kq, a, lda, b0, b1, c, ldc, cols),)*
+                        $($r => dp_kernel::<$r>(kq, a, lda, b0, b1, c, ldc, cols, ep),)*
                         _ => unreachable!("tile rows {rows}"),
                     }
                 };
@@ -712,6 +743,7 @@ mod x86 {
         c: *mut f32,
         ldc: usize,
         cols: usize,
+        ep: TileEpilogue<'_>,
     ) {
         let m0: __mmask16 = if cols >= 16 {
             0xffff
@@ -769,6 +801,23 @@ mod x86 {
                 p9 = p9.add(1);
                 w0 = w0.add(2 * PANEL);
                 w1 = w1.add(2 * PANEL);
+            }
+            if let Some(bias) = ep.bias {
+                // Masked loads read only the `cols` bias values the caller guarantees.
+                let v0 = _mm512_maskz_loadu_ps(m0, bias.as_ptr());
+                let v1 = _mm512_maskz_loadu_ps(m1, bias.as_ptr().wrapping_add(16));
+                for r in 0..R {
+                    acc0[r] = _mm512_add_ps(acc0[r], v0);
+                    acc1[r] = _mm512_add_ps(acc1[r], v1);
+                }
+            }
+            if ep.relu {
+                // max(0, x) keeps a NaN (the second operand) and -0, as `relu_inplace` does.
+                let zero = _mm512_setzero_ps();
+                for r in 0..R {
+                    acc0[r] = _mm512_max_ps(zero, acc0[r]);
+                    acc1[r] = _mm512_max_ps(zero, acc1[r]);
+                }
             }
             for r in 0..R {
                 _mm512_mask_storeu_ps(c.add(r * ldc), m0, acc0[r]);
@@ -937,7 +986,8 @@ mod tests {
     /// any thread count (bitwise the same result with 1 and 3 threads).
     #[test]
     fn epilogue_and_thread_count_independence() {
-        let (m, n, k) = (70, 96, 128);
+        // 90 columns: the last block of 32 has 26 (both store masks partial).
+        let (m, n, k) = (70, 90, 128);
         let x = data(m * k, 5);
         let w = data(n * k, 6);
         let bias = data(n, 7);
@@ -954,33 +1004,42 @@ mod tests {
                 &mut plain,
                 &Epilogue::default(),
             );
-            for act in [Act::None, Act::Relu, Act::Gelu] {
-                let ep = Epilogue {
-                    accumulate: false,
-                    bias: Some(&bias),
-                    residual: Some(&res),
-                    act,
-                };
-                let mut want: Vec<f32> = (0..m * n)
-                    .map(|i| res[i] + (plain[i] + bias[i % n]))
-                    .collect();
-                match act {
-                    Act::None => {}
-                    Act::Relu => super::super::rows::relu_inplace(Isa::Scalar, &mut want),
-                    Act::Gelu => super::super::rows::gelu_inplace(Isa::Scalar, &mut want),
+            // With a residual the epilogue is a pass over the block; without one the bias and
+            // a ReLU go into the AVX512-BF16 tile's registers (the same bits either way).
+            for (with_bias, with_res) in [(true, true), (true, false), (false, false)] {
+                for act in [Act::None, Act::Relu, Act::Gelu] {
+                    let ep = Epilogue {
+                        accumulate: false,
+                        bias: with_bias.then_some(&bias[..]),
+                        residual: with_res.then_some(&res[..]),
+                        act,
+                    };
+                    let mut want: Vec<f32> = (0..m * n)
+                        .map(|i| {
+                            let b = if with_bias { bias[i % n] } else { 0.0 };
+                            let s = if with_bias { plain[i] + b } else { plain[i] };
+                            if with_res { res[i] + s } else { s }
+                        })
+                        .collect();
+                    match act {
+                        Act::None => {}
+                        Act::Relu => super::super::rows::relu_inplace(Isa::Scalar, &mut want),
+                        Act::Gelu => super::super::rows::gelu_inplace(Isa::Scalar, &mut want),
+                    }
+                    let mut outs = Vec::new();
+                    for threads in [1, 3] {
+                        let pool = rayon::ThreadPoolBuilder::new()
+                            .num_threads(threads)
+                            .build()
+                            .unwrap();
+                        let mut out = vec![f32::NAN; m * n];
+                        pool.install(|| matmul_bf16(path, Isa::Scalar, &x, m, &p, &mut out, &ep));
+                        outs.push(out);
+                    }
+                    let what = format!("{path:?} {act:?} bias {with_bias} residual {with_res}");
+                    assert_eq!(outs[0], want, "{what}");
+                    assert_eq!(outs[1], want, "{what}, 3 threads");
                 }
-                let mut outs = Vec::new();
-                for threads in [1, 3] {
-                    let pool = rayon::ThreadPoolBuilder::new()
-                        .num_threads(threads)
-                        .build()
-                        .unwrap();
-                    let mut out = vec![f32::NAN; m * n];
-                    pool.install(|| matmul_bf16(path, Isa::Scalar, &x, m, &p, &mut out, &ep));
-                    outs.push(out);
-                }
-                assert_eq!(outs[0], want, "{path:?} {act:?}");
-                assert_eq!(outs[1], want, "{path:?} {act:?} 3 threads");
             }
         }
     }
