@@ -23,10 +23,18 @@ const MI_OPTION_PURGE_DELAY: libmimalloc_sys::mi_option_t = 15;
 /// --repeats 3` took 11.5k page faults and 0.6-1.4 s of kernel time with the default and 429
 /// faults and 0.1-0.3 s with no purge; peak RSS at 16 objects 352 -> 384 MB (f32), 291 -> 298 MB
 /// (bf16). The process's memory stays at its peak until it exits, which is what a batch or
-/// estimate run wants.
+/// estimate run wants; `MIMALLOC_PURGE_DELAY` in the environment (mimalloc's own variable) still
+/// chooses otherwise.
 fn keep_freed_memory() {
-    // SAFETY: mi_option_set only stores an option value; mimalloc reads it at its next purge.
-    unsafe { libmimalloc_sys::mi_option_set(MI_OPTION_PURGE_DELAY, -1) }
+    if let Some(delay) = purge_delay(std::env::var_os("MIMALLOC_PURGE_DELAY").is_some()) {
+        // SAFETY: mi_option_set only stores an option value; mimalloc reads it at its next purge.
+        unsafe { libmimalloc_sys::mi_option_set(MI_OPTION_PURGE_DELAY, delay) }
+    }
+}
+
+/// The purge delay the binary sets: none (no purging) unless the environment names one.
+fn purge_delay(named_in_env: bool) -> Option<std::ffi::c_long> {
+    (!named_in_env).then_some(-1)
 }
 
 use clap::{Parser, Subcommand};
@@ -97,7 +105,10 @@ mod tests {
             (20000..40000).contains(&version),
             "mimalloc {version}: check the option index"
         );
-        super::keep_freed_memory();
+        assert_eq!(super::purge_delay(true), None);
+        let never = super::purge_delay(false).unwrap();
+        // SAFETY: stores an option value (what keep_freed_memory does without the variable).
+        unsafe { libmimalloc_sys::mi_option_set(super::MI_OPTION_PURGE_DELAY, never) };
         let delay = unsafe { libmimalloc_sys::mi_option_get(super::MI_OPTION_PURGE_DELAY) };
         assert_eq!(delay, -1);
     }
