@@ -417,9 +417,9 @@ unsafe fn task(
     // Without a residual, the AVX512-BF16 kernel adds the bias and applies a ReLU to its sums in
     // registers before the store (the operations and order of `finish_rows`, so the same bits);
     // a GELU or a residual stays a pass over the finished block.
-    let in_tile = path == MatmulPath::Avx512Bf16
-        && ep.residual.is_none()
-        && (ep.bias.is_some() || ep.act == Act::Relu);
+    let in_tile = path == MatmulPath::Avx512Bf16 && ep.bias_relu_in_tile();
+    // Only a GELU is left where the bias and a ReLU were applied in the tiles.
+    let rest = if in_tile { ep.after_tile() } else { *ep };
     #[cfg(target_arch = "x86_64")]
     let _tiles = (path == MatmulPath::Amx).then(|| {
         // SAFETY: AMX is supported (checked by the caller); the guard releases the tiles when
@@ -526,15 +526,6 @@ unsafe fn task(
                 }
             }
         }
-        let rest = if in_tile {
-            // Only a GELU is left (the bias and a ReLU were applied in the tiles).
-            Epilogue {
-                act: if ep.act == Act::Gelu { Act::Gelu } else { Act::None },
-                ..Epilogue::default()
-            }
-        } else {
-            *ep
-        };
         // SAFETY: rows c0..c1, columns col0..col1 are this task's.
         unsafe { finish_rows(isa, out, n, (c0, c1), (col0, col1), &rest) };
     }
@@ -546,6 +537,7 @@ mod x86 {
     use std::arch::x86_64::*;
 
     use super::PANEL;
+    pub(super) use super::super::packed::TileEpilogue;
 
     /// The AMX tile configuration: palette 1, all eight tiles 16 rows × 64 bytes.
     #[repr(C, align(64))]
@@ -686,16 +678,6 @@ mod x86 {
                 }
             }
         }
-    }
-
-    /// What an AVX512-BF16 tile applies to its sums in registers before the store: `Σ + bias`,
-    /// then a ReLU (the operations of [`super::finish_rows`] without a residual, so the same
-    /// bits).
-    #[derive(Clone, Copy, Debug, Default)]
-    pub(super) struct TileEpilogue<'a> {
-        /// From the tile's first column: at least its `cols` values.
-        pub bias: Option<&'a [f32]>,
-        pub relu: bool,
     }
 
     /// AVX512-BF16 tile of up to 12 rows × 32 columns, written to `c` (row stride `ldc`, `cols`
@@ -904,6 +886,15 @@ mod tests {
     }
 
     /// `w` packed with the emulated path's f32 copy too (the other paths ignore it).
+    /// `f` on a pool of `threads` threads.
+    fn on_threads<R: Send>(threads: usize, f: impl FnOnce() -> R + Send) -> R {
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(threads)
+            .build()
+            .unwrap();
+        pool.install(f)
+    }
+
     fn pack(w: &[f32], n: usize, k: usize) -> PackedBf16 {
         PackedBf16::from_rows(w, n, k).with_f32_copy(PanelLayout::for_isa(super::super::best_isa()))
     }
@@ -930,12 +921,10 @@ mod tests {
         matmul_fused_on((isa, false), (&xr, m), &wf, &mut want, &ep);
         let p = pack(&w, n, k);
         for threads in [1, 3] {
-            let pool = rayon::ThreadPoolBuilder::new()
-                .num_threads(threads)
-                .build()
-                .unwrap();
             let mut out = vec![f32::NAN; m * n];
-            pool.install(|| matmul_bf16(MatmulPath::Emulated, isa, &x, m, &p, &mut out, &ep));
+            on_threads(threads, || {
+                matmul_bf16(MatmulPath::Emulated, isa, &x, m, &p, &mut out, &ep)
+            });
             if let Some(i) = (0..m * n).find(|&i| out[i].to_bits() != want[i].to_bits()) {
                 panic!("{threads} threads, element {i}: {} vs {}", out[i], want[i]);
             }
@@ -1028,12 +1017,10 @@ mod tests {
                     }
                     let mut outs = Vec::new();
                     for threads in [1, 3] {
-                        let pool = rayon::ThreadPoolBuilder::new()
-                            .num_threads(threads)
-                            .build()
-                            .unwrap();
                         let mut out = vec![f32::NAN; m * n];
-                        pool.install(|| matmul_bf16(path, Isa::Scalar, &x, m, &p, &mut out, &ep));
+                        on_threads(threads, || {
+                            matmul_bf16(path, Isa::Scalar, &x, m, &p, &mut out, &ep)
+                        });
                         outs.push(out);
                     }
                     let what = format!("{path:?} {act:?} bias {with_bias} residual {with_res}");

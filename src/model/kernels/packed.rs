@@ -264,6 +264,43 @@ impl Default for Epilogue<'_> {
     }
 }
 
+impl Epilogue<'_> {
+    /// Whether a tile can apply this epilogue's bias and ReLU to its sums in registers before its
+    /// store (what [`Self::after_tile`] leaves is then a GELU at most): no accumulate, no
+    /// residual, and a bias or a ReLU to apply.
+    pub(super) fn bias_relu_in_tile(&self) -> bool {
+        !self.accumulate && self.residual.is_none() && (self.bias.is_some() || self.act == Act::Relu)
+    }
+
+    /// What is left once a tile applied the bias and a ReLU in its registers: a GELU, if any.
+    pub(super) fn after_tile(&self) -> Self {
+        Epilogue {
+            act: if self.act == Act::Gelu { Act::Gelu } else { Act::None },
+            ..Epilogue::default()
+        }
+    }
+}
+
+/// What a tile applies to its sums in registers before its store (the f32 AVX2 tile after its
+/// last k-block, the AVX512-BF16 tile): `Σ + bias`, then a ReLU, the operations of
+/// [`finish_rows`] without a residual (so the same bits), without a second pass over the block.
+#[cfg(target_arch = "x86_64")]
+#[derive(Clone, Copy, Debug)]
+pub(super) struct TileEpilogue<'a> {
+    /// From the tile's first column: at least its columns.
+    pub bias: Option<&'a [f32]>,
+    pub relu: bool,
+}
+
+#[cfg(target_arch = "x86_64")]
+impl TileEpilogue<'_> {
+    /// Nothing to apply (what the plain kernel is passed).
+    pub(super) const NONE: Self = TileEpilogue {
+        bias: None,
+        relu: false,
+    };
+}
+
 /// `out = act(residual + (x · Wᵀ + bias))` as the [`Epilogue`] says. `out` is `[m, n]` and fully
 /// overwritten (read only when `ep.accumulate`).
 ///
@@ -402,11 +439,7 @@ unsafe fn task(
         // after its last k-block (the operations and order of `finish_rows`, so the same bits);
         // a GELU still runs as a pass over the finished block. With a residual the whole
         // epilogue stays a pass: reading the residual inside the tiles was slower (module docs).
-        let in_tile = isa == Isa::Avx2
-            && k > 0
-            && !ep.accumulate
-            && ep.residual.is_none()
-            && (ep.bias.is_some() || ep.act == Act::Relu);
+        let in_tile = isa == Isa::Avx2 && k > 0 && ep.bias_relu_in_tile();
         for kb in (0..k).step_by(kc_max) {
             let kc = kc_max.min(k - kb);
             let load = ep.accumulate || kb > 0;
@@ -446,7 +479,7 @@ unsafe fn task(
                                 #[cfg(target_arch = "x86_64")]
                                 Isa::Avx2 => {
                                     let col = p * NR + 16 * half;
-                                    let tile_ep = (in_tile && last).then(|| x86::TileEpilogue {
+                                    let tile_ep = (in_tile && last).then(|| TileEpilogue {
                                         bias: ep.bias.map(|b| &b[col..]),
                                         relu: ep.act == Act::Relu,
                                     });
@@ -480,15 +513,8 @@ unsafe fn task(
                 }
             }
         }
-        let rest = if in_tile {
-            // Only a GELU is left (the bias and a ReLU were applied in the tiles).
-            Epilogue {
-                act: if ep.act == Act::Gelu { Act::Gelu } else { Act::None },
-                ..Epilogue::default()
-            }
-        } else {
-            *ep
-        };
+        // Only a GELU is left where the bias and a ReLU were applied in the tiles.
+        let rest = if in_tile { ep.after_tile() } else { *ep };
         // SAFETY: rows c0..c1, columns col0..col1 are this task's (see the caller).
         unsafe { finish_rows(isa, out, n, (c0, c1), (col0, col1), &rest) };
     }
@@ -564,6 +590,8 @@ unsafe fn tile_scalar(
 #[cfg(target_arch = "x86_64")]
 mod x86 {
     use std::arch::x86_64::*;
+
+    use super::TileEpilogue;
 
     /// AVX-512 tile of up to 12 rows × 32 columns (`b` walked as in [`super::tile_scalar`]).
     ///
@@ -717,24 +745,6 @@ mod x86 {
             }
             go!(1, 2, 3, 4, 5, 6)
         }
-    }
-
-    /// What an AVX2 tile applies to its sums in registers after its last k-block, before the
-    /// store: `Σ + bias`, then a ReLU, the operations of [`super::finish_rows`] without a
-    /// residual (so the same bits), without a second pass over the block.
-    #[derive(Clone, Copy, Debug)]
-    pub(super) struct TileEpilogue<'a> {
-        /// From the tile's first column: at least its columns.
-        pub bias: Option<&'a [f32]>,
-        pub relu: bool,
-    }
-
-    impl TileEpilogue<'_> {
-        /// Nothing to apply (what the plain kernel is passed).
-        pub(super) const NONE: Self = TileEpilogue {
-            bias: None,
-            relu: false,
-        };
     }
 
     /// Columns `0..cols` (≤ 16) at `p` as two vectors, zero past `cols`.
