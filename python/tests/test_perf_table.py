@@ -77,9 +77,9 @@ def test_committed_table_is_what_its_numbers_render_to(perf_table, pair, tmp_pat
         "regenerate both with conformance/bench_side_by_side.py (or render with perf_table.py)")
 
 
-def best_torch(run, key, stat_key):
+def best_torch(run, key, stat_key, precision="f32"):
     """The faster torch mode's value under the statistic, and whether it was the compiled one."""
-    cells = {m: res[key][stat_key] for m, res in run["torch_f32_modes"].items() if key in res}
+    cells = {m: res[key][stat_key] for m, res in run[f"torch_{precision}_modes"].items() if key in res}
     mode = min(cells, key=cells.get)
     return cells[mode], mode == "compile"
 
@@ -121,7 +121,7 @@ def test_cells_follow_the_statistic_on_both_sides(perf_table, pair, tmp_path, st
             assert cells[8] == "—"
         else:
             b1 = engine_per_object(rounds, "bf16", 1, statistic)
-            t16 = min(res["network_sampler"][stat_key] for res in run["torch_bf16_modes"].values())
+            t16, _ = best_torch(run, "network_sampler", stat_key, "bf16")
             assert cells[3] == f"{b1:.1f}"
             assert cells[8] == f"{b1 / t16:.2f}"
         # Four objects: per object, and against one object.

@@ -37,7 +37,7 @@
 
 use rayon::prelude::*;
 
-use super::{Act, SendPtr};
+use super::SendPtr;
 use super::packed::{self, Epilogue, PAR_MIN_FLOPS, PackedMatrix, PanelLayout, finish_rows, split};
 use super::select::MatmulPath;
 use super::simd::{Isa, multiversion};
@@ -496,9 +496,10 @@ unsafe fn task(
                                 out.0.add(r * n + b * CB),
                                 n,
                                 cols,
-                                x86::TileEpilogue {
-                                    bias: ep.bias.filter(|_| in_tile).map(|v| &v[b * CB..]),
-                                    relu: in_tile && ep.act == Act::Relu,
+                                if in_tile {
+                                    ep.tile_part(b * CB)
+                                } else {
+                                    x86::TileEpilogue::NONE
                                 },
                             )
                         };
@@ -885,7 +886,6 @@ mod tests {
         assert_eq!((p.kp, p.panels), (64, 4));
     }
 
-    /// `w` packed with the emulated path's f32 copy too (the other paths ignore it).
     /// `f` on a pool of `threads` threads.
     fn on_threads<R: Send>(threads: usize, f: impl FnOnce() -> R + Send) -> R {
         let pool = rayon::ThreadPoolBuilder::new()
@@ -895,6 +895,7 @@ mod tests {
         pool.install(f)
     }
 
+    /// `w` packed with the emulated path's f32 copy too (the other paths ignore it).
     fn pack(w: &[f32], n: usize, k: usize) -> PackedBf16 {
         PackedBf16::from_rows(w, n, k).with_f32_copy(PanelLayout::for_isa(super::super::best_isa()))
     }

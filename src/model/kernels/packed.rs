@@ -279,6 +279,16 @@ impl Epilogue<'_> {
             ..Epilogue::default()
         }
     }
+
+    /// The part a tile applies in its registers, for the tile whose first column is `col`: the
+    /// bias from that column, and the ReLU.
+    #[cfg(target_arch = "x86_64")]
+    pub(super) fn tile_part(&self, col: usize) -> TileEpilogue<'_> {
+        TileEpilogue {
+            bias: self.bias.map(|b| &b[col..]),
+            relu: self.act == Act::Relu,
+        }
+    }
 }
 
 /// What a tile applies to its sums in registers before its store (the f32 AVX2 tile after its
@@ -479,10 +489,7 @@ unsafe fn task(
                                 #[cfg(target_arch = "x86_64")]
                                 Isa::Avx2 => {
                                     let col = p * NR + 16 * half;
-                                    let tile_ep = (in_tile && last).then(|| TileEpilogue {
-                                        bias: ep.bias.map(|b| &b[col..]),
-                                        relu: ep.act == Act::Relu,
-                                    });
+                                    let tile_ep = (in_tile && last).then(|| ep.tile_part(col));
                                     x86::tile_avx2(
                                         (rows, half),
                                         kc,
