@@ -4,8 +4,8 @@
 //! shapes in torch f32 and torch bf16 autocast). Paths run interleaved, round by round, so all see
 //! the same machine noise.
 //!
-//! `RAYON_NUM_THREADS=2 cargo run --release --example bf16_gemm` (under `/tmp/quiet.sh` when the
-//! machine is shared).
+//! `RAYON_NUM_THREADS=2 cargo run --release --features tools --example bf16_gemm` (under
+//! `/tmp/quiet.sh` when the machine is shared).
 use std::time::Instant;
 
 use unipose9d::model::MatmulPath;
