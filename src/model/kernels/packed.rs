@@ -41,8 +41,15 @@
 //! the tile's start (2048 × 512 × 512: 11.6–12.5 → 11.8–13.2 ms; 180 × 512 × 512: 0.98 →
 //! 1.02–1.04), so a residual keeps the whole epilogue in the pass.
 //!
-//! AVX-512: k-blocks of 256 (a 32 KB panel slice, in L1), each 12-row tile over the panel's 32
-//! columns. AVX2: k-blocks of 512, and each 16-column half of the panel passes every 6-row tile
+//! AVX-512: k-blocks of 4096, so every layer of the network is one block (its panel slice, up
+//! to 2051 × 32 values = 256 KB, in L2) and each 12-row tile over the panel's 32 columns is
+//! summed in registers over the whole k and stored once. Blocks of 256 (a 32 KB slice in L1)
+//! stored and reloaded each tile k / 256 times; on the Zen 5 machine of
+//! `docs/PERFORMANCE-avx512-bf16.md` one block was as fast or faster on every shape with
+//! k > 256 (a probe alternating both depths call by call in one process, best GFLOP/s, 1 / 2
+//! threads: 2048 × 512 × 512 181 → 191 / 322 → 324, 2048 × 512 × 2051 165 → 176 / 296 → 326,
+//! 1024 × 2048 × 1024 134 → 166 / 193 → 210, 257 × 1536 × 384 189 → 201 / 327 → 350) and no
+//! slower on the rest. AVX2: k-blocks of 512, and each 16-column half of the panel passes every 6-row tile
 //! before the other half; on the Zen 3 machine of
 //! `docs/PERFORMANCE-avx2.md` that was 3 % faster at 1 thread and 5 % at 2 (sum over the
 //! network's shapes, interleaved in one process) than 256 with both halves per tile (presumably
@@ -57,8 +64,9 @@ use super::{Act, SendPtr};
 
 /// Output columns per packed panel.
 pub const NR: usize = 32;
-/// Depth of one k-block for the AVX-512 and portable kernels (the panel slice that stays in L1).
-const KC: usize = 256;
+/// Depth of one k-block for the AVX-512 and portable kernels: every layer of the network
+/// (k ≤ 2051) in one block, its panel slice (≤ 512 KB) in L2 (module docs).
+const KC: usize = 4096;
 /// Depth of one k-block for the AVX2 kernel (module docs).
 const KC256: usize = 512;
 /// Rows per AVX-512 microkernel call.
@@ -927,11 +935,13 @@ mod tests {
             (13, 33, 7),
             (25, 70, 300),
             (257, 64, 40),
-            // two row blocks (192 + 13), three k-blocks of 256 (two of 512 on AVX2)
+            // two row blocks (192 + 13), two k-blocks of 512 on AVX2
             (205, 40, 520),
             (5, 32, 513),
-            // five k-blocks of 256, three of 512, partial second half-panel
+            // three k-blocks of 512, partial second half-panel
             (7, 57, 1100),
+            // two k-blocks of 4096 (AVX-512), the second 4 deep
+            (14, 40, 4100),
             (40, 100, 0),
             (0, 8, 8),
         ] {
