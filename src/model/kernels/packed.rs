@@ -32,9 +32,9 @@
 //! Work is split into at most one task per thread (column panels first, rows when there are too
 //! few panels); inside a task the loop order is 192-row block → k-block → panel → row tile, so
 //! the panel's k-block stays in cache while the rows stream past it, and the block's epilogue
-//! runs while it is still in cache. On AVX2, a Linear without a residual adds its bias and
-//! applies a ReLU in each tile's registers after the last k-block, before the store (the same
-//! operations, so the same bits; a GELU still makes a pass over the finished block). Measured
+//! runs while it is still in cache. On AVX2 and AVX-512, a Linear without a residual adds its
+//! bias and applies a ReLU in each tile's registers after the last k-block, before the store (the
+//! same operations, so the same bits; a GELU still makes a pass over the finished block). Measured
 //! with the product alone (1 thread, minimum of 60, interleaved with the pass): bias + ReLU
 //! 0.364 → 0.355 ms for 1024 × 128 × 128 and 0.037 → 0.027 ms for the PointNet's k = 3 first
 //! layer. Reading the residual inside the tiles was slower, also with its rows prefetched at
@@ -299,8 +299,8 @@ impl Epilogue<'_> {
     }
 }
 
-/// What a tile applies to its sums in registers before its store (the f32 AVX2 tile after its
-/// last k-block, the AVX512-BF16 tile): `Σ + bias`, then a ReLU, the operations of
+/// What a tile applies to its sums in registers before its store (the f32 AVX2 and AVX-512
+/// tiles after their last k-block, the AVX512-BF16 tile): `Σ + bias`, then a ReLU, the operations of
 /// [`finish_rows`] without a residual (so the same bits), without a second pass over the block.
 #[cfg(target_arch = "x86_64")]
 #[derive(Clone, Copy, Debug)]
@@ -453,11 +453,12 @@ unsafe fn task(
             }
         }
         let kc_max = if isa == Isa::Avx2 { KC256 } else { KC };
-        // Without a residual, AVX2 adds the bias and applies a ReLU in the tile's registers
-        // after its last k-block (the operations and order of `finish_rows`, so the same bits);
-        // a GELU still runs as a pass over the finished block. With a residual the whole
-        // epilogue stays a pass: reading the residual inside the tiles was slower (module docs).
-        let in_tile = isa == Isa::Avx2 && k > 0 && ep.bias_relu_in_tile();
+        // Without a residual, AVX2 and AVX-512 add the bias and apply a ReLU in the tile's
+        // registers after its last k-block (the operations and order of `finish_rows`, so the
+        // same bits); a GELU still runs as a pass over the finished block. With a residual the
+        // whole epilogue stays a pass: reading the residual inside the tiles was slower (module
+        // docs).
+        let in_tile = matches!(isa, Isa::Avx2 | Isa::Avx512) && k > 0 && ep.bias_relu_in_tile();
         for kb in (0..k).step_by(kc_max) {
             let kc = kc_max.min(k - kb);
             let load = ep.accumulate || kb > 0;
@@ -492,7 +493,7 @@ unsafe fn task(
                                     c,
                                     n,
                                     cols,
-                                    load,
+                                    (load, (in_tile && last).then(|| ep.tile_part(p * NR))),
                                 ),
                                 #[cfg(target_arch = "x86_64")]
                                 Isa::Avx2 => {
@@ -622,14 +623,22 @@ mod x86 {
         c: *mut f32,
         ldc: usize,
         cols: usize,
-        load: bool,
+        (load, ep): (bool, Option<TileEpilogue>),
     ) {
+        if let Some(e) = &ep {
+            debug_assert!(e.bias.is_none_or(|b| b.len() >= cols));
+        }
+        let b = (b.as_ptr(), h1, step);
         // SAFETY: forwarded; each instantiation reads `rows` rows of `a` and writes `rows` rows.
         unsafe {
             macro_rules! go {
                 ($($r:literal),*) => {
                     match rows {
-                        $($r => kernel512::<$r>(kc, a.as_ptr(), lda, (b.as_ptr(), h1, step), c, ldc, cols, load),)*
+                        $($r => match ep {
+                            // The epilogue as its own instantiation, as on AVX2.
+                            Some(e) => kernel512::<$r, true>(kc, a.as_ptr(), lda, b, c, ldc, cols, (load, e)),
+                            None => kernel512::<$r, false>(kc, a.as_ptr(), lda, b, c, ldc, cols, (load, TileEpilogue::NONE)),
+                        },)*
                         _ => unreachable!("tile rows {rows}"),
                     }
                 };
@@ -640,7 +649,7 @@ mod x86 {
 
     #[target_feature(enable = "avx512f,avx2,fma")]
     #[allow(clippy::too_many_arguments)]
-    unsafe fn kernel512<const R: usize>(
+    unsafe fn kernel512<const R: usize, const E: bool>(
         kc: usize,
         a: *const f32,
         lda: usize,
@@ -648,7 +657,7 @@ mod x86 {
         c: *mut f32,
         ldc: usize,
         cols: usize,
-        load: bool,
+        (load, ep): (bool, TileEpilogue),
     ) {
         let m0: __mmask16 = if cols >= 16 {
             0xffff
@@ -710,6 +719,26 @@ mod x86 {
                 p6 = p6.add(1);
                 p9 = p9.add(1);
                 bp = bp.add(step);
+            }
+            // `E` false: the plain kernel, `ep` unused.
+            if E {
+                if let Some(bias) = ep.bias {
+                    // Masked loads read only the `cols` bias values the caller guarantees.
+                    let v0 = _mm512_maskz_loadu_ps(m0, bias.as_ptr());
+                    let v1 = _mm512_maskz_loadu_ps(m1, bias.as_ptr().wrapping_add(16));
+                    for r in 0..R {
+                        acc0[r] = _mm512_add_ps(acc0[r], v0);
+                        acc1[r] = _mm512_add_ps(acc1[r], v1);
+                    }
+                }
+                if ep.relu {
+                    // max(0, x) keeps a NaN (the second operand) and -0, as `relu_inplace` does.
+                    let zero = _mm512_setzero_ps();
+                    for r in 0..R {
+                        acc0[r] = _mm512_max_ps(zero, acc0[r]);
+                        acc1[r] = _mm512_max_ps(zero, acc1[r]);
+                    }
+                }
             }
             for r in 0..R {
                 _mm512_mask_storeu_ps(c.add(r * ldc), m0, acc0[r]);
