@@ -37,7 +37,9 @@
 //! same operations, so the same bits; a GELU still makes a pass over the finished block). Measured
 //! with the product alone (1 thread, minimum of 60, interleaved with the pass): bias + ReLU
 //! 0.364 → 0.355 ms for 1024 × 128 × 128 and 0.037 → 0.027 ms for the PointNet's k = 3 first
-//! layer. Reading the residual inside the tiles was slower, also with its rows prefetched at
+//! layer; AVX-512 on the Zen 5 (best of each, alternating call by call, 1 / 2 threads):
+//! 4096 × 128 × 128 0.902 → 0.846 / 0.480 → 0.421 ms, 1024 × 128 × 3 0.031 → 0.014 / 0.051 →
+//! 0.031 ms, 2048 × 512 × 512 6.51 → 6.24 / 5.68 → 5.56 ms. Reading the residual inside the tiles was slower, also with its rows prefetched at
 //! the tile's start (2048 × 512 × 512: 11.6–12.5 → 11.8–13.2 ms; 180 × 512 × 512: 0.98 →
 //! 1.02–1.04), so a residual keeps the whole epilogue in the pass.
 //!
