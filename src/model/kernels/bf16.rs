@@ -785,23 +785,7 @@ mod x86 {
                 w0 = w0.add(2 * PANEL);
                 w1 = w1.add(2 * PANEL);
             }
-            if let Some(bias) = ep.bias {
-                // Masked loads read only the `cols` bias values the caller guarantees.
-                let v0 = _mm512_maskz_loadu_ps(m0, bias.as_ptr());
-                let v1 = _mm512_maskz_loadu_ps(m1, bias.as_ptr().wrapping_add(16));
-                for r in 0..R {
-                    acc0[r] = _mm512_add_ps(acc0[r], v0);
-                    acc1[r] = _mm512_add_ps(acc1[r], v1);
-                }
-            }
-            if ep.relu {
-                // max(0, x) keeps a NaN (the second operand) and -0, as `relu_inplace` does.
-                let zero = _mm512_setzero_ps();
-                for r in 0..R {
-                    acc0[r] = _mm512_max_ps(zero, acc0[r]);
-                    acc1[r] = _mm512_max_ps(zero, acc1[r]);
-                }
-            }
+            ep.apply_avx512::<R>((&mut acc0, &mut acc1), (m0, m1));
             for r in 0..R {
                 _mm512_mask_storeu_ps(c.add(r * ldc), m0, acc0[r]);
                 _mm512_mask_storeu_ps(c.add(r * ldc + 16), m1, acc1[r]);

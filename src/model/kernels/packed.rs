@@ -33,15 +33,16 @@
 //! few panels); inside a task the loop order is 192-row block → k-block → panel → row tile, so
 //! the panel's k-block stays in cache while the rows stream past it, and the block's epilogue
 //! runs while it is still in cache. On AVX2 and AVX-512, a Linear without a residual adds its
-//! bias and applies a ReLU in each tile's registers after the last k-block, before the store (the
-//! same operations, so the same bits; a GELU still makes a pass over the finished block). Measured
-//! with the product alone (1 thread, minimum of 60, interleaved with the pass): bias + ReLU
-//! 0.364 → 0.355 ms for 1024 × 128 × 128 and 0.037 → 0.027 ms for the PointNet's k = 3 first
-//! layer; AVX-512 on the Zen 5 (best of each, alternating call by call, 1 / 2 threads):
-//! 4096 × 128 × 128 0.902 → 0.846 / 0.480 → 0.421 ms, 1024 × 128 × 3 0.031 → 0.014 / 0.051 →
-//! 0.031 ms, 2048 × 512 × 512 6.51 → 6.24 / 5.68 → 5.56 ms. Reading the residual inside the tiles was slower, also with its rows prefetched at
-//! the tile's start (2048 × 512 × 512: 11.6–12.5 → 11.8–13.2 ms; 180 × 512 × 512: 0.98 →
-//! 1.02–1.04), so a residual keeps the whole epilogue in the pass.
+//! bias and applies a ReLU in each tile's registers after the last k-block, before the store
+//! (the same operations, so the same bits; a GELU still makes a pass over the finished block).
+//! Measured with the product alone (AVX2, 1 thread, minimum of 60, interleaved with the pass):
+//! bias + ReLU 0.364 → 0.355 ms for 1024 × 128 × 128 and 0.037 → 0.027 ms for the PointNet's
+//! k = 3 first layer; AVX-512 on the Zen 5 (best of each, alternating call by call, 1 / 2
+//! threads): 4096 × 128 × 128 0.902 → 0.846 / 0.480 → 0.421 ms, 1024 × 128 × 3 0.031 → 0.014 /
+//! 0.051 → 0.031 ms, 2048 × 512 × 512 6.51 → 6.24 / 5.68 → 5.56 ms. Reading the residual inside
+//! the tiles was slower, also with its rows prefetched at the tile's start (2048 × 512 × 512:
+//! 11.6–12.5 → 11.8–13.2 ms; 180 × 512 × 512: 0.98 → 1.02–1.04), so a residual keeps the whole
+//! epilogue in the pass.
 //!
 //! AVX-512: k-blocks of 4096, so every layer of the network is one block (its panel slice, up
 //! to 2051 × 32 values = 256 KB, in L2) and each 12-row tile over the panel's 32 columns is
@@ -51,13 +52,12 @@
 //! k > 256 (a probe alternating both depths call by call in one process, best GFLOP/s, 1 / 2
 //! threads: 2048 × 512 × 512 181 → 191 / 322 → 324, 2048 × 512 × 2051 165 → 176 / 296 → 326,
 //! 1024 × 2048 × 1024 134 → 166 / 193 → 210, 257 × 1536 × 384 189 → 201 / 327 → 350) and no
-//! slower on the rest. AVX2: k-blocks of 512, and each 16-column half of the panel passes every 6-row tile
-//! before the other half; on the Zen 3 machine of
-//! `docs/PERFORMANCE-avx2.md` that was 3 % faster at 1 thread and 5 % at 2 (sum over the
-//! network's shapes, interleaved in one process) than 256 with both halves per tile (presumably
-//! the longer unbroken streams over each row of `x` and the fewer reloads of the output tile;
-//! not measured apart). Neither changes a bit: every output is the same chain whatever the
-//! blocking.
+//! slower on the rest. AVX2: k-blocks of 512, and each 16-column half of the panel passes every
+//! 6-row tile before the other half; on the Zen 3 machine of `docs/PERFORMANCE-avx2.md` that was
+//! 3 % faster at 1 thread and 5 % at 2 (sum over the network's shapes, interleaved in one
+//! process) than 256 with both halves per tile (presumably the longer unbroken streams over each
+//! row of `x` and the fewer reloads of the output tile; not measured apart). Neither changes a
+//! bit: every output is the same chain whatever the blocking.
 
 use rayon::prelude::*;
 
@@ -302,8 +302,9 @@ impl Epilogue<'_> {
 }
 
 /// What a tile applies to its sums in registers before its store (the f32 AVX2 and AVX-512
-/// tiles after their last k-block, the AVX512-BF16 tile): `Σ + bias`, then a ReLU, the operations of
-/// [`finish_rows`] without a residual (so the same bits), without a second pass over the block.
+/// tiles after their last k-block, the AVX512-BF16 tile): `Σ + bias`, then a ReLU, the
+/// operations of [`finish_rows`] without a residual (so the same bits), without a second pass
+/// over the block.
 #[cfg(target_arch = "x86_64")]
 #[derive(Clone, Copy, Debug)]
 pub(super) struct TileEpilogue<'a> {
@@ -319,6 +320,41 @@ impl TileEpilogue<'_> {
         bias: None,
         relu: false,
     };
+
+    /// Applies this to the sums of an AVX-512 tile of `R` rows × 32 columns (`acc0`: columns
+    /// 0–15, `acc1`: 16–31; `m0`, `m1` mask the tile's valid columns), in registers: the f32
+    /// AVX-512 and the AVX512-BF16 kernel call it after their last product, before the store.
+    ///
+    /// # Safety
+    /// Only inlined into a function compiled with AVX-512F; the bias holds the tile's columns.
+    #[inline(always)]
+    pub(super) unsafe fn apply_avx512<const R: usize>(
+        &self,
+        (acc0, acc1): (&mut [std::arch::x86_64::__m512; 12], &mut [std::arch::x86_64::__m512; 12]),
+        (m0, m1): (std::arch::x86_64::__mmask16, std::arch::x86_64::__mmask16),
+    ) {
+        use std::arch::x86_64::*;
+        // SAFETY: the caller's contract (AVX-512F, a bias at least as long as the tile's columns;
+        // the masked loads read only those).
+        unsafe {
+            if let Some(bias) = self.bias {
+                let v0 = _mm512_maskz_loadu_ps(m0, bias.as_ptr());
+                let v1 = _mm512_maskz_loadu_ps(m1, bias.as_ptr().wrapping_add(16));
+                for r in 0..R {
+                    acc0[r] = _mm512_add_ps(acc0[r], v0);
+                    acc1[r] = _mm512_add_ps(acc1[r], v1);
+                }
+            }
+            if self.relu {
+                // max(0, x) keeps a NaN (the second operand) and -0, as `relu_inplace` does.
+                let zero = _mm512_setzero_ps();
+                for r in 0..R {
+                    acc0[r] = _mm512_max_ps(zero, acc0[r]);
+                    acc1[r] = _mm512_max_ps(zero, acc1[r]);
+                }
+            }
+        }
+    }
 }
 
 /// `out = act(residual + (x · Wᵀ + bias))` as the [`Epilogue`] says. `out` is `[m, n]` and fully
@@ -724,23 +760,7 @@ mod x86 {
             }
             // `E` false: the plain kernel, `ep` unused.
             if E {
-                if let Some(bias) = ep.bias {
-                    // Masked loads read only the `cols` bias values the caller guarantees.
-                    let v0 = _mm512_maskz_loadu_ps(m0, bias.as_ptr());
-                    let v1 = _mm512_maskz_loadu_ps(m1, bias.as_ptr().wrapping_add(16));
-                    for r in 0..R {
-                        acc0[r] = _mm512_add_ps(acc0[r], v0);
-                        acc1[r] = _mm512_add_ps(acc1[r], v1);
-                    }
-                }
-                if ep.relu {
-                    // max(0, x) keeps a NaN (the second operand) and -0, as `relu_inplace` does.
-                    let zero = _mm512_setzero_ps();
-                    for r in 0..R {
-                        acc0[r] = _mm512_max_ps(zero, acc0[r]);
-                        acc1[r] = _mm512_max_ps(zero, acc1[r]);
-                    }
-                }
+                ep.apply_avx512::<R>((&mut acc0, &mut acc1), (m0, m1));
             }
             for r in 0..R {
                 _mm512_mask_storeu_ps(c.add(r * ldc), m0, acc0[r]);
