@@ -479,6 +479,11 @@ unsafe fn task(
                 }
                 #[cfg(target_arch = "x86_64")]
                 MatmulPath::Avx512Bf16 => {
+                    let tile_ep = if in_tile {
+                        ep.tile_part(b * CB)
+                    } else {
+                        x86::TileEpilogue::NONE
+                    };
                     let mut r = c0;
                     while r < c1 {
                         let rows = MR.min(c1 - r);
@@ -496,11 +501,7 @@ unsafe fn task(
                                 out.0.add(r * n + b * CB),
                                 n,
                                 cols,
-                                if in_tile {
-                                    ep.tile_part(b * CB)
-                                } else {
-                                    x86::TileEpilogue::NONE
-                                },
+                                tile_ep,
                             )
                         };
                         r += rows;

@@ -509,6 +509,10 @@ unsafe fn task(
                 // AVX2 tiles are 16 columns wide: one half-panel after the other (module docs).
                 let halves = if isa == Isa::Avx2 { cols.div_ceil(16) } else { 1 };
                 for half in 0..halves {
+                    // The bias and ReLU in the tiles' registers, after the last k-block, from
+                    // this half-panel's first column (AVX-512 tiles span the whole panel: half 0).
+                    #[cfg(target_arch = "x86_64")]
+                    let tile_ep = (in_tile && last).then(|| ep.tile_part(p * NR + 16 * half));
                     let mut r = c0;
                     while r < c1 {
                         let rows = mrows.min(c1 - r);
@@ -531,24 +535,20 @@ unsafe fn task(
                                     c,
                                     n,
                                     cols,
-                                    (load, (in_tile && last).then(|| ep.tile_part(p * NR))),
+                                    (load, tile_ep),
                                 ),
                                 #[cfg(target_arch = "x86_64")]
-                                Isa::Avx2 => {
-                                    let col = p * NR + 16 * half;
-                                    let tile_ep = (in_tile && last).then(|| ep.tile_part(col));
-                                    x86::tile_avx2(
-                                        (rows, half),
-                                        kc,
-                                        a,
-                                        k,
-                                        (panel, h1, step),
-                                        c,
-                                        n,
-                                        cols,
-                                        (load, tile_ep),
-                                    )
-                                }
+                                Isa::Avx2 => x86::tile_avx2(
+                                    (rows, half),
+                                    kc,
+                                    a,
+                                    k,
+                                    (panel, h1, step),
+                                    c,
+                                    n,
+                                    cols,
+                                    (load, tile_ep),
+                                ),
                                 _ => tile_scalar(
                                     rows,
                                     kc,
