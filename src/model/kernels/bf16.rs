@@ -367,6 +367,7 @@ pub fn matmul_bf16_on(
         MatmulPath::F32
     };
     let mp = m.div_ceil(RB) * RB;
+    let res_cached = packed::residual_cached(parallel, (m, n, k));
     with_scratch(mp * w.kp, |xs| {
         let parallel = parallel && rayon::current_num_threads() > 1;
         convert_rows(isa, x, (m, k, w.kp), xs, (parallel, path == MatmulPath::Amx));
@@ -387,7 +388,7 @@ pub fn matmul_bf16_on(
             let r1 = ((rblocks * (ri + 1) / rt) * RB).min(m);
             // SAFETY: task t writes only rows r0..r1 × columns of blocks b0..b1 of `out`,
             // disjoint from every other task's region, and `out` outlives the parallel loop.
-            unsafe { task(path, isa, xs, w, out_ptr, (r0, r1), (b0, b1), ep) }
+            unsafe { task((path, res_cached), isa, xs, w, out_ptr, (r0, r1), (b0, b1), ep) }
         };
         if pt * rt == 1 {
             run(0);
@@ -403,7 +404,7 @@ pub fn matmul_bf16_on(
 /// As [`super::packed`]'s task: the region is this task's alone; `xb` is `[mp, kp]`.
 #[allow(clippy::too_many_arguments)]
 unsafe fn task(
-    path: MatmulPath,
+    (path, res_cached): (MatmulPath, bool),
     isa: Isa,
     xb: &[u16],
     w: &PackedBf16,
@@ -414,11 +415,12 @@ unsafe fn task(
 ) {
     let (n, kp) = (w.n, w.kp);
     let (col0, col1) = ((b0 * CB).min(n), (b1 * CB).min(n));
-    // Without a residual, the AVX512-BF16 kernel adds the bias and applies a ReLU to its sums in
-    // registers before the store (the operations and order of `finish_rows`, so the same bits);
-    // a GELU or a residual stays a pass over the finished block.
-    let in_tile = path == MatmulPath::Avx512Bf16 && ep.bias_relu_in_tile();
-    // Only a GELU is left where the bias and a ReLU were applied in the tiles.
+    // The AVX512-BF16 kernel adds the bias, a residual likely in cache
+    // (`packed::residual_cached`) and applies a ReLU to its sums in registers before the store
+    // (the operations and order of `finish_rows`, so the same bits); a GELU or a residual from
+    // memory stays a pass over the finished block.
+    let in_tile = path == MatmulPath::Avx512Bf16 && ep.in_tile_avx512(res_cached);
+    // Only a GELU is left where the bias, residual and ReLU were applied in the tiles.
     let rest = if in_tile { ep.after_tile() } else { *ep };
     #[cfg(target_arch = "x86_64")]
     let _tiles = (path == MatmulPath::Amx).then(|| {
@@ -501,7 +503,7 @@ unsafe fn task(
                                 out.0.add(r * n + b * CB),
                                 n,
                                 cols,
-                                tile_ep,
+                                tile_ep.rows_down(r, n),
                             )
                         };
                         r += rows;
@@ -786,7 +788,7 @@ mod x86 {
                 w0 = w0.add(2 * PANEL);
                 w1 = w1.add(2 * PANEL);
             }
-            ep.apply_avx512::<R>((&mut acc0, &mut acc1), (m0, m1));
+            ep.apply_avx512::<R>((&mut acc0, &mut acc1), (m0, m1), ldc);
             for r in 0..R {
                 _mm512_mask_storeu_ps(c.add(r * ldc), m0, acc0[r]);
                 _mm512_mask_storeu_ps(c.add(r * ldc + 16), m1, acc1[r]);
@@ -961,8 +963,14 @@ mod tests {
     /// any thread count (bitwise the same result with 1 and 3 threads).
     #[test]
     fn epilogue_and_thread_count_independence() {
-        // 90 columns: the last block of 32 has 26 (both store masks partial).
-        let (m, n, k) = (70, 90, 128);
+        // 90 columns: the last block of 32 has 26 (both store masks partial). 70 × 90 reads
+        // a residual in the AVX512-BF16 tiles, 420 × 330 (past 2¹⁷ outputs) in a pass.
+        for (m, n, k) in [(70, 90, 128), (420, 330, 64)] {
+            epilogue_at(m, n, k);
+        }
+    }
+
+    fn epilogue_at(m: usize, n: usize, k: usize) {
         let x = data(m * k, 5);
         let w = data(n * k, 6);
         let bias = data(n, 7);
@@ -979,9 +987,8 @@ mod tests {
                 &mut plain,
                 &Epilogue::default(),
             );
-            // With a residual the epilogue is a pass over the block; without one the bias and
-            // a ReLU go into the AVX512-BF16 tile's registers (the same bits either way).
-            for (with_bias, with_res) in [(true, true), (true, false), (false, false)] {
+            // In the AVX512-BF16 tile's registers or in a pass, the same bits.
+            for (with_bias, with_res) in [(true, true), (false, true), (true, false), (false, false)] {
                 for act in [Act::None, Act::Relu, Act::Gelu] {
                     let ep = Epilogue {
                         accumulate: false,
@@ -1009,9 +1016,15 @@ mod tests {
                         });
                         outs.push(out);
                     }
-                    let what = format!("{path:?} {act:?} bias {with_bias} residual {with_res}");
+                    // A caller's own block of rows (residual in the tiles at any size).
+                    let mut own = vec![f32::NAN; m * n];
+                    matmul_bf16_on((path, Isa::Scalar, false), (&x, m), &p, &mut own, &ep);
+                    let what = format!(
+                        "{path:?} {m}×{n}×{k} {act:?} bias {with_bias} residual {with_res}"
+                    );
                     assert_eq!(outs[0], want, "{what}");
                     assert_eq!(outs[1], want, "{what}, 3 threads");
+                    assert_eq!(own, want, "{what}, the caller's block");
                 }
             }
         }

@@ -39,10 +39,21 @@
 //! bias + ReLU 0.364 → 0.355 ms for 1024 × 128 × 128 and 0.037 → 0.027 ms for the PointNet's
 //! k = 3 first layer; AVX-512 on the Zen 5 (best of each, alternating call by call, 1 / 2
 //! threads): 4096 × 128 × 128 0.902 → 0.846 / 0.480 → 0.421 ms, 1024 × 128 × 3 0.031 → 0.014 /
-//! 0.051 → 0.031 ms, 2048 × 512 × 512 6.51 → 6.24 / 5.68 → 5.56 ms. Reading the residual inside
-//! the tiles was slower, also with its rows prefetched at the tile's start (2048 × 512 × 512:
-//! 11.6–12.5 → 11.8–13.2 ms; 180 × 512 × 512: 0.98 → 1.02–1.04), so a residual keeps the whole
-//! epilogue in the pass.
+//! 0.051 → 0.031 ms, 2048 × 512 × 512 6.51 → 6.24 / 5.68 → 5.56 ms. A residual is added in the
+//! AVX-512 tiles (f32 and AVX512-BF16, `residual + (Σ + bias)`, the pass's order) only where it
+//! is likely in cache ([`residual_cached`]: a caller's own block of rows, or at most 2¹⁷
+//! values, with k ≥ 64); elsewhere, and always on AVX2, it stays in the pass. On AVX2 (Zen 3)
+//! the tiles were slower for every residual, also with its rows prefetched (2048 × 512 × 512:
+//! 11.6–12.5 → 11.8–13.2 ms; 180 × 512 × 512: 0.98 → 1.02–1.04). On the Zen 5, best of 400
+//! calls alternating call by call, pass → tiles: a residual from memory, 2048 × 512 × 512, was
+//! slower (+6 / +10 % f32 at 2 / 1 threads, +9 / +17 % bf16; prefetching its rows at the tile's
+//! start did not help), so it stays in the pass; a cached one was as fast or faster (192 × 512
+//! × 512 on one thread's block −0.1 to −1.2 %, 257 × 384 × 384 −1 to −6 %). The network's
+//! stages, golden weights, best of 40 calls alternating both ways, 2 threads, over 7 runs: the
+//! PointNet −2.3 to −4.9 % (every run), the box head −3.8 to +1.2 %, one NOCS evaluation −4.2
+//! to +3.4 %, DINOv2 −3.5 to +1.7 % (the host's noise is about ±4 %: two identical arms read
+//! −3.8 %). Before the `k ≥ 64` condition one NOCS evaluation was 2.7–4.3 % slower (3 runs):
+//! its k = 6 first layers read their residual (the pair part) from memory.
 //!
 //! AVX-512: k-blocks of 4096, so every layer of the network is one block (its panel slice, up
 //! to 2051 × 32 values = 256 KB, in L2) and each 12-row tile over the panel's 32 columns is
@@ -282,7 +293,16 @@ impl Epilogue<'_> {
         !self.accumulate && self.residual.is_none() && (self.bias.is_some() || self.act == Act::Relu)
     }
 
-    /// What is left once a tile applied the bias and a ReLU in its registers: a GELU, if any.
+    /// Whether an AVX-512 tile (f32 or AVX512-BF16) applies this epilogue's bias, residual and
+    /// ReLU in its registers: [`Self::bias_relu_in_tile`], or a residual (with or without the
+    /// others).
+    pub(super) fn in_tile_avx512(&self, residual_cached: bool) -> bool {
+        self.bias_relu_in_tile()
+            || (!self.accumulate && self.residual.is_some() && residual_cached)
+    }
+
+    /// What is left once a tile applied the bias, the residual and a ReLU in its registers: a
+    /// GELU, if any.
     pub(super) fn after_tile(&self) -> Self {
         Epilogue {
             act: if self.act == Act::Gelu { Act::Gelu } else { Act::None },
@@ -291,26 +311,41 @@ impl Epilogue<'_> {
     }
 
     /// The part a tile applies in its registers, for the tile whose first column is `col`: the
-    /// bias from that column, and the ReLU.
+    /// bias and the residual (of row 0, [`TileEpilogue::rows_down`]) from that column, and the
+    /// ReLU.
     #[cfg(target_arch = "x86_64")]
     pub(super) fn tile_part(&self, col: usize) -> TileEpilogue<'_> {
         TileEpilogue {
             bias: self.bias.map(|b| &b[col..]),
             relu: self.act == Act::Relu,
+            residual: self.residual.map(|r| (r[col..].as_ptr(), r.len() - col)),
         }
     }
 }
 
+/// Whether the AVX-512 tiles read a product's residual themselves, at their end, rather than
+/// leave it to a pass over each finished block: when it is likely still in cache (a caller's own
+/// block of rows, `!parallel`, which the same task produced just before; or at most 2¹⁷ values,
+/// 512 KB, in all) and each tile is long enough (`k ≥ 64`) for its loads to hide. A residual
+/// from memory streams faster in the pass (module docs).
+pub(super) fn residual_cached(parallel: bool, (m, n, k): (usize, usize, usize)) -> bool {
+    k >= 64 && (!parallel || m * n <= 1 << 17)
+}
+
 /// What a tile applies to its sums in registers before its store (the f32 AVX2 and AVX-512
-/// tiles after their last k-block, the AVX512-BF16 tile): `Σ + bias`, then a ReLU, the
-/// operations of [`finish_rows`] without a residual (so the same bits), without a second pass
-/// over the block.
+/// tiles after their last k-block, the AVX512-BF16 tile): `residual + (Σ + bias)`, then a ReLU,
+/// the operations of [`finish_rows`] (so the same bits), without a second pass over the block.
+/// Only the AVX-512 tiles get a residual.
 #[cfg(target_arch = "x86_64")]
 #[derive(Clone, Copy, Debug)]
 pub(super) struct TileEpilogue<'a> {
     /// From the tile's first column: at least its columns.
     pub bias: Option<&'a [f32]>,
     pub relu: bool,
+    /// The residual from the tile's first column of row 0 (pointer, values left from it): row
+    /// `r` of the tile starts `r·ldc` values on ([`Self::apply_avx512`]). The AVX2 tiles never
+    /// get one.
+    pub residual: Option<(*const f32, usize)>,
 }
 
 #[cfg(target_arch = "x86_64")]
@@ -319,7 +354,22 @@ impl TileEpilogue<'_> {
     pub(super) const NONE: Self = TileEpilogue {
         bias: None,
         relu: false,
+        residual: None,
     };
+
+    /// This epilogue for the tile whose first row is `r` rows below the one it was built for (the
+    /// residual moves on `r` rows of `ld` values).
+    #[inline(always)]
+    pub(super) fn rows_down(self, r: usize, ld: usize) -> Self {
+        TileEpilogue {
+            residual: self.residual.map(|(p, len)| {
+                assert!(r * ld <= len, "residual row {r} past its end");
+                // SAFETY: in bounds (just checked).
+                (unsafe { p.add(r * ld) }, len - r * ld)
+            }),
+            ..self
+        }
+    }
 
     /// Applies this to the sums of an AVX-512 tile of `R` rows × 32 columns (`acc0`: columns
     /// 0–15, `acc1`: 16–31; `m0`, `m1` mask the tile's valid columns), in registers: the f32
@@ -332,6 +382,7 @@ impl TileEpilogue<'_> {
         &self,
         (acc0, acc1): (&mut [std::arch::x86_64::__m512; 12], &mut [std::arch::x86_64::__m512; 12]),
         (m0, m1): (std::arch::x86_64::__mmask16, std::arch::x86_64::__mmask16),
+        ldc: usize,
     ) {
         use std::arch::x86_64::*;
         // SAFETY: the caller's contract (AVX-512F, a bias at least as long as the tile's columns;
@@ -343,6 +394,15 @@ impl TileEpilogue<'_> {
                 for r in 0..R {
                     acc0[r] = _mm512_add_ps(acc0[r], v0);
                     acc1[r] = _mm512_add_ps(acc1[r], v1);
+                }
+            }
+            if let Some((res, _)) = self.residual {
+                // `residual + (Σ + bias)`, the order of `finish_rows`.
+                for r in 0..R {
+                    let v0 = _mm512_maskz_loadu_ps(m0, res.add(r * ldc));
+                    let v1 = _mm512_maskz_loadu_ps(m1, res.add(r * ldc + 16));
+                    acc0[r] = _mm512_add_ps(v0, acc0[r]);
+                    acc1[r] = _mm512_add_ps(v1, acc1[r]);
                 }
             }
             if self.relu {
@@ -418,6 +478,7 @@ pub fn matmul_fused_on(
     } else {
         split(threads, panels, m.div_ceil(mr(isa)))
     };
+    let res_cached = residual_cached(parallel, (m, n, k));
     let out_ptr = SendPtr(out.as_mut_ptr());
     let run = |t: usize| {
         let (pi, ri) = (t % pt, t / pt);
@@ -430,7 +491,7 @@ pub fn matmul_fused_on(
         // SAFETY: task t writes only rows r0..r1 × panel columns p0·NR..min(p1·NR, n) of
         // `out`, disjoint from every other task's region (the (pi, ri) grid partitions it), and
         // `out` outlives the parallel loop. x, the panels, bias and residual are only read.
-        unsafe { task(isa, x, k, w, out_ptr, n, (r0, r1), (p0, p1), ep) }
+        unsafe { task((isa, res_cached), x, k, w, out_ptr, n, (r0, r1), (p0, p1), ep) }
     };
     if pt * rt == 1 {
         run(0);
@@ -467,7 +528,7 @@ fn mr(isa: Isa) -> usize {
 /// region meanwhile; `x` is `[m, k]`.
 #[allow(clippy::too_many_arguments)]
 unsafe fn task(
-    isa: Isa,
+    (isa, res_cached): (Isa, bool),
     x: &[f32],
     k: usize,
     w: &PackedMatrix,
@@ -491,12 +552,17 @@ unsafe fn task(
             }
         }
         let kc_max = if isa == Isa::Avx2 { KC256 } else { KC };
-        // Without a residual, AVX2 and AVX-512 add the bias and apply a ReLU in the tile's
-        // registers after its last k-block (the operations and order of `finish_rows`, so the
-        // same bits); a GELU still runs as a pass over the finished block. With a residual the
-        // whole epilogue stays a pass: reading the residual inside the tiles was slower (module
-        // docs).
-        let in_tile = matches!(isa, Isa::Avx2 | Isa::Avx512) && k > 0 && ep.bias_relu_in_tile();
+        // AVX2 and AVX-512 add the bias and apply a ReLU in the tile's registers after its last
+        // k-block (the operations and order of `finish_rows`, so the same bits); AVX-512 also
+        // adds a residual there when it is likely in cache (`residual_cached`), AVX2 never.
+        // Everything else (a GELU, a residual from memory) is a pass over the finished block
+        // (module docs).
+        let in_tile = k > 0
+            && match isa {
+                Isa::Avx512 => ep.in_tile_avx512(res_cached),
+                Isa::Avx2 => ep.bias_relu_in_tile(),
+                Isa::Scalar => false,
+            };
         for kb in (0..k).step_by(kc_max) {
             let kc = kc_max.min(k - kb);
             let load = ep.accumulate || kb > 0;
@@ -535,7 +601,7 @@ unsafe fn task(
                                     c,
                                     n,
                                     cols,
-                                    (load, tile_ep),
+                                    (load, tile_ep.map(|e| e.rows_down(r, n))),
                                 ),
                                 #[cfg(target_arch = "x86_64")]
                                 Isa::Avx2 => x86::tile_avx2(
@@ -567,7 +633,7 @@ unsafe fn task(
                 }
             }
         }
-        // Only a GELU is left where the bias and a ReLU were applied in the tiles.
+        // Only a GELU is left where the bias, residual and ReLU were applied in the tiles.
         let rest = if in_tile { ep.after_tile() } else { *ep };
         // SAFETY: rows c0..c1, columns col0..col1 are this task's (see the caller).
         unsafe { finish_rows(isa, out, n, (c0, c1), (col0, col1), &rest) };
@@ -760,7 +826,7 @@ mod x86 {
             }
             // `E` false: the plain kernel, `ep` unused.
             if E {
-                ep.apply_avx512::<R>((&mut acc0, &mut acc1), (m0, m1));
+                ep.apply_avx512::<R>((&mut acc0, &mut acc1), (m0, m1), ldc);
             }
             for r in 0..R {
                 _mm512_mask_storeu_ps(c.add(r * ldc), m0, acc0[r]);
@@ -792,6 +858,7 @@ mod x86 {
         }
         if let Some(e) = &ep {
             debug_assert!(e.bias.is_none_or(|b| b.len() >= hc));
+            debug_assert!(e.residual.is_none(), "the AVX2 tiles add no residual");
         }
         // SAFETY: forwarded, shifted to the half's columns.
         unsafe {
@@ -1021,7 +1088,21 @@ mod tests {
     /// elementwise steps.
     #[test]
     fn every_epilogue_combination_is_the_chain_then_the_elementwise_steps() {
-        for &(m, n, k) in &[(29, 70, 45), (13, 40, 300), (7, 9, 513)] {
+        // k < 64: a residual in a pass; k ≥ 64: in the AVX-512 tiles (past 2¹⁷ outputs too
+        // on a caller's block, `parallel: false`: `residual_in_a_pass_past_the_cached_size`).
+        epilogue_combinations(&[(29, 70, 45), (13, 40, 300), (7, 9, 513)]);
+    }
+
+    /// A residual of 420 × 330 (past the 2¹⁷ outputs of [`residual_cached`]): in a pass on the
+    /// whole product, in the AVX-512 tiles on a caller's block; the same bits either way.
+    #[test]
+    fn residual_in_a_pass_past_the_cached_size() {
+        assert!(!residual_cached(true, (420, 330, 64)) && residual_cached(false, (420, 330, 64)));
+        epilogue_combinations(&[(420, 330, 64)]);
+    }
+
+    fn epilogue_combinations(shapes: &[(usize, usize, usize)]) {
+        for &(m, n, k) in shapes {
             let x = data(m * k, 11);
             let w = data(n * k, 12);
             let bias = data(n, 13);
@@ -1053,13 +1134,16 @@ mod tests {
                             residual: r.then_some(&res[..]),
                             act,
                         };
-                        let mut out = vec![f32::NAN; m * n];
-                        matmul_fused(isa, &x, m, &p, &mut out, &ep);
-                        assert_eq!(
-                            out,
-                            want,
-                            "{isa:?} {layout:?} {m}×{n}×{k} bias {b} residual {r} {act:?}"
-                        );
+                        for parallel in [true, false] {
+                            let mut out = vec![f32::NAN; m * n];
+                            matmul_fused_on((isa, parallel), (&x, m), &p, &mut out, &ep);
+                            assert_eq!(
+                                out,
+                                want,
+                                "{isa:?} {layout:?} {m}×{n}×{k} bias {b} residual {r} {act:?} \
+                                 parallel {parallel}"
+                            );
+                        }
                     }
                 }
             }
@@ -1071,7 +1155,14 @@ mod tests {
     /// in the tiles (AVX2, no residual).
     #[test]
     fn epilogue_keeps_nan_and_infinities_bitwise() {
-        let (m, n, k) = (8, 20, 33);
+        // k = 33: a residual is added in a pass; k = 70: in the AVX-512 tiles' registers.
+        for k in [33, 70] {
+            epilogue_specials_at_depth(k);
+        }
+    }
+
+    fn epilogue_specials_at_depth(k: usize) {
+        let (m, n) = (8, 20);
         let x = data(m * k, 15);
         let w = data(n * k, 16);
         let mut bias = data(n, 17);
@@ -1085,7 +1176,8 @@ mod tests {
         let raw = reference(&x, m, &w, n, k, &vec![0.0; m * n]);
         let bits = |v: &[f32]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
         for isa in Isa::all_supported() {
-            // (bias, residual): without a residual AVX2 applies the bias and ReLU in the tiles.
+            // (bias, residual): without a residual AVX2 applies the bias and ReLU in the tiles;
+            // AVX-512 also a residual when k ≥ 64.
             for (with_bias, with_res) in [(false, true), (true, true), (true, false)] {
                 let mut want: Vec<f32> = (0..m * n)
                     .map(|i| match (with_bias, with_res) {
@@ -1103,7 +1195,7 @@ mod tests {
                 };
                 let mut out = vec![0f32; m * n];
                 matmul_fused(isa, &x, m, &p, &mut out, &ep);
-                let case = format!("{isa:?} bias {with_bias} residual {with_res}");
+                let case = format!("{isa:?} k {k} bias {with_bias} residual {with_res}");
                 assert_eq!(bits(&out), bits(&want), "{case}");
                 // The NaN bias column stays NaN through the ReLU and the −∞ one becomes 0; the
                 // NaN residual element stays NaN.
