@@ -17,8 +17,9 @@
 //!   from the panels; the tile configuration is loaded once per task and released when it ends,
 //!   and each tile load comes right before the first product that reads it (tiles are not
 //!   renamed, so a load waits for the last reader of its register);
-//! - **AVX512-BF16** ([`MatmulPath::Avx512Bf16`]): 12 rows × 32 columns in 24 `zmm`
-//!   accumulators, one `vdpbf16ps` per pair of inputs;
+//! - **AVX512-BF16** ([`MatmulPath::Avx512Bf16`]): the activations row-major (converted with
+//!   `vcvtne2ps2bf16` too); 12 rows × 32 columns in 24 `zmm` accumulators, one `vdpbf16ps` per
+//!   pair of inputs;
 //! - **emulated** ([`MatmulPath::Emulated`], asked for in the configuration, any CPU): the
 //!   activations rounded to bf16 but kept as f32, times a bf16-rounded copy of `W` packed for
 //!   the f32 kernel ([`PackedBf16::with_f32_copy`]). A product of two bf16 values is exact in
@@ -220,13 +221,18 @@ multiversion!(fn convert_slice(src: &[f32], dst: &mut [u16]) => convert_body);
 ///
 /// Row-major `[mp, kp]`, or with `tiles` (the AMX path only) in A-tile order: for each group of
 /// 16 rows, its `kp/32` tiles one after the other, each 16 rows × 32 values contiguous (1 KB), so
-/// an A tile is one contiguous load and a block's A operands are two sequential streams.
+/// an A tile is one contiguous load and a block's A operands are two sequential streams. `hw`
+/// (the AVX512-BF16 path) converts with `vcvtne2ps2bf16`, as the AMX path does: the same values
+/// as [`f32_to_bf16`] but for denormal inputs, which become zero. Measured against the
+/// vectorized [`f32_to_bf16`] loop (best of 1000 calls each, alternating, 1 thread, a product of
+/// 16 columns so that the conversion dominates): 192 × 512 rows 23.9–24.0 → 21.5–22.2 µs, 192 ×
+/// 224 11.7–12.2 → 9.3–9.5 µs, 2048 × 512 260.8–269.6 → 254.0–257.7 µs.
 fn convert_rows(
     isa: Isa,
     x: &[f32],
     (m, k, kp): (usize, usize, usize),
     dst: &mut [u16],
-    (parallel, tiles): (bool, bool),
+    (parallel, tiles, hw): (bool, bool, bool),
 ) {
     // Only the AMX path asks for tile order, and it exists only on x86-64.
     #[cfg(not(target_arch = "x86_64"))]
@@ -252,6 +258,13 @@ fn convert_rows(
     }
     let convert = |(dst, src): (&mut [u16], &[f32])| {
         for (d, s) in dst.chunks_exact_mut(kp).zip(src.chunks(k.max(1))) {
+            #[cfg(target_arch = "x86_64")]
+            if hw {
+                // SAFETY: `hw` is asked only by the AVX512-BF16 path, which needs AVX512-BF16
+                // with AVX-512F/BW (`select::avx512_bf16_supported`).
+                unsafe { x86::convert_row(&s[..k], d) };
+                continue;
+            }
             convert_slice(isa, &s[..k], &mut d[..k]);
             d[k..].fill(0);
         }
@@ -370,7 +383,13 @@ pub fn matmul_bf16_on(
     let res_cached = packed::residual_cached(parallel, (m, n, k));
     with_scratch(mp * w.kp, |xs| {
         let parallel = parallel && rayon::current_num_threads() > 1;
-        convert_rows(isa, x, (m, k, w.kp), xs, (parallel, path == MatmulPath::Amx));
+        convert_rows(
+            isa,
+            x,
+            (m, k, w.kp),
+            xs,
+            (parallel, path == MatmulPath::Amx, path == MatmulPath::Avx512Bf16),
+        );
         let xs = &*xs;
         let blocks = w.panels / 2;
         let threads = rayon::current_num_threads().max(1);
@@ -684,6 +703,45 @@ mod x86 {
         }
     }
 
+    /// One row `src` (`k` values) into `dst` (`kp ≥ k` values, zeros past `k`) with
+    /// `vcvtne2ps2bf16`, 32 values per instruction (as [`convert_group_tiled`]).
+    ///
+    /// # Safety
+    /// The CPU supports AVX512-BF16 and AVX-512F/BW; `dst.len() ≥ src.len()`.
+    #[target_feature(enable = "avx512f,avx512bw,avx512vl,avx512bf16")]
+    pub(super) unsafe fn convert_row(src: &[f32], dst: &mut [u16]) {
+        let k = src.len();
+        debug_assert!(dst.len() >= k);
+        let mut c = 0;
+        // SAFETY: full 32-value steps read and write inside both slices; the tail is masked.
+        unsafe {
+            while c + 32 <= k {
+                let p = src.as_ptr().add(c);
+                let lo = _mm512_loadu_ps(p);
+                let hi = _mm512_loadu_ps(p.add(16));
+                let v = std::mem::transmute::<__m512bh, __m512i>(_mm512_cvtne2ps_pbh(hi, lo));
+                _mm512_storeu_si512(dst.as_mut_ptr().add(c).cast(), v);
+                c += 32;
+            }
+            if c < k {
+                let len = k - c;
+                let (m_lo, m_hi): (__mmask16, __mmask16) = if len > 16 {
+                    (0xffff, ((1u32 << (len - 16)) - 1) as u16)
+                } else {
+                    (((1u32 << len) - 1) as u16, 0)
+                };
+                let p = src.as_ptr().add(c);
+                let lo = _mm512_maskz_loadu_ps(m_lo, p);
+                let hi = _mm512_maskz_loadu_ps(m_hi, p.wrapping_add(16));
+                let v = std::mem::transmute::<__m512bh, __m512i>(_mm512_cvtne2ps_pbh(hi, lo));
+                let m: __mmask32 = if len >= 32 { !0 } else { (1u32 << len) - 1 };
+                _mm512_mask_storeu_epi16(dst.as_mut_ptr().add(c).cast(), m, v);
+                c = k;
+            }
+        }
+        dst[c..].fill(0);
+    }
+
     /// AVX512-BF16 tile of up to 12 rows × 32 columns, written to `c` (row stride `ldc`, `cols`
     /// valid columns), after `ep`.
     ///
@@ -856,6 +914,43 @@ mod tests {
         assert!(bf16_to_f32(f32_to_bf16(f32::NAN)).is_nan());
         assert_eq!(f32_to_bf16(f32::MAX), 0x7f80);
         assert_eq!(bf16_to_f32(f32_to_bf16(0.1)), 0.100_097_656);
+    }
+
+    /// The AVX512-BF16 path's row conversion (`vcvtne2ps2bf16`) is [`f32_to_bf16`] on every
+    /// length (whole steps of 32, masked tails, the zeros past `k`), ties, ±∞, NaN and the
+    /// largest values, except that denormal inputs become zero.
+    #[cfg(target_arch = "x86_64")]
+    #[test]
+    fn hardware_row_conversion_is_the_rounding_but_for_denormals() {
+        if !super::super::select::avx512_bf16_supported() {
+            eprintln!("skipped: no AVX512-BF16");
+            return;
+        }
+        let mut src = data(100, 21);
+        src[0] = 1.0 + 1.0 / 256.0;
+        src[1] = f32::INFINITY;
+        src[2] = f32::NEG_INFINITY;
+        src[3] = f32::NAN;
+        src[4] = f32::MAX;
+        src[5] = -0.0;
+        src[6] = f32::MIN_POSITIVE;
+        src[40] = 1.0 + 3.0 / 256.0;
+        let denormal = f32::MIN_POSITIVE / 4.0;
+        src[70] = denormal;
+        for k in [0, 1, 7, 16, 17, 31, 32, 33, 64, 71, 100] {
+            let mut got = vec![0xffffu16; k + 9];
+            // SAFETY: AVX512-BF16 checked above; `got` is longer than the row.
+            unsafe { x86::convert_row(&src[..k], &mut got) };
+            for (i, (&g, &x)) in got.iter().zip(&src[..k]).enumerate() {
+                let want = if x == denormal { 0 } else { f32_to_bf16(x) };
+                if x.is_nan() {
+                    assert!(bf16_to_f32(g).is_nan(), "k {k}, element {i}: NaN became {g:#x}");
+                } else {
+                    assert_eq!(g, want, "k {k}, element {i} ({x:e})");
+                }
+            }
+            assert!(got[k..].iter().all(|&z| z == 0), "k {k}: nonzero padding");
+        }
     }
 
     #[test]
