@@ -38,7 +38,7 @@
 
 use rayon::prelude::*;
 
-use super::SendPtr;
+use super::{Act, SendPtr};
 use super::packed::{self, Epilogue, PAR_MIN_FLOPS, PackedMatrix, PanelLayout, finish_rows, split};
 use super::select::MatmulPath;
 use super::simd::{Isa, multiversion};
@@ -201,6 +201,12 @@ impl PackedBf16 {
         out
     }
 
+    /// `k` padded to a multiple of 32: the row length of the activations a product reads
+    /// ([`matmul_bf16_from_bf16`]).
+    pub fn padded_k(&self) -> usize {
+        self.kp
+    }
+
     /// Panel `p` (`kp/2` pairs × 16 columns × 2).
     fn panel(&self, p: usize) -> &[u16] {
         &self.data.as_slice()[p * self.kp * PANEL..(p + 1) * self.kp * PANEL]
@@ -285,17 +291,37 @@ std::thread_local! {
     static SCRATCH: std::cell::RefCell<Vec<u16>> = const { std::cell::RefCell::new(Vec::new()) };
 }
 
+std::thread_local! {
+    /// Each thread's buffer for bf16 products written as bf16 ([`with_bf16_output`]).
+    static OUTPUT: std::cell::RefCell<Vec<u16>> = const { std::cell::RefCell::new(Vec::new()) };
+}
+
 /// Runs `f` on a 64-byte aligned `len`-element buffer (contents unspecified): this thread's
 /// scratch, taken out for the call and put back after, so a product started from inside another
 /// one's parallel section on the same thread finds it empty and uses a fresh one.
 fn with_scratch<R>(len: usize, f: impl FnOnce(&mut [u16]) -> R) -> R {
-    let mut v = SCRATCH.with(|cell| std::mem::take(&mut *cell.borrow_mut()));
+    with_scratch_in(&SCRATCH, len, f)
+}
+
+/// [`with_scratch`] on this thread's second buffer, for a product's bf16 output that the next
+/// product reads ([`matmul_bf16_to_bf16`], [`matmul_bf16_from_bf16`]) while their own
+/// conversions use the first.
+pub(crate) fn with_bf16_output<R>(len: usize, f: impl FnOnce(&mut [u16]) -> R) -> R {
+    with_scratch_in(&OUTPUT, len, f)
+}
+
+fn with_scratch_in<R>(
+    key: &'static std::thread::LocalKey<std::cell::RefCell<Vec<u16>>>,
+    len: usize,
+    f: impl FnOnce(&mut [u16]) -> R,
+) -> R {
+    let mut v = key.with(|cell| std::mem::take(&mut *cell.borrow_mut()));
     if v.len() < len + 32 {
         v.resize(len + 32, 0);
     }
     let off = v.as_ptr().align_offset(64).min(32);
     let r = f(&mut v[off..off + len]);
-    SCRATCH.with(|cell| {
+    key.with(|cell| {
         let mut kept = cell.borrow_mut();
         if kept.len() < v.len() {
             *kept = v;
@@ -390,31 +416,147 @@ pub fn matmul_bf16_on(
             xs,
             (parallel, path == MatmulPath::Amx, path == MatmulPath::Avx512Bf16),
         );
-        let xs = &*xs;
-        let blocks = w.panels / 2;
-        let threads = rayon::current_num_threads().max(1);
-        let (pt, rt) = if m * n * k.max(1) < PAR_MIN_FLOPS || !parallel {
-            (1, 1)
-        } else {
-            split(threads, blocks, m.div_ceil(RB))
-        };
-        let out_ptr = SendPtr(out.as_mut_ptr());
-        let run = |t: usize| {
-            let (bi, ri) = (t % pt, t / pt);
-            let (b0, b1) = (blocks * bi / pt, blocks * (bi + 1) / pt);
-            let rblocks = m.div_ceil(RB);
-            let r0 = (rblocks * ri / rt) * RB;
-            let r1 = ((rblocks * (ri + 1) / rt) * RB).min(m);
-            // SAFETY: task t writes only rows r0..r1 × columns of blocks b0..b1 of `out`,
-            // disjoint from every other task's region, and `out` outlives the parallel loop.
-            unsafe { task((path, res_cached), isa, xs, w, out_ptr, (r0, r1), (b0, b1), ep) }
-        };
-        if pt * rt == 1 {
-            run(0);
-        } else {
-            (0..pt * rt).into_par_iter().for_each(run);
-        }
+        let dst = Dest::F32(SendPtr(out.as_mut_ptr()));
+        // SAFETY: `xs` holds the converted rows (`mp · kp`), `out` is `[m, n]`.
+        unsafe { run_tasks((path, isa, parallel, res_cached), (xs, m), w, dst, ep) }
     })
+}
+
+/// Where a task writes: f32 `[m, n]`, or bf16 rows of `ld ≥ n` values ([`matmul_bf16_to_bf16`]).
+#[derive(Clone, Copy)]
+enum Dest {
+    F32(SendPtr),
+    Bf16(*mut u16, usize),
+}
+
+// SAFETY: as `SendPtr`: each task writes its own disjoint region of the buffer, which outlives
+// the parallel loop.
+unsafe impl Send for Dest {}
+// SAFETY: as above.
+unsafe impl Sync for Dest {}
+
+/// The tasks of one product on converted rows `xs` (`[mp, kp]`), on rayon's pool when
+/// `parallel`.
+///
+/// # Safety
+/// `dst` addresses `m` rows of the output (`n` f32 values, or `ld` bf16 values, each), owned by
+/// the caller for the call; a bf16 destination only with the AVX512-BF16 path and an epilogue
+/// the tiles apply whole ([`bf16_output_supported`]).
+unsafe fn run_tasks(
+    (path, isa, parallel, res_cached): (MatmulPath, Isa, bool, bool),
+    (xs, m): (&[u16], usize),
+    w: &PackedBf16,
+    dst: Dest,
+    ep: &Epilogue,
+) {
+    let (n, k) = (w.n, w.k);
+    let blocks = w.panels / 2;
+    let threads = rayon::current_num_threads().max(1);
+    let (pt, rt) = if m * n * k.max(1) < PAR_MIN_FLOPS || !parallel {
+        (1, 1)
+    } else {
+        split(threads, blocks, m.div_ceil(RB))
+    };
+    let run = |t: usize| {
+        let (bi, ri) = (t % pt, t / pt);
+        let (b0, b1) = (blocks * bi / pt, blocks * (bi + 1) / pt);
+        let rblocks = m.div_ceil(RB);
+        let r0 = (rblocks * ri / rt) * RB;
+        let r1 = ((rblocks * (ri + 1) / rt) * RB).min(m);
+        // SAFETY: task t writes only rows r0..r1 × columns of blocks b0..b1 of the output,
+        // disjoint from every other task's region, and it outlives the parallel loop.
+        unsafe { task((path, res_cached), isa, xs, w, dst, (r0, r1), (b0, b1), ep) }
+    };
+    if pt * rt == 1 {
+        run(0);
+    } else {
+        (0..pt * rt).into_par_iter().for_each(run);
+    }
+}
+
+/// Whether [`matmul_bf16_to_bf16`] and [`matmul_bf16_from_bf16`] run `ep` on `path`: the
+/// AVX512-BF16 path on this CPU, and an epilogue its tiles apply whole (a bias and a ReLU at
+/// most: no residual, no GELU).
+pub(crate) fn bf16_output_supported(path: MatmulPath, ep: &Epilogue) -> bool {
+    path == MatmulPath::Avx512Bf16
+        && path.supported()
+        && !ep.accumulate
+        && ep.residual.is_none()
+        && ep.act != Act::Gelu
+}
+
+/// [`matmul_bf16_on`] on the calling thread with the product written as bf16 (`vcvtne2ps2bf16`
+/// on the tile's registers, the values [`convert_rows`] would give them): `out` holds `m` rows
+/// of `ld` values, `ld` = `n` rounded up to 32 (the padded `k` of a layer reading them), the
+/// columns past `n` written as zeros. For a Linear whose only reader is the next bf16 Linear
+/// ([`matmul_bf16_from_bf16`]): no f32 store, reload and conversion between the two.
+///
+/// # Panics
+/// If [`bf16_output_supported`] is false, or on mismatched lengths (programming errors).
+pub(crate) fn matmul_bf16_to_bf16(
+    isa: Isa,
+    (x, m): (&[f32], usize),
+    w: &PackedBf16,
+    (out, ld): (&mut [u16], usize),
+    ep: &Epilogue,
+) {
+    let path = MatmulPath::Avx512Bf16;
+    assert!(bf16_output_supported(path, ep), "bf16 output: unsupported epilogue or CPU");
+    let (n, k) = (w.n, w.k);
+    assert_eq!(x.len(), m * k, "bf16 matmul: x has {} ≠ {m}·{k}", x.len());
+    assert_eq!(ld, n.div_ceil(KB) * KB, "bf16 output: row length {ld} for {n} columns");
+    assert!(out.len() >= m * ld, "bf16 output: {} values for {m} rows of {ld}", out.len());
+    if let Some(b) = ep.bias {
+        assert_eq!(b.len(), n, "bf16 matmul: bias has {} ≠ {n}", b.len());
+    }
+    if m == 0 || n == 0 {
+        return;
+    }
+    let isa = if isa.supported() { isa } else { Isa::Scalar };
+    let mp = m.div_ceil(RB) * RB;
+    with_scratch(mp * w.kp, |xs| {
+        convert_rows(isa, x, (m, k, w.kp), xs, (false, false, true));
+        let dst = Dest::Bf16(out.as_mut_ptr(), ld);
+        // SAFETY: `xs` holds the converted rows; `out` holds m rows of ld; the path and the
+        // epilogue were checked.
+        unsafe { run_tasks((path, isa, false, false), (xs, m), w, dst, ep) }
+    })
+}
+
+/// [`matmul_bf16_on`] on the calling thread on activations already in bf16: `xb` holds `m`
+/// rows of the layer's padded `k` values ([`matmul_bf16_to_bf16`]'s output), read as the
+/// product's own conversion would have written them, so the result is the same bits.
+///
+/// # Panics
+/// If the AVX512-BF16 path is not supported, or on mismatched lengths (programming errors).
+pub(crate) fn matmul_bf16_from_bf16(
+    isa: Isa,
+    (xb, m): (&[u16], usize),
+    w: &PackedBf16,
+    out: &mut [f32],
+    ep: &Epilogue,
+) {
+    let path = MatmulPath::Avx512Bf16;
+    assert!(path.supported(), "bf16 input: no AVX512-BF16");
+    let (n, k) = (w.n, w.k);
+    assert!(xb.len() >= m * w.kp, "bf16 input: {} values for {m} rows of {}", xb.len(), w.kp);
+    assert_eq!(out.len(), m * n, "bf16 matmul: out has {} ≠ {m}·{n}", out.len());
+    assert!(!ep.accumulate, "bf16 matmul: accumulate is not supported");
+    if let Some(b) = ep.bias {
+        assert_eq!(b.len(), n, "bf16 matmul: bias has {} ≠ {n}", b.len());
+    }
+    if let Some(r) = ep.residual {
+        assert_eq!(r.len(), m * n, "bf16 matmul: residual has {} ≠ {m}·{n}", r.len());
+    }
+    if m == 0 || n == 0 {
+        return;
+    }
+    let isa = if isa.supported() { isa } else { Isa::Scalar };
+    let res_cached = packed::residual_cached(false, (m, n, k));
+    let dst = Dest::F32(SendPtr(out.as_mut_ptr()));
+    // SAFETY: `xb` holds m rows of kp (the AVX512-BF16 path reads rows below m only); `out` is
+    // [m, n].
+    unsafe { run_tasks((path, isa, false, res_cached), (xb, m), w, dst, ep) }
 }
 
 /// One task: rows `r0..r1` (`r0` a multiple of [`RB`]), column blocks `b0..b1`.
@@ -427,12 +569,18 @@ unsafe fn task(
     isa: Isa,
     xb: &[u16],
     w: &PackedBf16,
-    out: SendPtr,
+    dst: Dest,
     (r0, r1): (usize, usize),
     (b0, b1): (usize, usize),
     ep: &Epilogue,
 ) {
     let (n, kp) = (w.n, w.kp);
+    // A bf16 destination is only asked with the AVX512-BF16 path and an epilogue its tiles
+    // apply whole (the callers check `bf16_output_supported`).
+    let (out, out16) = match dst {
+        Dest::F32(p) => (p, None),
+        Dest::Bf16(p, ld) => (SendPtr(std::ptr::null_mut()), Some((p, ld))),
+    };
     let (col0, col1) = ((b0 * CB).min(n), (b1 * CB).min(n));
     // The AVX512-BF16 kernel adds the bias, a residual likely in cache
     // (`packed::residual_cached`) and applies a ReLU to its sums in registers before the store
@@ -519,8 +667,10 @@ unsafe fn task(
                                 kp,
                                 p0.as_ptr(),
                                 p1.as_ptr(),
-                                out.0.add(r * n + b * CB),
-                                n,
+                                match out16 {
+                                    None => x86::TileOut::F32(out.0.add(r * n + b * CB), n),
+                                    Some((p, ld)) => x86::TileOut::Bf16(p.add(r * ld + b * CB), ld),
+                                },
                                 cols,
                                 tile_ep.rows_down(r, n),
                             )
@@ -548,6 +698,11 @@ unsafe fn task(
                     }
                 }
             }
+        }
+        if out16.is_some() {
+            // The tiles applied the whole epilogue (`bf16_output_supported`).
+            debug_assert!(rest.bias.is_none() && rest.residual.is_none() && rest.act == Act::None);
+            continue;
         }
         // SAFETY: rows c0..c1, columns col0..col1 are this task's.
         unsafe { finish_rows(isa, out, n, (c0, c1), (col0, col1), &rest) };
@@ -756,8 +911,7 @@ mod x86 {
         lda: usize,
         b0: *const u16,
         b1: *const u16,
-        c: *mut f32,
-        ldc: usize,
+        c: TileOut,
         cols: usize,
         ep: TileEpilogue<'_>,
     ) {
@@ -767,7 +921,7 @@ mod x86 {
             macro_rules! go {
                 ($($r:literal),*) => {
                     match rows {
-                        $($r => dp_kernel::<$r>(kq, a, lda, b0, b1, c, ldc, cols, ep),)*
+                        $($r => dp_kernel::<$r>(kq, a, lda, b0, b1, c, cols, ep),)*
                         _ => unreachable!("tile rows {rows}"),
                     }
                 };
@@ -784,11 +938,15 @@ mod x86 {
         lda: usize,
         b0: *const u16,
         b1: *const u16,
-        c: *mut f32,
-        ldc: usize,
+        c: TileOut,
         cols: usize,
         ep: TileEpilogue<'_>,
     ) {
+        // The residual's rows are the f32 output's (a bf16 output never has one).
+        let ldc = match c {
+            TileOut::F32(_, ld) => ld,
+            TileOut::Bf16(..) => 0,
+        };
         let m0: __mmask16 = if cols >= 16 {
             0xffff
         } else {
@@ -847,11 +1005,31 @@ mod x86 {
                 w1 = w1.add(2 * PANEL);
             }
             ep.apply_avx512::<R>((&mut acc0, &mut acc1), (m0, m1), ldc);
-            for r in 0..R {
-                _mm512_mask_storeu_ps(c.add(r * ldc), m0, acc0[r]);
-                _mm512_mask_storeu_ps(c.add(r * ldc + 16), m1, acc1[r]);
+            match c {
+                TileOut::F32(c, ldc) => {
+                    for r in 0..R {
+                        _mm512_mask_storeu_ps(c.add(r * ldc), m0, acc0[r]);
+                        _mm512_mask_storeu_ps(c.add(r * ldc + 16), m1, acc1[r]);
+                    }
+                }
+                TileOut::Bf16(c, ldc) => {
+                    // All 32 columns: past `cols` the panels' zero padding and the masked bias
+                    // leave zeros, the padding a reader's `k` needs.
+                    for r in 0..R {
+                        let v = _mm512_cvtne2ps_pbh(acc1[r], acc0[r]);
+                        _mm512_storeu_si512(c.add(r * ldc).cast(), std::mem::transmute::<__m512bh, __m512i>(v));
+                    }
+                }
             }
         }
+    }
+
+    /// Where a tile stores its sums: f32 rows (pointer at the tile's first element, row stride),
+    /// or bf16 rows of 32 values each (rounded with `vcvtne2ps2bf16`).
+    #[derive(Clone, Copy)]
+    pub(super) enum TileOut {
+        F32(*mut f32, usize),
+        Bf16(*mut u16, usize),
     }
 }
 
