@@ -212,6 +212,16 @@ impl<'a> FusedLin<'a> {
         }
     }
 
+    /// This layer's epilogue: its bias, then `residual` and `act`.
+    fn epilogue<'b>(&'b self, residual: Option<&'b [f32]>, act: Act) -> Epilogue<'b> {
+        Epilogue {
+            accumulate: false,
+            bias: Some(&self.bias),
+            residual,
+            act,
+        }
+    }
+
     /// The row length of this layer's output written as bf16 for `next` ([`Self::run_to_bf16`]),
     /// when `next` reads it and both run on the AVX512-BF16 kernel with the epilogue `act` (no
     /// residual) in its tiles; `None` otherwise.
@@ -219,12 +229,7 @@ impl<'a> FusedLin<'a> {
         let (FusedWeight::Bf16(_, path), FusedWeight::Bf16(wn, next_path)) = (&self.w, &next.w) else {
             return None;
         };
-        let ep = Epilogue {
-            accumulate: false,
-            bias: Some(&self.bias),
-            residual: None,
-            act,
-        };
+        let ep = self.epilogue(None, act);
         (*path == MatmulPath::Avx512Bf16
             && *next_path == MatmulPath::Avx512Bf16
             && next.dims.1 == self.n()
@@ -235,12 +240,7 @@ impl<'a> FusedLin<'a> {
     /// [`Self::run`] without a residual, the output written as bf16 rows of `ld` values (`ld`
     /// from [`Self::bf16_link`]) for the next layer's [`Self::run_from_bf16`].
     pub(crate) fn run_to_bf16(&self, x: &[f32], rows: usize, act: Act, out: &mut [u16], ld: usize) {
-        let ep = Epilogue {
-            accumulate: false,
-            bias: Some(&self.bias),
-            residual: None,
-            act,
-        };
+        let ep = self.epilogue(None, act);
         if let FusedWeight::Bf16(w, _) = self.w {
             bf16::matmul_bf16_to_bf16(self.isa, (x, rows), w, (out, ld), &ep)
         }
@@ -256,12 +256,7 @@ impl<'a> FusedLin<'a> {
         act: Act,
         out: &mut [f32],
     ) {
-        let ep = Epilogue {
-            accumulate: false,
-            bias: Some(&self.bias),
-            residual,
-            act,
-        };
+        let ep = self.epilogue(residual, act);
         if let FusedWeight::Bf16(w, _) = self.w {
             bf16::matmul_bf16_from_bf16(self.isa, (xb, rows), w, &mut out[..rows * self.n()], &ep)
         }
@@ -277,12 +272,7 @@ impl<'a> FusedLin<'a> {
         act: Act,
         out: &mut [f32],
     ) {
-        let ep = Epilogue {
-            accumulate: false,
-            bias: Some(&self.bias),
-            residual,
-            act,
-        };
+        let ep = self.epilogue(residual, act);
         let out = &mut out[..rows * self.n()];
         match self.w {
             FusedWeight::F32(w) => {
