@@ -222,44 +222,37 @@ impl<'a> FusedLin<'a> {
         }
     }
 
-    /// The row length of this layer's output written as bf16 for `next` ([`Self::run_to_bf16`]),
-    /// when `next` reads it and both run on the AVX512-BF16 kernel with the epilogue `act` (no
-    /// residual) in its tiles; `None` otherwise.
-    pub(crate) fn bf16_link(&self, next: &FusedLin, act: Act) -> Option<usize> {
-        let (FusedWeight::Bf16(_, path), FusedWeight::Bf16(wn, next_path)) = (&self.w, &next.w) else {
-            return None;
-        };
-        let ep = self.epilogue(None, act);
-        (*path == MatmulPath::Avx512Bf16
-            && *next_path == MatmulPath::Avx512Bf16
-            && next.dims.1 == self.n()
-            && bf16::bf16_output_supported(*path, &ep))
-            .then(|| wn.padded_k())
-    }
-
-    /// [`Self::run`] without a residual, the output written as bf16 rows of `ld` values (`ld`
-    /// from [`Self::bf16_link`]) for the next layer's [`Self::run_from_bf16`].
-    pub(crate) fn run_to_bf16(&self, x: &[f32], rows: usize, act: Act, out: &mut [u16], ld: usize) {
-        let ep = self.epilogue(None, act);
-        if let FusedWeight::Bf16(w, _) = self.w {
-            bf16::matmul_bf16_to_bf16(self.isa, (x, rows), w, (out, ld), &ep)
-        }
-    }
-
-    /// [`Self::run`] on activations already in bf16 ([`Self::run_to_bf16`]'s output): the same
-    /// result as [`Self::run`] on their f32 values.
-    pub(crate) fn run_from_bf16(
+    /// `out = next(relu(self(x))) + residual` with `relu(self(x))` handed to `next` in bf16:
+    /// rounded in this layer's tiles with the instruction of `next`'s own conversion and read
+    /// as `next`'s converted input, so the same bits as [`Self::run`] twice, without the f32
+    /// store, reload and conversion between them. Runs (and returns true) only when both
+    /// weights are held in bf16 on the AVX512-BF16 kernel and `next` reads this layer's output;
+    /// otherwise runs nothing and returns false.
+    pub(crate) fn run_relu_into_via_bf16(
         &self,
-        xb: &[u16],
-        rows: usize,
+        next: &FusedLin,
+        (x, rows): (&[f32], usize),
         residual: Option<&[f32]>,
-        act: Act,
         out: &mut [f32],
-    ) {
-        let ep = self.epilogue(residual, act);
-        if let FusedWeight::Bf16(w, _) = self.w {
-            bf16::matmul_bf16_from_bf16(self.isa, (xb, rows), w, &mut out[..rows * self.n()], &ep)
+    ) -> bool {
+        let (FusedWeight::Bf16(w1, p1), FusedWeight::Bf16(w2, p2)) = (&self.w, &next.w) else {
+            return false;
+        };
+        let ep1 = self.epilogue(None, Act::Relu);
+        if *p1 != MatmulPath::Avx512Bf16
+            || *p2 != MatmulPath::Avx512Bf16
+            || next.dims.1 != self.n()
+            || !bf16::bf16_output_supported(*p1, &ep1)
+        {
+            return false;
         }
+        let ld = w2.padded_k();
+        let ep2 = next.epilogue(residual, Act::None);
+        bf16::with_bf16_output(rows * ld, |a1| {
+            bf16::matmul_bf16_to_bf16(self.isa, (x, rows), w1, (a1, ld), &ep1);
+            bf16::matmul_bf16_from_bf16(next.isa, (a1, rows), w2, &mut out[..rows * next.n()], &ep2);
+        });
+        true
     }
 
     /// `out = act(residual + (x · Wᵀ + b))` on `rows` rows (the kernel's fused epilogue, as
@@ -293,7 +286,7 @@ impl<'a> FusedLin<'a> {
 /// or bf16, as the weight is held), whose every output is one sum in a fixed order independent
 /// of the blocking, so the result is bitwise that path's (and independent of the thread count).
 /// On the AVX512-BF16 kernel `relu(fc1(x))`, read by `fc2` alone, goes from one to the other in
-/// bf16 ([`FusedLin::bf16_link`]): rounded in `fc1`'s tiles with the instruction `fc2`'s own
+/// bf16 ([`FusedLin::run_relu_into_via_bf16`]): rounded in `fc1`'s tiles with the instruction `fc2`'s own
 /// conversion uses, so the same bits, without an f32 store, reload and conversion pass between
 /// them (one bf16 NOCS evaluation 1.4 % faster twice, the PointNet 2.3 and 4.6 %: best of 300
 /// and 80 calls alternating with the f32 hand-over, 2 threads, golden weights).
@@ -383,17 +376,11 @@ impl<'a> FusedChain<'a> {
                 Some(o) if to_output => o,
                 _ => next,
             };
-            match fc1.bf16_link(fc2, Act::Relu) {
-                // relu(fc1(x)) is read by fc2 alone: written as bf16 in fc1's tiles, read as
-                // fc2's converted input (the same bits as through f32 and a conversion).
-                Some(ld) => bf16::with_bf16_output(rows * ld, |a1b| {
-                    fc1.run_to_bf16(x, rows, Act::Relu, a1b, ld);
-                    fc2.run_from_bf16(a1b, rows, Some(residual), Act::None, dest);
-                }),
-                None => {
-                    fc1.run(x, rows, None, Act::Relu, a1);
-                    fc2.run(&a1[..rows * w], rows, Some(residual), Act::None, dest);
-                }
+            // relu(fc1(x)) is read by fc2 alone: handed over in bf16 where both run on the
+            // AVX512-BF16 kernel, else through `a1`.
+            if !fc1.run_relu_into_via_bf16(fc2, (x, rows), Some(residual), dest) {
+                fc1.run(x, rows, None, Act::Relu, a1);
+                fc2.run(&a1[..rows * w], rows, Some(residual), Act::None, dest);
             }
             if to_output {
                 return;

@@ -203,7 +203,7 @@ impl PackedBf16 {
 
     /// `k` padded to a multiple of 32: the row length of the activations a product reads
     /// ([`matmul_bf16_from_bf16`]).
-    pub fn padded_k(&self) -> usize {
+    pub(crate) fn padded_k(&self) -> usize {
         self.kp
     }
 
@@ -581,6 +581,10 @@ unsafe fn task(
         Dest::F32(p) => (p, None),
         Dest::Bf16(p, ld) => (SendPtr(std::ptr::null_mut()), Some((p, ld))),
     };
+    assert!(
+        out16.is_none() || path == MatmulPath::Avx512Bf16,
+        "bf16 output on the {path:?} path"
+    );
     let (col0, col1) = ((b0 * CB).min(n), (b1 * CB).min(n));
     // The AVX512-BF16 kernel adds the bias, a residual likely in cache
     // (`packed::residual_cached`) and applies a ReLU to its sums in registers before the store
@@ -866,7 +870,7 @@ mod x86 {
     #[target_feature(enable = "avx512f,avx512bw,avx512vl,avx512bf16")]
     pub(super) unsafe fn convert_row(src: &[f32], dst: &mut [u16]) {
         let k = src.len();
-        debug_assert!(dst.len() >= k);
+        assert!(dst.len() >= k, "bf16 row: {} values for {k}", dst.len());
         let mut c = 0;
         // SAFETY: full 32-value steps read and write inside both slices; the tail is masked.
         unsafe {
@@ -889,7 +893,8 @@ mod x86 {
                 let lo = _mm512_maskz_loadu_ps(m_lo, p);
                 let hi = _mm512_maskz_loadu_ps(m_hi, p.wrapping_add(16));
                 let v = std::mem::transmute::<__m512bh, __m512i>(_mm512_cvtne2ps_pbh(hi, lo));
-                let m: __mmask32 = if len >= 32 { !0 } else { (1u32 << len) - 1 };
+                // len < 32 here.
+                let m: __mmask32 = (1u32 << len) - 1;
                 _mm512_mask_storeu_epi16(dst.as_mut_ptr().add(c).cast(), m, v);
                 c = k;
             }
