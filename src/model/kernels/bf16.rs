@@ -837,22 +837,12 @@ mod x86 {
         for (t, tile) in dst.chunks_exact_mut(16 * 32).enumerate() {
             let c0 = (t * 32).min(k);
             let len = ((t + 1) * 32).min(k) - c0;
-            let (m_lo, m_hi): (__mmask16, __mmask16) = if len >= 32 {
-                (0xffff, 0xffff)
-            } else if len > 16 {
-                (0xffff, ((1u32 << (len - 16)) - 1) as u16)
-            } else {
-                (((1u32 << len) - 1) as u16, 0)
-            };
             for (i, d) in tile.chunks_exact_mut(32).enumerate() {
-                // SAFETY: masked loads read only `len` values of row i from column c0 (inside
+                // SAFETY: `cvt32` reads only `len` values of row i from column c0 (inside
                 // `src`); the store writes the 64 bytes of `d`.
                 unsafe {
                     let v = if i < rows {
-                        let p = src.as_ptr().add(i * k + c0);
-                        let lo = _mm512_maskz_loadu_ps(m_lo, p);
-                        let hi = _mm512_maskz_loadu_ps(m_hi, p.wrapping_add(16));
-                        std::mem::transmute::<__m512bh, __m512i>(_mm512_cvtne2ps_pbh(hi, lo))
+                        cvt32(src.as_ptr().add(i * k + c0), len)
                     } else {
                         _mm512_setzero_si512()
                     };
@@ -871,35 +861,40 @@ mod x86 {
     pub(super) unsafe fn convert_row(src: &[f32], dst: &mut [u16]) {
         let k = src.len();
         assert!(dst.len() >= k, "bf16 row: {} values for {k}", dst.len());
-        let mut c = 0;
-        // SAFETY: full 32-value steps read and write inside both slices; the tail is masked.
-        unsafe {
-            while c + 32 <= k {
-                let p = src.as_ptr().add(c);
-                let lo = _mm512_loadu_ps(p);
-                let hi = _mm512_loadu_ps(p.add(16));
-                let v = std::mem::transmute::<__m512bh, __m512i>(_mm512_cvtne2ps_pbh(hi, lo));
-                _mm512_storeu_si512(dst.as_mut_ptr().add(c).cast(), v);
-                c += 32;
-            }
-            if c < k {
-                let len = k - c;
-                let (m_lo, m_hi): (__mmask16, __mmask16) = if len > 16 {
-                    (0xffff, ((1u32 << (len - 16)) - 1) as u16)
+        for (c, d) in (0..).step_by(32).zip(dst.chunks_mut(32)) {
+            // SAFETY: `cvt32` reads the row's values from column c on (none past k: the pointer
+            // is at most one past the end); the stores write inside `d`.
+            unsafe {
+                let v = cvt32(src.as_ptr().add(c.min(k)), k.saturating_sub(c));
+                if d.len() == 32 {
+                    _mm512_storeu_si512(d.as_mut_ptr().cast(), v);
                 } else {
-                    (((1u32 << len) - 1) as u16, 0)
-                };
-                let p = src.as_ptr().add(c);
-                let lo = _mm512_maskz_loadu_ps(m_lo, p);
-                let hi = _mm512_maskz_loadu_ps(m_hi, p.wrapping_add(16));
-                let v = std::mem::transmute::<__m512bh, __m512i>(_mm512_cvtne2ps_pbh(hi, lo));
-                // len < 32 here.
-                let m: __mmask32 = (1u32 << len) - 1;
-                _mm512_mask_storeu_epi16(dst.as_mut_ptr().add(c).cast(), m, v);
-                c = k;
+                    _mm512_mask_storeu_epi16(d.as_mut_ptr().cast(), (1u32 << d.len()) - 1, v);
+                }
             }
         }
-        dst[c..].fill(0);
+    }
+
+    /// The first `min(len, 32)` values at `p` as bf16 (`vcvtne2ps2bf16`), zeros past them.
+    ///
+    /// # Safety
+    /// The CPU supports AVX512-BF16 and AVX-512F/BW; `p` addresses `min(len, 32)` values.
+    #[inline]
+    #[target_feature(enable = "avx512f,avx512bw,avx512vl,avx512bf16")]
+    unsafe fn cvt32(p: *const f32, len: usize) -> __m512i {
+        let (m_lo, m_hi): (__mmask16, __mmask16) = if len >= 32 {
+            (0xffff, 0xffff)
+        } else if len > 16 {
+            (0xffff, ((1u32 << (len - 16)) - 1) as u16)
+        } else {
+            (((1u32 << len) - 1) as u16, 0)
+        };
+        // SAFETY: the masked loads read only the values the caller guarantees.
+        unsafe {
+            let lo = _mm512_maskz_loadu_ps(m_lo, p);
+            let hi = _mm512_maskz_loadu_ps(m_hi, p.wrapping_add(16));
+            std::mem::transmute::<__m512bh, __m512i>(_mm512_cvtne2ps_pbh(hi, lo))
+        }
     }
 
     /// AVX512-BF16 tile of up to 12 rows × 32 columns, written to `c` (row stride `ldc`, `cols`

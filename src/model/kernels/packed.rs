@@ -49,11 +49,12 @@
 //! slower (+6 / +10 % f32 at 2 / 1 threads, +9 / +17 % bf16; prefetching its rows at the tile's
 //! start did not help), so it stays in the pass; a cached one was as fast or faster (192 × 512
 //! × 512 on one thread's block −0.1 to −1.2 %, 257 × 384 × 384 −1 to −6 %). The network's
-//! stages, golden weights, best of 40 calls alternating both ways, 2 threads, over 7 runs: the
-//! PointNet −2.3 to −4.9 % (every run), the box head −3.8 to +1.2 %, one NOCS evaluation −4.2
-//! to +3.4 %, DINOv2 −3.5 to +1.7 % (the host's noise is about ±4 %: two identical arms read
-//! −3.8 %). Before the `k ≥ 64` condition one NOCS evaluation was 2.7–4.3 % slower (3 runs):
-//! its k = 6 first layers read their residual (the pair part) from memory.
+//! stages, golden weights, best of 40 calls alternating both ways, 2 threads, f32 and bf16,
+//! over 10 runs (5 before the `k ≥ 64` condition, 5 after): the PointNet −0.8 to −4.9 %
+//! (faster in every run), the box head −3.8 to +1.2 %, DINOv2 −3.5 to +1.7 %, and after the
+//! condition one NOCS evaluation −4.2 to +3.4 % (the host's noise is about ±4 %: two identical
+//! arms read −3.8 %). Before it one NOCS evaluation was 2.7–4.3 % slower (3 runs): its k = 6
+//! first layers read their residual (the pair part) from memory.
 //!
 //! AVX-512: k-blocks of 4096, so every layer of the network is one block (its panel slice, up
 //! to 2051 × 32 values = 256 KB, in L2) and each 12-row tile over the panel's 32 columns is
