@@ -655,18 +655,35 @@ fn parse_rows_body(raw: &[f32], means: &mut [f32], logw: &mut [f32], buf: &mut [
 #[inline(always)]
 fn to_lanes(rows: [&[f32]; LANES], out: &mut [Lanes]) {
     let n = out.len();
+    // Plain loops over fixed-size arrays, not `std::array::from_fn`: that call was not inlined,
+    // so its copy ran as baseline x86-64 code outside the caller's instruction-set instantiation
+    // (11.6 % of a `perf` profile of `benches/sampler.rs` `mixture_order1`); with loops the whole
+    // transpose inlines (mixture_order1 7.0 -> 5.7-6.0 ms on the Zen 5, 2 threads).
+    let rows: [&[f32]; LANES] = {
+        let mut r = rows;
+        for x in r.iter_mut() {
+            *x = &x[..n];
+        }
+        r
+    };
     let full = n - n % LANES;
     for (j0, o) in (0..full).step_by(LANES).zip(out.chunks_exact_mut(LANES)) {
-        let t: [[f64; LANES]; LANES] = std::array::from_fn(|l| {
-            let r = &rows[l][j0..j0 + LANES];
-            std::array::from_fn(|i| f64::from(r[i]))
-        });
+        let mut t = [[0f64; LANES]; LANES];
+        for (tl, r) in t.iter_mut().zip(rows) {
+            for (d, &v) in tl.iter_mut().zip(&r[j0..j0 + LANES]) {
+                *d = f64::from(v);
+            }
+        }
         for (i, o) in o.iter_mut().enumerate() {
-            *o = std::array::from_fn(|l| t[l][i]);
+            for (d, tl) in o.iter_mut().zip(&t) {
+                *d = tl[i];
+            }
         }
     }
     for (j, o) in out.iter_mut().enumerate().skip(full) {
-        *o = std::array::from_fn(|l| f64::from(rows[l][j]));
+        for (d, r) in o.iter_mut().zip(rows) {
+            *d = f64::from(r[j]);
+        }
     }
 }
 
