@@ -150,6 +150,7 @@ impl PairSplit {
     /// The first layer's `fc1` (ReLU applied when `relu`) and `fc0` pre-activations of the
     /// pairs `rows`, into `h1` and `skip` (`rows.len() × w` each), from the per-point products
     /// `pp`, the points `pts` and the pair indices `idx` ([`PairSplit::gather_inputs`]).
+    /// Compiled per instruction set ([`gather_rows_body`]).
     fn gather_rows(
         &self,
         (pp, pts, idx): (&[f32], &[f32], &[u32]),
@@ -159,26 +160,7 @@ impl PairSplit {
         h1: &mut [f32],
         skip: &mut [f32],
     ) {
-        let w = self.b1.len();
-        for (ti, (h1r, skr)) in rows.zip(h1.chunks_exact_mut(w).zip(skip.chunks_exact_mut(w))) {
-            let (i1, i2) = (idx[2 * ti] as usize, idx[2 * ti + 1] as usize);
-            // (p_i1 − p_i2) / r, as the reference computes it.
-            let dp: [f32; 3] = std::array::from_fn(|c| (pts[3 * i1 + c] - pts[3 * i2 + c]) / r);
-            let a = &pp[i1 * 4 * w..i1 * 4 * w + 2 * w];
-            let b = &pp[i2 * 4 * w + 2 * w..(i2 + 1) * 4 * w];
-            for j in 0..w {
-                let d1 = self.dp1[j];
-                let d0 = self.dp0[j];
-                // Plain products (no `mul_add`: the baseline target has no FMA, and a software
-                // fma per element would cost more than the gather).
-                let g1 = dp[0] * d1[0] + dp[1] * d1[1] + dp[2] * d1[2];
-                let g0 = dp[0] * d0[0] + dp[1] * d0[1] + dp[2] * d0[2];
-                let v1 = ((self.b1[j] + g1) + a[j]) + b[j];
-                // `max(0)` as the tensor path's ReLU computes it (candle's `relu`).
-                h1r[j] = if relu { v1.max(0f32) } else { v1 };
-                skr[j] = ((self.b0[j] + g0) + a[w + j]) + b[w + j];
-            }
-        }
+        gather_rows_mv(kernels::best_isa(), self, pp, pts, idx, r, rows, relu, h1, skip)
     }
 
     /// The first layer's `fc1` and `fc0` pre-activations `[T, w]` each.
@@ -254,6 +236,60 @@ impl PairSplit {
                 });
         })?;
         Ok(Some(Tensor::from_vec(out, (t, w), points.device())?))
+    }
+}
+
+crate::model::kernels::simd::multiversion!(
+    #[allow(clippy::too_many_arguments)]
+    fn gather_rows_mv(
+        split: &PairSplit,
+        pp: &[f32],
+        pts: &[f32],
+        idx: &[u32],
+        r: f32,
+        rows: std::ops::Range<usize>,
+        relu: bool,
+        h1: &mut [f32],
+        skip: &mut [f32],
+    ) => gather_rows_body
+);
+
+/// [`PairSplit::gather_rows`]'s loop. Plain products and sums in a fixed order (Rust never
+/// contracts them into FMAs), so every instruction set gives the same bits.
+#[inline(always)]
+#[allow(clippy::too_many_arguments)]
+fn gather_rows_body(
+    split: &PairSplit,
+    pp: &[f32],
+    pts: &[f32],
+    idx: &[u32],
+    r: f32,
+    rows: std::ops::Range<usize>,
+    relu: bool,
+    h1: &mut [f32],
+    skip: &mut [f32],
+) {
+    let w = split.b1.len();
+    let (dp1, dp0) = (&split.dp1[..w], &split.dp0[..w]);
+    let (b1, b0) = (&split.b1[..w], &split.b0[..w]);
+    for (ti, (h1r, skr)) in rows.zip(h1.chunks_exact_mut(w).zip(skip.chunks_exact_mut(w))) {
+        let (i1, i2) = (idx[2 * ti] as usize, idx[2 * ti + 1] as usize);
+        // (p_i1 − p_i2) / r, as the reference computes it.
+        let dp: [f32; 3] = std::array::from_fn(|c| (pts[3 * i1 + c] - pts[3 * i2 + c]) / r);
+        let a = &pp[i1 * 4 * w..i1 * 4 * w + 2 * w];
+        let b = &pp[i2 * 4 * w + 2 * w..(i2 + 1) * 4 * w];
+        for j in 0..w {
+            let d1 = dp1[j];
+            let d0 = dp0[j];
+            // Plain products (no `mul_add`: the baseline target has no FMA, and a software
+            // fma per element would cost more than the gather).
+            let g1 = dp[0] * d1[0] + dp[1] * d1[1] + dp[2] * d1[2];
+            let g0 = dp[0] * d0[0] + dp[1] * d0[1] + dp[2] * d0[2];
+            let v1 = ((b1[j] + g1) + a[j]) + b[j];
+            // `max(0)` as the tensor path's ReLU computes it (candle's `relu`).
+            h1r[j] = if relu { v1.max(0f32) } else { v1 };
+            skr[j] = ((b0[j] + g0) + a[w + j]) + b[w + j];
+        }
     }
 }
 
