@@ -160,7 +160,8 @@ impl PairSplit {
         h1: &mut [f32],
         skip: &mut [f32],
     ) {
-        gather_rows_mv(kernels::best_isa(), self, pp, pts, idx, r, rows, relu, h1, skip)
+        let g = Gather { pp, pts, idx, r, rows, relu };
+        gather_rows_mv(kernels::best_isa(), self, g, h1, skip)
     }
 
     /// The first layer's `fc1` and `fc0` pre-activations `[T, w]` each.
@@ -239,36 +240,27 @@ impl PairSplit {
     }
 }
 
+/// What [`PairSplit::gather_rows`] reads: the per-point products, the points, the pair
+/// indices, the radius, the pairs (rows) and whether to apply the ReLU.
+struct Gather<'a> {
+    pp: &'a [f32],
+    pts: &'a [f32],
+    idx: &'a [u32],
+    r: f32,
+    rows: std::ops::Range<usize>,
+    relu: bool,
+}
+
 crate::model::kernels::simd::multiversion!(
-    #[allow(clippy::too_many_arguments)]
-    fn gather_rows_mv(
-        split: &PairSplit,
-        pp: &[f32],
-        pts: &[f32],
-        idx: &[u32],
-        r: f32,
-        rows: std::ops::Range<usize>,
-        relu: bool,
-        h1: &mut [f32],
-        skip: &mut [f32],
-    ) => gather_rows_body
+    fn gather_rows_mv(split: &PairSplit, g: Gather<'_>, h1: &mut [f32], skip: &mut [f32]) =>
+        gather_rows_body
 );
 
 /// [`PairSplit::gather_rows`]'s loop. Plain products and sums in a fixed order (Rust never
 /// contracts them into FMAs), so every instruction set gives the same bits.
 #[inline(always)]
-#[allow(clippy::too_many_arguments)]
-fn gather_rows_body(
-    split: &PairSplit,
-    pp: &[f32],
-    pts: &[f32],
-    idx: &[u32],
-    r: f32,
-    rows: std::ops::Range<usize>,
-    relu: bool,
-    h1: &mut [f32],
-    skip: &mut [f32],
-) {
+fn gather_rows_body(split: &PairSplit, g: Gather<'_>, h1: &mut [f32], skip: &mut [f32]) {
+    let Gather { pp, pts, idx, r, rows, relu } = g;
     let w = split.b1.len();
     let (dp1, dp0) = (&split.dp1[..w], &split.dp0[..w]);
     let (b1, b0) = (&split.b1[..w], &split.b0[..w]);
