@@ -679,6 +679,41 @@ mod tests {
         assert_eq!(plain.raw.dims(), &[t, cfg.gm_output_dim()]);
     }
 
+    #[test]
+    fn pair_gather_gives_the_same_bits_on_every_instruction_set() {
+        use crate::model::kernels::Isa;
+        let cfg = ModelConfig::small();
+        let net = golden_network(&cfg, 5).unwrap();
+        let split = &net.pair_encoder.split;
+        let w = split.b1.len();
+        let (n, t) = (40, 37);
+        let mut s = 7u64;
+        let mut next = || {
+            s = s.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+            ((s >> 40) as f32 / (1u64 << 24) as f32) * 2.0 - 1.0
+        };
+        let pp: Vec<f32> = (0..n * 4 * w).map(|_| next()).collect();
+        let pts: Vec<f32> = (0..n * 3).map(|_| next() * 0.1).collect();
+        let idx: Vec<u32> = (0..2 * t).map(|i| ((i * 17 + i / 3) % n) as u32).collect();
+        let run = |isa: Isa, relu: bool| {
+            let (mut h1, mut skip) = (vec![0f32; (t - 3) * w], vec![0f32; (t - 3) * w]);
+            let g = Gather { pp: &pp, pts: &pts, idx: &idx, r: 0.07, rows: 3..t, relu };
+            gather_rows_mv(isa, split, g, &mut h1, &mut skip);
+            (h1, skip)
+        };
+        for relu in [false, true] {
+            let want = run(Isa::Scalar, relu);
+            assert!(want.0.iter().chain(&want.1).any(|v| *v != 0.0));
+            assert_eq!(relu, want.0.iter().all(|v| *v >= 0.0));
+            for isa in [Isa::Avx2, Isa::Avx512].into_iter().filter(|i| i.supported()) {
+                let got = run(isa, relu);
+                let bits = |v: &[f32]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+                assert_eq!(bits(&got.0), bits(&want.0), "{isa:?} fc1, relu {relu}");
+                assert_eq!(bits(&got.1), bits(&want.1), "{isa:?} fc0, relu {relu}");
+            }
+        }
+    }
+
     /// f32, the bf16 tier on this CPU's hardware path (its f32 fallback without bf16
     /// instructions) and the bf16 tier emulated, whose bf16-held weights run on every CPU.
     fn tier_configs() -> [(crate::model::Precision, crate::model::KernelConfig); 3] {
