@@ -687,13 +687,12 @@ mod tests {
         let split = &net.pair_encoder.split;
         let w = split.b1.len();
         let (n, t) = (40, 37);
-        let mut s = 7u64;
-        let mut next = || {
-            s = s.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
-            ((s >> 40) as f32 / (1u64 << 24) as f32) * 2.0 - 1.0
-        };
-        let pp: Vec<f32> = (0..n * 4 * w).map(|_| next()).collect();
-        let pts: Vec<f32> = (0..n * 3).map(|_| next() * 0.1).collect();
+        let mut rng = crate::rng::seeded(7);
+        let pp = crate::sampler::standard_normals(&mut rng, n * 4 * w);
+        let pts: Vec<f32> = crate::sampler::standard_normals(&mut rng, n * 3)
+            .into_iter()
+            .map(|v| 0.1 * v)
+            .collect();
         let idx: Vec<u32> = (0..2 * t).map(|i| ((i * 17 + i / 3) % n) as u32).collect();
         let run = |isa: Isa, relu: bool| {
             let (mut h1, mut skip) = (vec![0f32; (t - 3) * w], vec![0f32; (t - 3) * w]);
