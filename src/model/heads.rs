@@ -687,12 +687,12 @@ mod tests {
         let split = &net.pair_encoder.split;
         let w = split.b1.len();
         let (n, t) = (40, 37);
-        let mut rng = crate::rng::seeded(7);
-        let pp = crate::sampler::standard_normals(&mut rng, n * 4 * w);
-        let pts: Vec<f32> = crate::sampler::standard_normals(&mut rng, n * 3)
-            .into_iter()
-            .map(|v| 0.1 * v)
-            .collect();
+        // The golden weights' deterministic values (within the model module).
+        let uniform = |seed: u64, len: usize| -> Vec<f32> {
+            (0..len as u64).map(|i| crate::model::golden_init::uniform(seed, i)).collect()
+        };
+        let pp = uniform(7, n * 4 * w);
+        let pts: Vec<f32> = uniform(8, n * 3).into_iter().map(|v| 0.1 * v).collect();
         let idx: Vec<u32> = (0..2 * t).map(|i| ((i * 17 + i / 3) % n) as u32).collect();
         let run = |isa: Isa, relu: bool| {
             let (mut h1, mut skip) = (vec![0f32; (t - 3) * w], vec![0f32; (t - 3) * w]);
