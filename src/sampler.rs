@@ -659,13 +659,7 @@ fn to_lanes(rows: [&[f32]; LANES], out: &mut [Lanes]) {
     // so its copy ran as baseline x86-64 code outside the caller's instruction-set instantiation
     // (11.6 % of a `perf` profile of `benches/sampler.rs` `mixture_order1`); with loops the whole
     // transpose inlines (mixture_order1 7.0 -> 5.7-6.0 ms on the Zen 5, 2 threads).
-    let rows: [&[f32]; LANES] = {
-        let mut r = rows;
-        for x in r.iter_mut() {
-            *x = &x[..n];
-        }
-        r
-    };
+    let rows = rows.map(|r| &r[..n]);
     let full = n - n % LANES;
     for (j0, o) in (0..full).step_by(LANES).zip(out.chunks_exact_mut(LANES)) {
         let mut t = [[0f64; LANES]; LANES];

@@ -148,19 +148,10 @@ impl PairSplit {
     }
 
     /// The first layer's `fc1` (ReLU applied when `relu`) and `fc0` pre-activations of the
-    /// pairs `rows`, into `h1` and `skip` (`rows.len() × w` each), from the per-point products
-    /// `pp`, the points `pts` and the pair indices `idx` ([`PairSplit::gather_inputs`]).
-    /// Compiled per instruction set ([`gather_rows_body`]).
-    fn gather_rows(
-        &self,
-        (pp, pts, idx): (&[f32], &[f32], &[u32]),
-        r: f32,
-        rows: std::ops::Range<usize>,
-        relu: bool,
-        h1: &mut [f32],
-        skip: &mut [f32],
-    ) {
-        let g = Gather { pp, pts, idx, r, rows, relu };
+    /// pairs `g.rows`, into `h1` and `skip` (`rows.len() × w` each), from the per-point
+    /// products, the points and the pair indices of [`PairSplit::gather_inputs`]. Compiled per
+    /// instruction set ([`gather_rows_body`]).
+    fn gather_rows(&self, g: Gather<'_>, h1: &mut [f32], skip: &mut [f32]) {
         gather_rows_mv(kernels::best_isa(), self, g, h1, skip)
     }
 
@@ -185,7 +176,8 @@ impl PairSplit {
                 .into_par_iter()
                 .zip(kernels::split_rows(&mut skip, w, &ranges))
                 .for_each(|((rows, h1), (_, skip))| {
-                    self.gather_rows((pp, &pts, &idx), r, rows, false, h1, skip)
+                    let g = Gather { pp, pts: &pts, idx: &idx, r, rows, relu: false };
+                    self.gather_rows(g, h1, skip)
                 });
         })?;
         let dev = points.device();
@@ -231,7 +223,8 @@ impl PairSplit {
                     let n = rows.len() * w;
                     kernels::with_buffers(block * w, |[a1, skip]| {
                         let (a1, skip) = (&mut a1[..n], &mut skip[..n]);
-                        self.gather_rows((pp, &pts, &idx), r, rows.clone(), true, a1, skip);
+                        let g = Gather { pp, pts: &pts, idx: &idx, r, rows: rows.clone(), relu: true };
+                        self.gather_rows(g, a1, skip);
                         fc2.run(a1, rows.len(), Some(skip), Act::None, o);
                     })
                 });

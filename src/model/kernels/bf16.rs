@@ -227,8 +227,8 @@ multiversion!(fn convert_slice(src: &[f32], dst: &mut [u16]) => convert_body);
 ///
 /// Row-major `[mp, kp]`, or with `tiles` (the AMX path only) in A-tile order: for each group of
 /// 16 rows, its `kp/32` tiles one after the other, each 16 rows × 32 values contiguous (1 KB), so
-/// an A tile is one contiguous load and a block's A operands are two sequential streams. `hw`
-/// (the AVX512-BF16 path) converts with `vcvtne2ps2bf16`, as the AMX path does: the same values
+/// an A tile is one contiguous load and a block's A operands are two sequential streams. The
+/// AVX512-BF16 path converts with `vcvtne2ps2bf16`, as the AMX path does: the same values
 /// as [`f32_to_bf16`] but for denormal inputs, which become zero. Measured against the
 /// vectorized [`f32_to_bf16`] loop (best of 1000 calls each, alternating, 1 thread, a product of
 /// 16 columns so that the conversion dominates): 192 × 512 rows 23.9–24.0 → 21.5–22.2 µs, 192 ×
@@ -238,11 +238,13 @@ fn convert_rows(
     x: &[f32],
     (m, k, kp): (usize, usize, usize),
     dst: &mut [u16],
-    (parallel, tiles, hw): (bool, bool, bool),
+    (parallel, path): (bool, MatmulPath),
 ) {
     // Only the AMX path asks for tile order, and it exists only on x86-64.
-    #[cfg(not(target_arch = "x86_64"))]
-    let tiles = tiles && false;
+    let tiles = cfg!(target_arch = "x86_64") && path == MatmulPath::Amx;
+    // The AVX512-BF16 path converts with `vcvtne2ps2bf16`.
+    #[cfg(target_arch = "x86_64")]
+    let hw = path == MatmulPath::Avx512Bf16;
     let used = if tiles { m.div_ceil(16) * 16 } else { m } * kp;
     let (rows, pad) = dst.split_at_mut(used);
     pad.fill(0);
@@ -266,8 +268,8 @@ fn convert_rows(
         for (d, s) in dst.chunks_exact_mut(kp).zip(src.chunks(k.max(1))) {
             #[cfg(target_arch = "x86_64")]
             if hw {
-                // SAFETY: `hw` is asked only by the AVX512-BF16 path, which needs AVX512-BF16
-                // with AVX-512F/BW (`select::avx512_bf16_supported`).
+                // SAFETY: the AVX512-BF16 path runs only where the CPU has AVX512-BF16 with
+                // AVX-512F/BW (`select::avx512_bf16_supported`).
                 unsafe { x86::convert_row(&s[..k], d) };
                 continue;
             }
@@ -349,6 +351,18 @@ pub fn matmul_bf16(
     matmul_bf16_on((path, isa, true), (x, m), w, out, ep)
 }
 
+/// Panics unless `ep` fits an `[m, n]` product on the bf16 kernel: no accumulation, a bias of
+/// `n` values, a residual of `m · n` (programming errors).
+fn check_epilogue(ep: &Epilogue, (m, n): (usize, usize)) {
+    assert!(!ep.accumulate, "bf16 matmul: accumulate is not supported");
+    if let Some(b) = ep.bias {
+        assert_eq!(b.len(), n, "bf16 matmul: bias has {} ≠ {n}", b.len());
+    }
+    if let Some(r) = ep.residual {
+        assert_eq!(r.len(), m * n, "bf16 matmul: residual has {} ≠ {m}·{n}", r.len());
+    }
+}
+
 /// [`matmul_bf16`], on rayon's pool when `parallel`, else on the calling thread alone (for
 /// callers that already run one task per block of rows). The same result either way: each
 /// output is summed by one task in a fixed order.
@@ -370,18 +384,7 @@ pub fn matmul_bf16_on(
         "bf16 matmul: out has {} ≠ {m}·{n}",
         out.len()
     );
-    assert!(!ep.accumulate, "bf16 matmul: accumulate is not supported");
-    if let Some(b) = ep.bias {
-        assert_eq!(b.len(), n, "bf16 matmul: bias has {} ≠ {n}", b.len());
-    }
-    if let Some(r) = ep.residual {
-        assert_eq!(
-            r.len(),
-            m * n,
-            "bf16 matmul: residual has {} ≠ {m}·{n}",
-            r.len()
-        );
-    }
+    check_epilogue(ep, (m, n));
     if m == 0 || n == 0 {
         return;
     }
@@ -409,13 +412,7 @@ pub fn matmul_bf16_on(
     let res_cached = packed::residual_cached(parallel, (m, n, k));
     with_scratch(mp * w.kp, |xs| {
         let parallel = parallel && rayon::current_num_threads() > 1;
-        convert_rows(
-            isa,
-            x,
-            (m, k, w.kp),
-            xs,
-            (parallel, path == MatmulPath::Amx, path == MatmulPath::Avx512Bf16),
-        );
+        convert_rows(isa, x, (m, k, w.kp), xs, (parallel, path));
         let dst = Dest::F32(SendPtr(out.as_mut_ptr()));
         // SAFETY: `xs` holds the converted rows (`mp · kp`), `out` is `[m, n]`.
         unsafe { run_tasks((path, isa, parallel, res_cached), (xs, m), w, dst, ep) }
@@ -506,16 +503,14 @@ pub(crate) fn matmul_bf16_to_bf16(
     assert_eq!(x.len(), m * k, "bf16 matmul: x has {} ≠ {m}·{k}", x.len());
     assert_eq!(ld, n.div_ceil(KB) * KB, "bf16 output: row length {ld} for {n} columns");
     assert!(out.len() >= m * ld, "bf16 output: {} values for {m} rows of {ld}", out.len());
-    if let Some(b) = ep.bias {
-        assert_eq!(b.len(), n, "bf16 matmul: bias has {} ≠ {n}", b.len());
-    }
+    check_epilogue(ep, (m, n));
     if m == 0 || n == 0 {
         return;
     }
     let isa = if isa.supported() { isa } else { Isa::Scalar };
     let mp = m.div_ceil(RB) * RB;
     with_scratch(mp * w.kp, |xs| {
-        convert_rows(isa, x, (m, k, w.kp), xs, (false, false, true));
+        convert_rows(isa, x, (m, k, w.kp), xs, (false, path));
         let dst = Dest::Bf16(out.as_mut_ptr(), ld);
         // SAFETY: `xs` holds the converted rows; `out` holds m rows of ld; the path and the
         // epilogue were checked.
@@ -541,13 +536,7 @@ pub(crate) fn matmul_bf16_from_bf16(
     let (n, k) = (w.n, w.k);
     assert!(xb.len() >= m * w.kp, "bf16 input: {} values for {m} rows of {}", xb.len(), w.kp);
     assert_eq!(out.len(), m * n, "bf16 matmul: out has {} ≠ {m}·{n}", out.len());
-    assert!(!ep.accumulate, "bf16 matmul: accumulate is not supported");
-    if let Some(b) = ep.bias {
-        assert_eq!(b.len(), n, "bf16 matmul: bias has {} ≠ {n}", b.len());
-    }
-    if let Some(r) = ep.residual {
-        assert_eq!(r.len(), m * n, "bf16 matmul: residual has {} ≠ {m}·{n}", r.len());
-    }
+    check_epilogue(ep, (m, n));
     if m == 0 || n == 0 {
         return;
     }
